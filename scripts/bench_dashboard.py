@@ -51,7 +51,7 @@ def _csv(n: int, fs: float = 200.0, seed: int = 0) -> bytes:
 
 
 def _big_log(n: int):
-    from imulab.io.log import ImuLog
+    from imulab.core.log import ImuLog
 
     rng = np.random.default_rng(1)
     t = np.arange(n) / 1000.0

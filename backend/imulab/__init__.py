@@ -19,7 +19,7 @@ from typing import Any
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "ImuLog": "imulab.io.log",
+    "ImuLog": "imulab.core.log",
     "load": "imulab.io.loader",
     "write_csv": "imulab.io.export",
     "allan_deviation": "imulab.core.allan",

@@ -18,7 +18,7 @@ from imulab import _core
 from imulab.core import kalman as kf
 from imulab.core import reference as ref
 from imulab.errors import InputError
-from imulab.io.log import ImuLog
+from imulab.core.log import ImuLog
 
 # Thesis (../shared/seed/000_d0a3f693adc953d8.txt), section 2.5, Table 1: 10 accelerometer
 # samples (m/s^2), and the figures it prints for them in step 3.

@@ -18,7 +18,7 @@ from imulab.core.kalman import kalman_filter, rts_smooth
 from imulab.core.noise import fit_noise
 from imulab.errors import InputError
 from imulab.io.loader import load
-from imulab.io.log import ImuLog
+from imulab.core.log import ImuLog
 
 SETTINGS = settings(
     max_examples=50,

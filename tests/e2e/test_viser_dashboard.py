@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from imulab.io.export import write_csv
-from imulab.io.log import ImuLog
+from imulab.core.log import ImuLog
 from imulab.viz import scene as sc
 
 pytestmark = pytest.mark.e2e

@@ -13,7 +13,7 @@ import pytest
 from imulab.errors import InputError
 from imulab.eval.evaluate import RMSE_FIELDS, evaluate_log
 from imulab.io.export import write_csv
-from imulab.io.log import ImuLog
+from imulab.core.log import ImuLog
 from imulab.sim import simulate
 
 

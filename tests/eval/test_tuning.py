@@ -27,7 +27,7 @@ from imulab.eval.tuning import (
     default_cutoffs,
     tune_filter_for_attitude,
 )
-from imulab.io.log import ImuLog
+from imulab.core.log import ImuLog
 from imulab.sim import simulate
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"

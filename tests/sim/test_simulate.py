@@ -9,7 +9,7 @@ import pytest
 
 import imulab
 from imulab.errors import InputError
-from imulab.io.log import ImuLog
+from imulab.core.log import ImuLog
 from imulab.sim import PRESETS, PROFILES, demo_log, get_preset, simulate
 from imulab.sim.sensor import model_avar
 

@@ -11,7 +11,7 @@ from imulab.core.attitude import ESTIMATORS, INPUTS
 from imulab.errors import InputError
 from imulab.eval.evaluate import DEFAULT_ESTIMATORS, RMSE_FIELDS
 from imulab.eval.tuning import METRICS, TuningResult
-from imulab.io.log import SENSORS
+from imulab.core.log import SENSORS
 
 
 def register(sub: Any) -> None:

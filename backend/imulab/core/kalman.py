@@ -20,7 +20,7 @@ Tuning presets: :func:`thesis_tuning` (the thesis's own arithmetic, R = diag(sig
 Q = diag(sigma / sqrt(2 n - 1)) from the Allan deviation at tau0) and
 :func:`noise_model_tuning` (R = white-noise variance per sample, Q from a cutoff frequency via
 the steady-state gain). :func:`filter_log` applies them to every triad of an
-:class:`~imulab.io.log.ImuLog`.
+:class:`~imulab.core.log.ImuLog`.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import numpy as np
 from imulab import _core
 from imulab.core.noise import second_difference_noise
 from imulab.errors import InputError
-from imulab.io.log import SENSORS, ImuLog
+from imulab.core.log import SENSORS, ImuLog
 
 Model = Literal["random-walk", "constant-velocity"]
 MODELS = ("random-walk", "constant-velocity")

@@ -20,7 +20,7 @@ import numpy as np
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
 from imulab.errors import InputError
 from imulab.eval.metrics import AttitudeErrors, attitude_errors, clean_quaternions
-from imulab.io.log import ImuLog
+from imulab.core.log import ImuLog
 
 DEFAULT_ESTIMATORS = ("thesis-ekf", "imulab", "vqf", "madgwick")
 

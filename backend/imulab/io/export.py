@@ -23,7 +23,7 @@ import pyarrow.csv as pacsv
 
 from imulab.errors import InputError
 from imulab.io.columns import UNIT_SCALE, parse_column
-from imulab.io.log import ImuLog
+from imulab.core.log import ImuLog
 
 _EXTRA_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 _AXES = ("x", "y", "z")

@@ -28,7 +28,7 @@ import pyarrow.csv as pacsv
 
 from imulab.errors import InputError
 from imulab.io.columns import UNIT_SCALE, detect_columns, header_unit, normalize_unit
-from imulab.io.log import ImuLog
+from imulab.core.log import ImuLog
 
 #: Fewest samples a log may have.
 MIN_SAMPLES = 10

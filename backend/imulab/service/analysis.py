@@ -29,7 +29,7 @@ import numpy as np
 import pyarrow as pa
 
 from imulab.errors import InputError
-from imulab.io.log import SENSORS, ImuLog
+from imulab.core.log import SENSORS, ImuLog
 from imulab.service import window as win
 from imulab.service.store import AXES, QUAT, DatasetArrays, RunArrays, Store
 
