@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from imulab.core.attitude import ESTIMATORS, estimate_attitude
+from imulab.core.log import ImuLog
 from imulab.core.quaternion import from_axis_angle, from_rotvec, qconj, qmul, qrotate_inv
 from imulab.errors import InputError
 from imulab.eval.metrics import attitude_errors
-from imulab.core.log import ImuLog
 
 G_UP = np.array([0.0, 0.0, 9.81])
 B_ENU = np.array([0.0, 20.0, -40.0])  # north and down, uT

@@ -17,8 +17,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 from imulab import _core
 from imulab.core import kalman as kf
 from imulab.core import reference as ref
-from imulab.errors import InputError
 from imulab.core.log import ImuLog
+from imulab.errors import InputError
 
 # Thesis (../shared/seed/000_d0a3f693adc953d8.txt), section 2.5, Table 1: 10 accelerometer
 # samples (m/s^2), and the figures it prints for them in step 3.

@@ -15,10 +15,10 @@ from hypothesis import strategies as st
 from imulab.core.allan import allan_deviation
 from imulab.core.attitude import estimate_attitude
 from imulab.core.kalman import kalman_filter, rts_smooth
+from imulab.core.log import ImuLog
 from imulab.core.noise import fit_noise
 from imulab.errors import InputError
 from imulab.io.loader import load
-from imulab.core.log import ImuLog
 
 SETTINGS = settings(
     max_examples=50,

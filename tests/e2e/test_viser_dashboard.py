@@ -22,8 +22,8 @@ import httpx
 import numpy as np
 import pytest
 
-from imulab.io.export import write_csv
 from imulab.core.log import ImuLog
+from imulab.io.export import write_csv
 from imulab.viz import scene as sc
 
 pytestmark = pytest.mark.e2e

@@ -10,10 +10,10 @@ import math
 import numpy as np
 import pytest
 
+from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.eval.evaluate import RMSE_FIELDS, evaluate_log
 from imulab.io.export import write_csv
-from imulab.core.log import ImuLog
 from imulab.sim import simulate
 
 

@@ -18,6 +18,7 @@ import pytest
 
 from imulab.core.attitude import estimate_attitude
 from imulab.core.kalman import Cancelled, filter_log
+from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.eval.metrics import attitude_errors
 from imulab.eval.tuning import (
@@ -27,7 +28,6 @@ from imulab.eval.tuning import (
     default_cutoffs,
     tune_filter_for_attitude,
 )
-from imulab.core.log import ImuLog
 from imulab.sim import simulate
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"

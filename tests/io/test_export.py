@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
+from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.export import to_csv_bytes, write_csv
 from imulab.io.loader import load
-from imulab.core.log import ImuLog
 
 FIELDS = ("t", "acc", "gyr", "mag", "q_ref", "movement")
 

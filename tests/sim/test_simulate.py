@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import imulab
-from imulab.errors import InputError
 from imulab.core.log import ImuLog
+from imulab.errors import InputError
 from imulab.sim import PRESETS, PROFILES, demo_log, get_preset, simulate
 from imulab.sim.sensor import model_avar
 

@@ -15,8 +15,8 @@ from fastapi.responses import JSONResponse, PlainTextResponse
 from imulab.api.deps import Services, ServicesDep
 from imulab.api.schemas import ConfirmRequest, FilterRequest, PreviewRequest, RunCreated
 from imulab.api.upload import clean_filename, receive_to_file, sniff_columns
-from imulab.errors import InputError
 from imulab.core.log import ImuLog
+from imulab.errors import InputError
 from imulab.service import analysis
 from imulab.service.store import channel_names, check_id
 

@@ -8,10 +8,10 @@ import math
 from typing import Any
 
 from imulab.core.attitude import ESTIMATORS, INPUTS
+from imulab.core.log import SENSORS
 from imulab.errors import InputError
 from imulab.eval.evaluate import DEFAULT_ESTIMATORS, RMSE_FIELDS
 from imulab.eval.tuning import METRICS, TuningResult
-from imulab.core.log import SENSORS
 
 
 def register(sub: Any) -> None:

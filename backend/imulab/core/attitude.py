@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from imulab.core.log import ImuLog
 from imulab.core.quaternion import euler_zyx, from_axis_angle, qmul, qnormalize
 from imulab.errors import InputError
-from imulab.core.log import ImuLog
 
 ESTIMATORS = ("thesis-ekf", "imulab", "imulab-offline", "vqf", "vqf-offline", "madgwick")
 INPUTS = ("raw", "filtered", "smoothed")

@@ -34,9 +34,9 @@ from typing import Any, Literal
 import numpy as np
 
 from imulab import _core
+from imulab.core.log import SENSORS, ImuLog
 from imulab.core.noise import second_difference_noise
 from imulab.errors import InputError
-from imulab.core.log import SENSORS, ImuLog
 
 Model = Literal["random-walk", "constant-velocity"]
 MODELS = ("random-walk", "constant-velocity")

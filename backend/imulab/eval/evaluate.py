@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
+from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.eval.metrics import AttitudeErrors, attitude_errors, clean_quaternions
-from imulab.core.log import ImuLog
 
 DEFAULT_ESTIMATORS = ("thesis-ekf", "imulab", "vqf", "madgwick")
 

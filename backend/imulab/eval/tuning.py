@@ -43,9 +43,9 @@ import numpy as np
 
 from imulab.core.attitude import ESTIMATORS, estimate_attitude
 from imulab.core.kalman import Cancelled, filter_log, noise_model_tuning, thesis_sigma
+from imulab.core.log import SENSORS, ImuLog
 from imulab.errors import InputError
 from imulab.eval.metrics import attitude_errors, clean_quaternions
-from imulab.core.log import SENSORS, ImuLog
 
 METRICS = ("total", "heading", "inclination")
 #: Lowest cutoff of the default grid, Hz (below it every motion of interest is removed).

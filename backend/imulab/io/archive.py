@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.loader import MIN_SAMPLES, _decompress, load_text
-from imulab.core.log import ImuLog
 
 #: Sensor Logger file per channel group, in the order that picks the time base.
 SENSOR_LOGGER_FILES = (

@@ -21,9 +21,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
+from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.columns import UNIT_SCALE, parse_column
-from imulab.core.log import ImuLog
 
 _EXTRA_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 _AXES = ("x", "y", "z")

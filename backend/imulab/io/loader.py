@@ -26,9 +26,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 
+from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.columns import UNIT_SCALE, detect_columns, header_unit, normalize_unit
-from imulab.core.log import ImuLog
 
 #: Fewest samples a log may have.
 MIN_SAMPLES = 10

@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from imulab.errors import InputError
 from imulab.core.log import SENSORS, ImuLog
+from imulab.errors import InputError
 from imulab.service import window as win
 from imulab.service.store import AXES, QUAT, DatasetArrays, RunArrays, Store
 

@@ -35,8 +35,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from imulab.errors import InputError
 from imulab.core.log import SENSORS, ImuLog
+from imulab.errors import InputError
 
 ID_RE = re.compile(r"^(?:[0-9a-f]{16}|demo|demo-static)$")
 """Dataset, run, job and upload ids: 16 lowercase hex digits (``demo`` and ``demo-static`` for

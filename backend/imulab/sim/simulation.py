@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from imulab.errors import InputError
 from imulab.core.log import ImuLog
+from imulab.errors import InputError
 from imulab.sim import _quat
 from imulab.sim.field import GRAVITY, MagneticDisturbance, earth_field
 from imulab.sim.presets import SensorModel, get_preset
