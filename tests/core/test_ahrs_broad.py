@@ -4,31 +4,26 @@ BROAD's metric over movement samples: q_err = q_est * conj(q_ref); total = 2 aco
 heading = 2 atan(|z / w|), inclination = 2 acos(sqrt(w^2 + z^2)); RMSE = sqrt(nanmean(e^2)).
 The thresholds are what these trials measured (2026-12-12, default parameters) plus a margin:
 forward 1.10 / 0.67 deg total on trials 02 / 05 (inclination 0.44 / 0.36), offline 0.61 / 0.42,
-VQF 2.1.2 (9D defaults, same run) 1.38 / 0.99. Skips when ../shared/data is absent.
+VQF 2.1.2 (9D defaults, same run) 1.38 / 0.99. Skips when the shared data is absent.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
+import pandas as pd
 import pytest
+from shareddata import needs_shared, shared_file
 
 from imulab.core.ahrs import run_ahrs
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "broad"
 TRIALS = ("02_undisturbed_slow_rotation_B", "05_undisturbed_slow_rotation_with_breaks_B")
 FS = 285.714
 
-pytestmark = pytest.mark.skipif(
-    not all((DATA / f"{t}.csv.gz").exists() for t in TRIALS),
-    reason=f"BROAD trials not found in {DATA} (shared reference data absent)",
-)
+pytestmark = [pytest.mark.shared, *(needs_shared("broad", f"{t}.csv.gz") for t in TRIALS)]
 
 
 def _load(trial: str) -> tuple[np.ndarray, ...]:
-    pd = pytest.importorskip("pandas")
-    d = pd.read_csv(DATA / f"{trial}.csv.gz")
+    d = pd.read_csv(shared_file("broad", f"{trial}.csv.gz"))
 
     def cols(*names: str) -> np.ndarray:
         return np.ascontiguousarray(d[list(names)].to_numpy(dtype=np.float64))

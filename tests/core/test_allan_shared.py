@@ -1,23 +1,18 @@
-"""Overlapping Allan deviation against published results in ../shared/data (Stable32, NIST SP
-1065, the avar R package on the ADIS16405 recording). Skipped when the data folder is absent."""
+"""Overlapping Allan deviation against published results in the shared reference data (Stable32,
+NIST SP 1065, the avar R package on the ADIS16405 recording). Skipped when the data folder is
+absent (a failure under IMULAB_REQUIRE_SHARED=1)."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from shareddata import needs_shared, shared_file, shared_path
 
 from imulab.core.allan import allan_deviation
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-REF = DATA / "allan_reference"
-ADIS = DATA / "adis16405"
-
-pytestmark = pytest.mark.skipif(
-    not REF.is_dir(), reason=f"shared reference data not found at {DATA} (see its README.md)"
-)
+REF = shared_path("allan_reference")
+pytestmark = [pytest.mark.shared, needs_shared("allan_reference")]
 
 
 def stable32_table(name: str) -> np.ndarray:
@@ -92,15 +87,13 @@ def test_ocxo_matches_allantools() -> None:
 
 @pytest.fixture(scope="module")
 def adis() -> pd.DataFrame:
-    if not ADIS.is_dir():
-        pytest.skip(f"ADIS16405 data not found at {ADIS}")
-    return pd.read_csv(ADIS / "adis_16405_imu1_full.csv.gz")
+    return pd.read_csv(shared_file("adis16405", "adis_16405_imu1_full.csv.gz"))
 
 
 def test_adis16405_published_overlapping_adev(adis: pd.DataFrame) -> None:
     # avar R package (SMAC-Group): maximal-overlap ADEV of the 10,000 s ADIS16405 recording at
     # tau = 0.02 * 2^k s, k = 0..17 (README: reproduced to a relative 1e-5).
-    ref = pd.read_csv(ADIS / "adis_av_imu1_adev_SI.csv")
+    ref = pd.read_csv(shared_file("adis16405", "adis_av_imu1_adev_SI.csv"))
     cols = ["gyr_x", "gyr_y", "gyr_z", "acc_x", "acc_y", "acc_z"]
     y = np.ascontiguousarray(adis[cols].to_numpy(dtype=np.float64))
     r = allan_deviation(y, 100.0, taus=ref["tau_s"].to_numpy())

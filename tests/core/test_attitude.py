@@ -191,8 +191,6 @@ def _optional(est: str) -> None:
     mod = {"vqf": "vqf", "vqf-offline": "vqf", "madgwick": "ahrs"}.get(est)
     if mod:
         pytest.importorskip(mod)
-    if est.startswith("imulab"):
-        pytest.importorskip("imulab.core.ahrs")
 
 
 @pytest.mark.parametrize("estimator", ESTIMATORS)

@@ -6,16 +6,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose, assert_array_equal
+from shareddata import needs_shared, shared_file
 
 from imulab import _core
 from imulab.core import kalman as kf
+from imulab.core import noise as noise_mod
 from imulab.core import reference as ref
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
@@ -516,7 +517,6 @@ def test_filter_log_progress_spans_sensors_and_cancels():
 
 def _noise_for(samples: np.ndarray, fs: float):
     """fit_noise of the overlapping ADEV when imulab.core.noise exists."""
-    noise_mod = pytest.importorskip("imulab.core.noise")
     from imulab.core.allan import allan_deviation
 
     return noise_mod.fit_noise(allan_deviation(samples, fs))
@@ -539,7 +539,6 @@ def test_noise_model_tuning_recovers_white_noise_variance():
 
 def test_noise_model_preset_in_filter_log():
     log = make_log(n=20_000, mag=False)
-    pytest.importorskip("imulab.core.noise")
     run = kf.filter_log(log, preset="noise-model", cutoff_hz=10.0)
     json.dumps(run.params)
     for sensor in ("acc", "gyr"):
@@ -629,8 +628,7 @@ def test_cli_filter_explicit_q_r_and_bad_options(tmp_path, capsys):
 
 # ------------------------------------------------------------------- shared data (BROAD)
 
-BROAD = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "broad"
-TRIAL_02 = BROAD / "02_undisturbed_slow_rotation_B.csv.gz"
+TRIAL_02 = ("broad", "02_undisturbed_slow_rotation_B.csv.gz")
 
 
 def broad_total_rmse_deg(q_est: np.ndarray, q_ref: np.ndarray, movement: np.ndarray) -> float:
@@ -644,11 +642,11 @@ def broad_total_rmse_deg(q_est: np.ndarray, q_ref: np.ndarray, movement: np.ndar
 
 
 @pytest.mark.shared
-@pytest.mark.skipif(not TRIAL_02.exists(), reason="../shared/data/broad is not present")
+@needs_shared(*TRIAL_02)
 def test_thesis_preset_on_broad_trial_02_matches_algorithms_md():
     from imulab.io.loader import load
 
-    log = load(TRIAL_02)
+    log = load(shared_file(*TRIAL_02))
     run = kf.filter_log(log, preset="thesis")
     # ALGORITHMS.md section 4: at about 53,000 samples, K_ss = 0.055, 2.6 Hz at 285 Hz, 17 lag.
     for sensor in ("acc", "gyr", "mag"):
@@ -681,7 +679,6 @@ def test_second_difference_noise_recovers_white_noise_under_motion():
 
 
 def test_noise_model_preset_falls_back_to_the_second_difference_on_a_short_log():
-    pytest.importorskip("imulab.core.noise")
     # 30 samples at 100 Hz: no tau of the Allan deviation can show the white-noise slope, so R
     # comes from the second-difference noise floor instead of an error.
     log = make_log(n=30, mag=False)
@@ -697,7 +694,6 @@ def test_noise_model_preset_falls_back_to_the_second_difference_on_a_short_log()
 
 
 def test_noise_model_tuning_refuses_a_constant_signal():
-    noise_mod = pytest.importorskip("imulab.core.noise")
     from imulab.core.allan import allan_deviation
 
     y = np.random.default_rng(11).normal(size=(5000, 3))

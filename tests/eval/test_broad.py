@@ -8,24 +8,22 @@ and ALGORITHMS.md section 6 (Watson's EKF, raw input: 1.13 deg total on trial 02
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
+from shareddata import needs_shared, shared_file
 
 from imulab.core.attitude import estimate_attitude
 from imulab.eval.metrics import attitude_errors
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-TRIAL = DATA / "broad" / "02_undisturbed_slow_rotation_B.csv.gz"
+TRIAL = ("broad", "02_undisturbed_slow_rotation_B.csv.gz")
 
-pytestmark = pytest.mark.skipif(not TRIAL.exists(), reason=f"BROAD trial not found at {TRIAL}")
+pytestmark = [pytest.mark.shared, needs_shared(*TRIAL)]
 
 
 @pytest.fixture(scope="module")
 def log():
     from imulab.io.loader import load
 
-    return load(TRIAL)
+    return load(shared_file(*TRIAL))
 
 
 def test_reference_and_movement_present(log):
@@ -34,7 +32,6 @@ def test_reference_and_movement_present(log):
 
 
 def test_vqf_online_reproduces_the_documented_figure(log):
-    pytest.importorskip("vqf")
     res = estimate_attitude(log, "vqf")
     e = attitude_errors(res.q, log.q_ref, log.movement)
     assert e.total_rmse_deg == pytest.approx(1.38, abs=0.01)

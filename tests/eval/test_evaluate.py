@@ -62,7 +62,6 @@ def test_six_axis_estimates_are_heading_aligned(sim_log):
 
 
 def test_statistics_present_when_stats_module_is(sim_log):
-    pytest.importorskip("imulab.eval.stats")
     # long enough for several blocks beyond the error's autocorrelation time (tens of seconds)
     log = simulate(duration=400.0, rate=25.0, profile="slow-rotation", sensor="mpu6050", seed=3).log
     ev = evaluate_log(log, estimators=("thesis-ekf",), inputs=("raw", "filtered", "smoothed"))
@@ -156,9 +155,6 @@ def test_main_exit_code_2_on_bad_input(tmp_path, sim_log, capsys):
     no_ref = ImuLog(t=sim_log.t, acc=sim_log.acc, gyr=sim_log.gyr, mag=None, q_ref=None, rate=100.0)
     path = tmp_path / "noref.csv"
     write_csv(str(path), no_ref)
-    try:
-        code = main(["evaluate", str(path), "--json"])
-    except ModuleNotFoundError as exc:  # another command of the CLI not written yet
-        pytest.skip(f"imulab CLI incomplete: {exc}")
+    code = main(["evaluate", str(path), "--json"])
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "no reference" in err

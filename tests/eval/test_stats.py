@@ -266,13 +266,9 @@ def test_cli_bad_table(tmp_path) -> None:
 
 
 def test_cli_through_main(tmp_path, capsys) -> None:
-    try:
-        from imulab.cli import build_parser
+    from imulab.cli import build_parser, main
 
-        build_parser()
-    except ModuleNotFoundError as exc:
-        pytest.skip(f"the full CLI is not assembled yet ({exc})")
-    from imulab.cli import main
+    build_parser()
 
     path = tmp_path / "bad.csv"
     path.write_text("a,b\n1,2\n")

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from shareddata import needs_shared, shared_file
 
 from imulab.core.attitude import estimate_attitude
 from imulab.core.kalman import Cancelled, filter_log
@@ -30,8 +30,7 @@ from imulab.eval.tuning import (
 )
 from imulab.sim import simulate
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-TRIAL = DATA / "broad" / "02_undisturbed_slow_rotation_B.csv.gz"
+TRIAL = ("broad", "02_undisturbed_slow_rotation_B.csv.gz")
 
 EST = "thesis-ekf"  # C, deterministic, and its tuning is fixed (Watson's)
 
@@ -276,7 +275,8 @@ def test_sensors_absent_from_the_log_raise(sim_log):
 # --- BROAD ----------------------------------------------------------------------------------------
 
 
-@pytest.mark.skipif(not TRIAL.exists(), reason=f"BROAD trial not found at {TRIAL}")
+@pytest.mark.shared
+@needs_shared(*TRIAL)
 def test_broad_trial_02_imulab():
     """BROAD (Laidig et al., Data 6(7):72, 2021, CC BY 4.0), trial 02, estimator imulab.
 
@@ -286,7 +286,7 @@ def test_broad_trial_02_imulab():
     """
     from imulab.io.loader import load
 
-    log = load(TRIAL)
+    log = load(shared_file(*TRIAL))
     r = tune_filter_for_attitude(log, "imulab")
     assert r.best.tune.total_deg <= r.no_filter.tune.total_deg
     assert r.no_filter.full.total_deg < 2.0  # 1.10 measured (VQF: 1.38, data README)
@@ -308,11 +308,7 @@ def test_evaluate_tune_command(tmp_path, sim_log, tuned, capsys):
     path = tmp_path / "sim.csv"
     write_csv(str(path), sim_log)
     argv = ["evaluate", str(path), "--estimators", EST, "--inputs", "raw", "--tune"]
-    try:
-        code = main([*argv, "--json"])
-    except ModuleNotFoundError as exc:  # another command of the CLI not written yet
-        pytest.skip(f"imulab CLI incomplete: {exc}")
-    assert code == 0
+    assert main([*argv, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) == {"results", "statistics", "tuning"}
     got = out["tuning"][EST]

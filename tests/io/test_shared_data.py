@@ -1,4 +1,5 @@
-"""Every IMU log in ../shared/data loads without hand editing (skipped when it is absent)."""
+"""Every IMU log in the shared reference data loads without hand editing (skipped when it is
+absent; a failure under IMULAB_REQUIRE_SHARED=1). Oracles: the data README's figures."""
 
 from __future__ import annotations
 
@@ -7,14 +8,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from shareddata import (
+    broad_missing_rows_range,
+    broad_readme_trials,
+    broad_trials,
+    needs_shared,
+    shared_file,
+)
 
 from imulab.io.export import to_csv_bytes
 from imulab.io.loader import load
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason=f"shared reference data absent ({DATA})")
+pytestmark = [pytest.mark.shared, needs_shared("README.md")]
 
-BROAD = sorted((DATA / "broad").glob("*.csv.gz")) if DATA.is_dir() else []
+BROAD = broad_trials()
 
 
 def _at_rest(gyr: np.ndarray, window: int = 50) -> np.ndarray:
@@ -27,7 +34,7 @@ def _at_rest(gyr: np.ndarray, window: int = 50) -> np.ndarray:
 def test_fusion_sample_units_converted() -> None:
     # x-io Fusion's example log: Time (s), Gyroscope X (deg/s), Accelerometer X (g), Magnetometer
     # X (uT), about 100 Hz with jittery timestamps (../shared/data/README.md).
-    log = load(DATA / "fusion_sample" / "sensor_data.csv.gz")
+    log = load(shared_file("fusion_sample", "sensor_data.csv.gz"))
     assert log.units == {"t": "s", "acc": "g", "gyr": "deg/s", "mag": "uT"}
     assert log.mapping["gyr_x"] == "Gyroscope X (deg/s)"
     assert log.mapping["acc_z"] == "Accelerometer Z (g)"
@@ -42,6 +49,10 @@ def test_fusion_sample_units_converted() -> None:
     assert 20.0 < np.median(np.linalg.norm(log.mag, axis=1)) < 70.0  # Earth's field in uT
 
 
+def test_broad_trials_are_the_ones_the_readme_lists() -> None:
+    assert [p.name[:2] for p in BROAD] == broad_readme_trials()
+
+
 @pytest.mark.parametrize("path", BROAD, ids=[p.name[:2] for p in BROAD])
 def test_broad_reference_and_movement(path: Path) -> None:
     log = load(path)
@@ -49,7 +60,8 @@ def test_broad_reference_and_movement(path: Path) -> None:
     assert_allclose(log.rate, 285.714, rtol=1e-5)
     assert log.q_ref is not None and log.movement is not None
     missing = np.isnan(log.q_ref).all(axis=1)
-    assert 42 <= missing.sum() <= 4800  # README: NaN rows where the optical system lost the body
+    fewest, most = broad_missing_rows_range()  # README: rows where the optical system lost the body
+    assert fewest <= missing.sum() <= most
     assert_allclose(np.linalg.norm(log.q_ref[~missing], axis=1), 1.0, atol=1e-5)
     assert 0.3 < log.movement.mean() < 0.8 and log.movement.dtype == bool
     assert log.units["mag"] == "uT"
@@ -59,7 +71,7 @@ def test_broad_reference_and_movement(path: Path) -> None:
 
 
 def test_adis16405_million_rows() -> None:
-    log = load(DATA / "adis16405" / "adis_16405_imu1_full.csv.gz")
+    log = load(shared_file("adis16405", "adis_16405_imu1_full.csv.gz"))
     assert log.n == 1_000_000 and log.mag is None and log.q_ref is None
     assert_allclose(log.rate, 100.0, rtol=1e-9)
     assert_allclose(log.duration, 9999.99, rtol=1e-12)
@@ -68,7 +80,7 @@ def test_adis16405_million_rows() -> None:
 
 
 def test_vqf_testdata() -> None:
-    log = load(DATA / "vqf_testdata" / "imu_data.csv.gz")
+    log = load(shared_file("vqf_testdata", "imu_data.csv.gz"))
     assert log.sensors() == ("acc", "gyr", "mag")
     assert_allclose(log.rate, 285.714, rtol=1e-5)
     assert 46.0 < log.duration < 48.0

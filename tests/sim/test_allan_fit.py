@@ -25,10 +25,8 @@ import dataclasses
 
 import pytest
 
+from imulab.core import allan, noise
 from imulab.sim import get_preset, simulate
-
-allan = pytest.importorskip("imulab.core.allan", reason="imulab.core.allan has not landed")
-noise = pytest.importorskip("imulab.core.noise", reason="imulab.core.noise has not landed")
 
 TOLERANCE = {"white": 0.01, "bias_instability": 0.15, "random_walk": 0.60}
 

@@ -11,9 +11,8 @@ import pytest
 
 from imulab.cli import main
 from imulab.cli.simulate import truth_path
+from imulab.io import loader
 from imulab.sim import simulate
-
-pytest.importorskip("imulab.io.export", reason="imulab.io.export has not landed")
 
 HEADER = "t,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z,mag_x,mag_y,mag_z,qw,qx,qy,qz,movement"
 
@@ -56,7 +55,6 @@ def test_simulate_writes_csv_comments_and_truth(
 
 
 def test_loader_reads_the_simulated_log_back(tmp_path: Path) -> None:
-    loader = pytest.importorskip("imulab.io.loader", reason="imulab.io.loader has not landed")
     out = tmp_path / "log.csv"
     assert main(["simulate", "--duration", "3", "--rate", "50", "-o", str(out)]) == 0
     log = loader.load(out)
