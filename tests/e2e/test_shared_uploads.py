@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from e2e_server import artifacts_dir, offline_page
+from shareddata import MISSING
 
 from imulab.io.loader import load
 from imulab.resources import shared_data_dir
@@ -49,7 +50,7 @@ def _download(page, tmp_path: Path) -> Path:
 @pytest.fixture()
 def page(browser, server):
     if DATA is None:
-        pytest.skip("../shared/data not found (set IMULAB_SHARED_DATA): no real recordings")
+        pytest.skip(f"{MISSING}: no real recordings (set IMULAB_SHARED_DATA)")
     blocked: list[str] = []
     pg = offline_page(browser, server, blocked)
     pg.goto(server.url + "/")
@@ -77,7 +78,7 @@ def test_fusion_sample_units_are_converted(page, tmp_path: Path) -> None:
 def test_broad_trial_fills_every_panel_with_the_reference(page, tmp_path: Path) -> None:
     src = DATA / "broad" / "02_undisturbed_slow_rotation_B.csv.gz"  # type: ignore[operator]
     if not src.exists():
-        pytest.skip(f"{src} is missing")
+        pytest.skip(f"{MISSING}: {src}")
     _upload(page, src, ["allan-plot", "signal-plot", "attitude-plot"])
     verdict = page.text_content('[data-testid="verdict"]')
     assert "deg" in verdict

@@ -403,8 +403,9 @@ def edf_greenhall(alpha: int, m: int, n_phase: int, overlapping: bool = True) ->
         return 1.0 / inv
     if alpha == 1 or math.ceil(r) <= d:
         # alpha = 2 with K = ceil(r) <= d (only the last one or two taus of a log) is computed
-        # with the direct sum (eq. 10), valid for every alpha, as the J <= J_max branch does.
-        if jj <= _J_MAX:
+        # with the direct sum (eq. 10), valid for every alpha, whatever J (the J > J_max forms
+        # below hold for alpha = 1 only).
+        if jj <= _J_MAX or alpha == 2:
             sz0 = float(_sz(np.array([0.0]), float(m), alpha)[0])
             inv = _basic_sum(jj, big_m, s, float(m), alpha) / (sz0**2 * big_m)
         elif alpha == 1 and r > d + 1:
