@@ -162,6 +162,30 @@ def test_per_sensor_presets_and_disabled_sensors(shared) -> None:
     assert win["channels"]["mag_x"]["filtered"]["y"] == win["channels"]["mag_x"]["raw"]["y"]
 
 
+def _assert_export_is_the_stored_run(
+    c, ds: str, run_id: str, exported: dict[str, np.ndarray]
+) -> None:
+    """Every exported column equals, bit for bit, what the store holds for the run: the
+    filtered channels and the raw / filtered attitude of the run's Parquet file, t and the
+    reference of the dataset."""
+    store = c.app.state.services.store
+    stored = store.run_columns(run_id).columns
+    data = store.arrays(ds)
+    np.testing.assert_array_equal(exported["t"], data.t)
+    assert data.log.q_ref is not None
+    for j, name in enumerate(("qw", "qx", "qy", "qz")):
+        np.testing.assert_array_equal(exported[name], data.log.q_ref[:, j], err_msg=name)
+    channels = [f"{s}_{a}" for s in ("acc", "gyr", "mag") for a in "xyz"]
+    attitude = [f"{n}_{k}" for k in ("raw", "filtered") for n in ("roll", "pitch", "yaw")]
+    for name in channels + attitude:
+        col = f"{name}_deg" if name in attitude else name
+        assert col in exported, col
+        np.testing.assert_array_equal(exported[col], stored[name], err_msg=col)
+    # the filter and the estimator did something: filtered is not the raw signal
+    assert not np.array_equal(stored["acc_x"], data.log.acc[:, 0])
+    assert not np.array_equal(stored["yaw_filtered"], stored["yaw_raw"])
+
+
 def test_export_csv_round_trips_and_is_formula_safe(shared, tmp_path: Path) -> None:
     c, ds, run_id = shared
     r = c.get(f"/api/v1/runs/{run_id}/export.csv")
@@ -187,13 +211,11 @@ def test_export_csv_round_trips_and_is_formula_safe(shared, tmp_path: Path) -> N
     path = tmp_path / "out.csv"
     path.write_text(text)
     back = load(path)
-    win = c.get(
-        f"/api/v1/datasets/{ds}/window",
-        params={"channels": "acc_x", "points": 20000, "run": run_id},
-    ).json()
-    np.testing.assert_allclose(
-        back.acc[:, 0], win["channels"]["acc_x"]["filtered"]["y"], rtol=0, atol=1e-4
-    )
+    exported = {
+        name: np.array([float(row[j]) for row in rows[1:]]) for j, name in enumerate(header)
+    }
+    _assert_export_is_the_stored_run(c, ds, run_id, exported)
+    np.testing.assert_array_equal(back.acc[:, 0], exported["acc_x"])
     part = c.get(f"/api/v1/runs/{run_id}/export.csv", params={"t0": 10, "t1": 11.995})
     body = [ln for ln in part.text.splitlines() if ln and not ln.startswith("#")]
     assert len(body) - 1 == 200  # 10.00 .. 11.99 s at 100 Hz
