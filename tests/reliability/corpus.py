@@ -1,8 +1,10 @@
 """The bad-input corpus: every broken log a device or a user produces, generated on the fly.
 
 Each case is (name, what it is, file name, bytes, expected): expected is "reject" (exit code 2 /
-HTTP 4xx with a message containing every word of ``words``) or "accept" (it is a valid, if odd,
-log: it loads, with warnings where due). Used by tests/reliability and scripts/bad_input_table.py.
+HTTP 4xx with a message containing every word of ``words``, what names the problem: the column,
+the line, the limit; from the command line also the file name and ``cli_words``; and none of
+``forbid`` nor :data:`INTERNALS`) or "accept" (it is a valid, if odd, log: it loads, with
+warnings where due). Used by tests/reliability and scripts/bad_input_table.py.
 """
 
 from __future__ import annotations
@@ -17,6 +19,23 @@ import numpy as np
 
 HEADER = "t,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z"
 
+#: Wording of library internals that a user's message must never show (case-insensitive).
+INTERNALS = (
+    "straddl",
+    "block boundar",
+    "pyarrow",
+    "arrow",
+    "traceback",
+    "field larger than",
+    "csv.error",
+    "exception",
+    "errno",
+    "dtype",
+    "numpy",
+    "codec",
+    "internal error",
+)
+
 
 @dataclass(frozen=True)
 class Case:
@@ -25,7 +44,9 @@ class Case:
     filename: str
     data: bytes
     expected: str  # "reject" | "accept"
-    words: tuple[str, ...] = field(default=())
+    words: tuple[str, ...] = field(default=())  # the message holds each (case-insensitive)
+    cli_words: tuple[str, ...] = field(default=())  # ... and, from the command line, these
+    forbid: tuple[str, ...] = field(default=())  # it holds none of these, nor of INTERNALS
 
 
 def _rows(n: int = 200, fs: float = 100.0, seed: int = 0) -> np.ndarray:
@@ -120,10 +141,26 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "h.csv",
             (HEADER + "\n").encode(),
             "reject",
-            ("no data",),
+            ("no data", "line 1"),
         ),
-        Case("binary", "random binary bytes", "garbage.csv", garbage, "reject", ()),
-        Case("nul-bytes", "a file of NUL bytes", "zeros.csv", b"\0" * 10000, "reject", ()),
+        Case(
+            "binary",
+            "random binary bytes",
+            "garbage.csv",
+            garbage,
+            "reject",
+            ("binary", "nul byte", "offset"),
+            forbid=("delimiter",),
+        ),
+        Case(
+            "nul-bytes",
+            "a file of NUL bytes",
+            "zeros.csv",
+            b"\0" * 10000,
+            "reject",
+            ("binary", "offset 0"),
+            forbid=("delimiter",),
+        ),
         Case(
             "pipe-delimiter",
             "fields separated by '|'",
@@ -152,7 +189,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "text.csv",
             _with_cell(5, 1, "abc"),
             "reject",
-            ("acc_x",),
+            ("acc_x", "'abc'", "line 6"),
         ),
         Case(
             "nan-run",
@@ -160,9 +197,16 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "nan.csv",
             _csv(nan_run).encode(),
             "reject",
-            ("gyr_x",),
+            ("gyr_x", "nan", "line 22"),
         ),
-        Case("inf-value", "inf in acc_y", "inf.csv", _csv(inf_val).encode(), "reject", ("acc_y",)),
+        Case(
+            "inf-value",
+            "inf in acc_y",
+            "inf.csv",
+            _csv(inf_val).encode(),
+            "reject",
+            ("acc_y", "infinite", "line 9"),
+        ),
         Case(
             "huge-value",
             "1e308 g overflows on conversion",
@@ -171,7 +215,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             .replace("9.8", "1e308", 1)
             .encode(),
             "reject",
-            (),
+            ("acc_z", "infinite", "line 2"),
         ),
         Case(
             "duplicate-time",
@@ -179,7 +223,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "dup.csv",
             _csv(t_dup).encode(),
             "reject",
-            ("time",),
+            ("time", "repeats", "line 52"),
         ),
         Case(
             "decreasing-time",
@@ -187,7 +231,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "dec.csv",
             _csv(t_dec).encode(),
             "reject",
-            ("time",),
+            ("time", "backwards", "line 82"),
         ),
         Case(
             "constant-time",
@@ -195,7 +239,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "const.csv",
             _csv(np.column_stack([np.zeros(n), _rows()[:, 1:]])).encode(),
             "reject",
-            ("time",),
+            ("time", "repeats", "line 3"),
         ),
         Case("gap", "a 5 s gap in a 100 Hz log", "gap.csv", _csv(t_gap).encode(), "accept"),
         Case(
@@ -204,7 +248,8 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "one.csv",
             ("x\n" + "\n".join(str(i) for i in range(100))).encode(),
             "reject",
-            (),
+            ("one column", "acc_x", "gyr_x"),
+            forbid=("delimiter",),
         ),
         Case(
             "ten-unknown-columns",
@@ -212,7 +257,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "ten.csv",
             ten_cols.encode(),
             "reject",
-            ("col0",),
+            ("col0", "acc_x"),
         ),
         Case(
             "time-only",
@@ -220,7 +265,8 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "t.csv",
             ("t\n" + "\n".join(str(i / 100) for i in range(100))).encode(),
             "reject",
-            (),
+            ("one column", "acc_x", "gyr_x"),
+            forbid=("delimiter",),
         ),
         Case(
             "long-line",
@@ -228,7 +274,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "long.csv",
             ("\n".join(long_line) + "\n").encode(),
             "reject",
-            (),
+            ("line 6", "limit"),
         ),
         Case(
             "ragged-rows",
@@ -236,7 +282,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "ragged.csv",
             valid.replace(valid.splitlines()[9], "0.08,1,2").encode(),
             "reject",
-            (),
+            ("line 10", "3 fields", "7"),
         ),
         Case(
             "gzip-bomb",
@@ -244,16 +290,24 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "bomb.csv.gz",
             _gzip_bomb(bomb_bytes),
             "reject",
-            (),
+            ("limit",),
+            cli_words=("line 2", "line length limit"),
         ),
-        Case("truncated-gzip", "a gzip cut short", "cut.csv.gz", truncated, "reject", ("gzip",)),
+        Case(
+            "truncated-gzip",
+            "a gzip cut short",
+            "cut.csv.gz",
+            truncated,
+            "reject",
+            ("gzip", "truncated"),
+        ),
         Case(
             "fake-gzip",
             "a .gz name on plain text",
             "fake.csv.gz",
             b"not gzip at all\n1,2,3\n",
             "reject",
-            (),
+            (".gz", "not gzip"),
         ),
         Case(
             "three-samples",
@@ -261,7 +315,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "three.csv",
             _csv(_rows(3)).encode(),
             "reject",
-            ("3",),
+            ("3 samples", "10"),
         ),
         Case(
             "quaternion-zeros",
@@ -269,7 +323,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "qz.csv",
             _quat_log(q_zero),
             "reject",
-            ("quaternion",),
+            ("quaternion", "zero"),
         ),
         Case(
             "quaternion-some-zeros",
@@ -284,7 +338,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "q2.csv",
             _quat_log(q_norm2),
             "reject",
-            ("quaternion",),
+            ("quaternion", "unit norm", "line 2"),
         ),
         Case(
             "html",
@@ -292,7 +346,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "page.csv",
             b"<!doctype html><html><body><table><tr><td>1</td></tr></table></body></html>\n",
             "reject",
-            (),
+            ("no accelerometer", "acc_x"),
         ),
         Case(
             "json",
@@ -300,7 +354,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "data.csv",
             json.dumps({"acc": [[0, 0, 9.81]] * 20}).encode(),
             "reject",
-            (),
+            ("no accelerometer", "acc_x"),
         ),
         Case(
             "zip",
@@ -333,7 +387,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "nant.csv",
             _csv(nan_time).encode(),
             "reject",
-            ("time",),
+            ("time", "line 32"),
         ),
         Case(
             "utf-16",
@@ -348,7 +402,7 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "f.csv",
             ("=cmd|' /C calc'!A0,+1,@A1\n" + "1,2,3\n" * 50).encode(),
             "reject",
-            (),
+            ("no accelerometer", "acc_x"),
         ),
         Case("ns-epoch", "integer epoch nanoseconds (EuRoC style)", "ns.csv", ns_epoch, "accept"),
         Case(
@@ -357,6 +411,6 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             "cat.csv",
             ("\n".join(valid.splitlines() + valid.splitlines()) + "\n").encode(),
             "reject",
-            ("line",),
+            ("'t'", "line 202"),
         ),
     ]

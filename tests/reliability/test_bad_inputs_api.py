@@ -111,6 +111,8 @@ def test_case(server: Server, case: corpus.Case, mode: str) -> None:
     assert "internal error" not in detail.lower() and "Traceback" not in detail, detail
     for word in case.words:
         assert word.lower() in detail.lower(), detail
+    for word in (*case.forbid, *corpus.INTERNALS):
+        assert word.lower() not in detail.lower(), detail
     if case.name == "gzip-bomb":  # refused by the decompressed-size limit, not parsed
         assert status == 413 and "limit" in detail, detail
 

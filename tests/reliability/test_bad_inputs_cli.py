@@ -20,6 +20,11 @@ def test_corpus_is_large_enough() -> None:
     assert len({c.name for c in CASES}) == len(CASES)
 
 
+def test_every_reject_case_names_what_its_message_must_hold() -> None:
+    for case in CASES:
+        assert (case.expected == "reject") == bool(case.words), case.name
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
 def test_allan_cli(case: corpus.Case, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / case.filename
@@ -35,5 +40,11 @@ def test_allan_cli(case: corpus.Case, tmp_path: Path, capsys: pytest.CaptureFixt
     assert len(lines) == 1, err
     assert "Traceback" not in err
     assert len(lines[0]) < 400
-    for word in case.words:
-        assert word.lower() in lines[0].lower(), lines[0]
+    prefix = "imulab allan: error: "
+    assert lines[0].startswith(prefix), lines[0]
+    message = lines[0][len(prefix) :].lower()
+    assert message.startswith(f"{case.filename.lower()}: "), lines[0]  # names the file first
+    for word in (*case.words, *case.cli_words):
+        assert word.lower() in message, lines[0]
+    for word in (*case.forbid, *corpus.INTERNALS):
+        assert word.lower() not in message, lines[0]

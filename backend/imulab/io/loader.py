@@ -226,8 +226,9 @@ def _split(line: str, delimiter: str) -> list[str]:
         return line.split()
     try:
         return next(csv.reader([line], delimiter=delimiter, skipinitialspace=True), [])
-    except csv.Error as exc:  # a field beyond csv's limit (131072 characters): no log line
-        raise InputError(f"a line cannot be split into fields ({exc})") from None
+    except csv.Error:  # a field beyond csv's limit (131072 characters): no log line
+        limit = csv.field_size_limit()
+        raise InputError(f"a field is longer than {limit} characters, the field limit") from None
 
 
 def _is_number(cell: str) -> bool:
@@ -343,7 +344,17 @@ def _locate(data: bytes, name: str) -> _Text:
             header = header.lstrip()
         else:
             raise InputError(f"{name}: no header line: line {number} is data, not column names")
-    delimiter, decimal_comma = _sniff(header, samples)
+    try:
+        delimiter, decimal_comma = _sniff(header, samples)
+    except InputError as exc:  # a field beyond csv's limit: name the file and the line
+        long = next((n for n, _, ln in lines if len(ln) > csv.field_size_limit()), number)
+        raise InputError(f"{name}: line {long}: {exc}") from None
+    if not delimiter and all(len(ln.split()) <= 1 for ln in [header, *samples]):
+        raise InputError(
+            f"{name}: found one column ({header.strip()[:40]!r}, line {number}); a log needs a "
+            "time column t and the channels acc_x, acc_y, acc_z and/or gyr_x, gyr_y, gyr_z "
+            "(mag_x, mag_y, mag_z optional), separated by commas"
+        )
     if not delimiter:
         raise InputError(
             f"{name}: cannot tell the delimiter: line {number} and the lines after it do not split "
@@ -523,7 +534,7 @@ def _parse(
         bad_rows.clear()
         return pacsv.read_csv(
             io.BytesIO(body),
-            read_options=pacsv.ReadOptions(column_names=names, block_size=1 << 22),
+            read_options=pacsv.ReadOptions(column_names=names, block_size=_BLOCK_BYTES),
             parse_options=pacsv.ParseOptions(delimiter=delimiter, invalid_row_handler=on_invalid),
             convert_options=pacsv.ConvertOptions(
                 include_columns=include,
@@ -598,13 +609,26 @@ def _report_bad_rows(
     )
 
 
+_BLOCK_BYTES = 1 << 22  # pyarrow's parse block: the longest line it can read
+
+
+def _first_long_line(text: _Text, limit: int) -> int:
+    """1-based number of the file's first line longer than ``limit`` bytes (else the first
+    data line)."""
+    buf = np.frombuffer(text.data, dtype=np.uint8)
+    ends = np.concatenate((np.flatnonzero(buf == 10), [buf.size]))
+    starts = np.concatenate(([0], ends[:-1] + 1))
+    long = np.flatnonzero(ends - starts > limit)
+    return int(long[0]) + 1 if long.size else text.header_line + 1
+
+
 def _text_error(text: _Text, body: bytes, names: list[str], include: list[str]) -> InputError:
     """The first cell of a numeric column that is not a number, as an InputError."""
     delimiter = "," if text.delimiter == " " else text.delimiter
     try:
         table = pacsv.read_csv(
             io.BytesIO(body),
-            read_options=pacsv.ReadOptions(column_names=names),
+            read_options=pacsv.ReadOptions(column_names=names, block_size=_BLOCK_BYTES),
             parse_options=pacsv.ParseOptions(
                 delimiter=delimiter, invalid_row_handler=lambda row: "skip"
             ),
@@ -613,6 +637,11 @@ def _text_error(text: _Text, body: bytes, names: list[str], include: list[str]) 
             ),
         )
     except pa.ArrowInvalid as exc:  # pragma: no cover - a string read does not fail on values
+        if "straddl" in str(exc):  # pyarrow: a row longer than a parse block
+            return InputError(
+                f"{text.name}: line {_first_long_line(text, _BLOCK_BYTES)} is longer than "
+                f"{_BLOCK_BYTES >> 20} MiB, the line length limit (a log line holds a few numbers)"
+            )
         return InputError(f"{text.name}: cannot be parsed as CSV ({str(exc).splitlines()[0]})")
     best: tuple[int, str, str] | None = None
     for column in include:
