@@ -1,6 +1,7 @@
 /* libFuzzer harness for imu_allan_*: random lengths, strides, cluster sizes and sample values.
  * Invariants: a status is always returned; on IMU_OK every AVAR is finite and >= 0, the term
- * counts are n - 2m + 1, and the blocked variant equals the plain one bit for bit. */
+ * counts are n - 2m + 1, and the blocked variant equals the plain one bit for bit; a NULL
+ * sample array is rejected with IMU_ERR_NULL. */
 #include "fuzz_common.h"
 #include "imucore/allan.h"
 
@@ -30,6 +31,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
       FUZZ_CHECK(memcmp(&avar[j], &avar_b[j], sizeof(double)) == 0, "blocked AVAR differs");
     }
   }
-  (void)imu_allan_overlapping(NULL, n, stride, m, n_m, work, 0, avar, terms);
+  FUZZ_CHECK(imu_allan_overlapping(NULL, n, stride, m, n_m, work, 0, avar, terms) == IMU_ERR_NULL,
+             "NULL samples not rejected");
   return 0;
 }

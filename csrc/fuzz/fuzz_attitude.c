@@ -1,6 +1,7 @@
 /* libFuzzer harness for the attitude estimators (imu_ekf_thesis_run, imu_ahrs_batch,
  * imu_ahrs_offline): random rates, parameters near and beyond their domains, 6- and 9-axis.
- * Invariants: on IMU_OK every output quaternion is finite and of unit norm. */
+ * Invariants: on IMU_OK every output quaternion is finite and of unit norm and every bias
+ * estimate is finite. */
 #include "fuzz_common.h"
 #include "imucore/ahrs.h"
 #include "imucore/attitude.h"
@@ -12,6 +13,12 @@ static void check_quats(const double *q, size_t n, const char *who) {
     const double *qi = q + 4 * i;
     double norm = sqrt(qi[0] * qi[0] + qi[1] * qi[1] + qi[2] * qi[2] + qi[3] * qi[3]);
     FUZZ_CHECK(isfinite(norm) && fabs(norm - 1.0) < 1e-6, who);
+  }
+}
+
+static void check_finite(const double *a, size_t count, const char *who) {
+  for (size_t i = 0; i < count; i++) {
+    FUZZ_CHECK(isfinite(a[i]), who);
   }
 }
 
@@ -41,6 +48,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
                                        q, b, &done);
     if (st == IMU_OK) {
       check_quats(q, n, "thesis-ekf quaternion not unit");
+      check_finite(b, 3 * n, "thesis-ekf bias not finite");
     }
   }
 
@@ -52,12 +60,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   if (imu_ahrs_init(&as, &ap, fs) == IMU_OK) {
     if (imu_ahrs_batch(&as, n, acc, gyr, use_mag ? mag : NULL, q, b, flags) == IMU_OK) {
       check_quats(q, n, "ahrs quaternion not unit");
+      check_finite(b, 3 * n, "ahrs bias not finite");
     }
     double delay = 0.0;
     if (imu_ahrs_offline(&ap, fs, n, acc, gyr, use_mag ? mag : NULL, q, b, flags, &delay) ==
         IMU_OK) {
       FUZZ_CHECK(isfinite(delay) && delay >= 0.0, "ahrs offline magnetometer delay invalid");
       check_quats(q, n, "ahrs offline quaternion not unit");
+      check_finite(b, 3 * n, "ahrs offline bias not finite");
     }
   }
   return 0;

@@ -412,6 +412,10 @@ imu_status imu_kf_cv_smooth(const imu_kf_cv_params *params, size_t n, double *x,
       pxx[t] = f.a + h00 * g00 + h01 * g01;
       pxv[t] = f.b + h00 * g10 + h01 * g11;
       pvv[t] = f.c + h10 * g10 + h11 * g11;
+      if (!isfinite(x[t]) || !isfinite(v[t]) || !isfinite(pxx[t]) || !isfinite(pxv[t]) ||
+          !isfinite(pvv[t])) {
+        return IMU_ERR_NONFINITE; /* an intermediate overflowed (variances near DBL_MAX) */
+      }
     }
   }
   return IMU_OK;

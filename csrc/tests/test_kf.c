@@ -188,6 +188,110 @@ static void test_smoother(void) {
   CHECK(imu_kf_rw_smooth(&prm, 0, xo, po, xo2, po2) == IMU_ERR_SIZE, "n = 0 rejected");
 }
 
+/* The random-walk RTS smoother against the textbook recursion written out here with the
+ * filter's stored means and variances (Rauch, Tung & Striebel: G = P F' P'^-1 with F = 1,
+ * xs_t = x_t + G (xs_{t+1} - x'_{t+1}), Ps_t = P_t + G (Ps_{t+1} - P'_{t+1}) G'). */
+static void test_smoother_matches_hand_recursion(void) {
+  double q[K] = {1e-4, 1e-2, 0.0}, r[K] = {1e-2, 2e-2, 5e-3}, p0[K] = {1.0, 1e-2, 0.5};
+  double sx[K], sp[K], xs[K], ps[K], worst_x = 0.0, worst_p = 0.0, moved = 0.0;
+  size_t i, j;
+  imu_kf_rw_params prm = {K, q, r, p0};
+  imu_kf_rw_state st = {sx, sp, 0};
+  fill_random_walk();
+  CHECK(imu_kf_rw_run(&prm, &st, y, N, xo, po) == IMU_OK, "filter");
+  CHECK(imu_kf_rw_smooth(&prm, N, xo, po, xo2, po2) == IMU_OK, "smooth");
+  for (j = 0; j < K; ++j) {
+    xs[j] = xo[(N - 1) * K + j];
+    ps[j] = po[(N - 1) * K + j];
+  }
+  for (i = N - 1; i-- > 0;) {
+    for (j = 0; j < K; ++j) {
+      double x_f = xo[i * K + j], p_f = po[i * K + j];
+      double x_pred = x_f, p_pred = p_f + q[j]; /* prediction of row i + 1 from row i */
+      double gain = p_pred > 0.0 ? p_f * (1.0 / p_pred) : 0.0;
+      xs[j] = x_f + gain * (xs[j] - x_pred);
+      ps[j] = p_f + gain * (ps[j] - p_pred) * gain;
+      worst_x = fmax(worst_x, fabs(xo2[i * K + j] - xs[j]));
+      worst_p = fmax(worst_p, fabs(po2[i * K + j] - ps[j]) / ps[j]);
+      moved = fmax(moved, fabs(xs[j] - x_f));
+    }
+  }
+  CHECK(worst_x < 1e-12, "RTS smoother mean equals the hand-written recursion");
+  CHECK(worst_p < 1e-9, "RTS smoother variance equals the hand-written recursion");
+  CHECK(moved > 1e-3, "the smoother moved the estimate (the comparison can fail)");
+}
+
+/* 2 x 2 matrices for the constant-velocity smoother's oracle, row-major [[m0, m1], [m2, m3]]. */
+typedef struct mat2 {
+  double m[4];
+} mat2;
+
+static mat2 mat2_mul(mat2 a, mat2 b) {
+  mat2 o = {{a.m[0] * b.m[0] + a.m[1] * b.m[2], a.m[0] * b.m[1] + a.m[1] * b.m[3],
+             a.m[2] * b.m[0] + a.m[3] * b.m[2], a.m[2] * b.m[1] + a.m[3] * b.m[3]}};
+  return o;
+}
+
+static mat2 mat2_add(mat2 a, mat2 b, double sign) {
+  mat2 o = {{a.m[0] + sign * b.m[0], a.m[1] + sign * b.m[1], a.m[2] + sign * b.m[2],
+             a.m[3] + sign * b.m[3]}};
+  return o;
+}
+
+static mat2 mat2_t(mat2 a) {
+  mat2 o = {{a.m[0], a.m[2], a.m[1], a.m[3]}};
+  return o;
+}
+
+static mat2 mat2_inv(mat2 a) {
+  double det = a.m[0] * a.m[3] - a.m[1] * a.m[2];
+  mat2 o = {{a.m[3] / det, -a.m[1] / det, -a.m[2] / det, a.m[0] / det}};
+  return o;
+}
+
+/* The constant-velocity RTS smoother against the textbook matrix recursion written out here:
+ * P' = F P F' + Q, G = P F' P'^-1, xs = x + G (xs_{t+1} - F x), Ps = P + G (Ps_{t+1} - P') G'. */
+static void test_cv_smoother_matches_hand_recursion(void) {
+  double q[K] = {1e-3, 1.0, 300.0}, r[K] = {1e-2, 2e-2, 3e-2}, p0[K] = {1e-2, 1.0, 5.0};
+  double p0v[K] = {1.0, 2.0, 3.0}, s1[5][K], dt = 0.004, worst = 0.0, moved = 0.0;
+  static double fx[N * K], fv[N * K], fa[N * K], fb[N * K], fc[N * K];
+  static double ov[N * K], oa[N * K], ob[N * K], oc[N * K];
+  size_t i, j;
+  imu_kf_cv_params prm = {K, dt, q, r, p0, p0v};
+  imu_kf_cv_state st = {s1[0], s1[1], s1[2], s1[3], s1[4], 0};
+  fill_random_walk();
+  CHECK(imu_kf_cv_run(&prm, &st, y, N, fx, fv, fa, fb, fc) == IMU_OK, "cv filter");
+  memcpy(xo, fx, sizeof fx);
+  memcpy(ov, fv, sizeof fv);
+  memcpy(oa, fa, sizeof fa);
+  memcpy(ob, fb, sizeof fb);
+  memcpy(oc, fc, sizeof fc);
+  CHECK(imu_kf_cv_smooth(&prm, N, xo, ov, oa, ob, oc) == IMU_OK, "cv smooth");
+  for (j = 0; j < K; ++j) {
+    mat2 f = {{1.0, dt, 0.0, 1.0}};
+    mat2 qm = {{q[j] * dt * dt * dt / 3.0, q[j] * dt * dt / 2.0, q[j] * dt * dt / 2.0, q[j] * dt}};
+    double xs = fx[(N - 1) * K + j], vs = fv[(N - 1) * K + j];
+    mat2 ps = {
+        {fa[(N - 1) * K + j], fb[(N - 1) * K + j], fb[(N - 1) * K + j], fc[(N - 1) * K + j]}};
+    for (i = N - 1; i-- > 0;) {
+      size_t t = i * K + j;
+      mat2 pf = {{fa[t], fb[t], fb[t], fc[t]}};
+      mat2 pp = mat2_add(mat2_mul(mat2_mul(f, pf), mat2_t(f)), qm, 1.0);
+      mat2 g = mat2_mul(mat2_mul(pf, mat2_t(f)), mat2_inv(pp));
+      double dx = xs - (fx[t] + dt * fv[t]), dv = vs - fv[t];
+      xs = fx[t] + g.m[0] * dx + g.m[1] * dv;
+      vs = fv[t] + g.m[2] * dx + g.m[3] * dv;
+      ps = mat2_add(pf, mat2_mul(mat2_mul(g, mat2_add(ps, pp, -1.0)), mat2_t(g)), 1.0);
+      worst = fmax(worst, fabs(xo[t] - xs) + fabs(ov[t] - vs) / 100.0);
+      worst = fmax(worst, fabs(oa[t] - ps.m[0]) / ps.m[0] + fabs(oc[t] - ps.m[3]) / ps.m[3]);
+      worst = fmax(worst, fabs(ob[t] - ps.m[1]) / sqrt(ps.m[0] * ps.m[3]));
+      moved = fmax(moved, fabs(xs - fx[t]));
+    }
+  }
+  CHECK(worst < 1e-9, "cv RTS smoother equals the hand-written matrix recursion");
+  CHECK(moved > 1e-3, "the cv smoother moved the estimate (the comparison can fail)");
+}
+
 /* Constant velocity: a noiseless ramp is tracked with zero steady-state error (a type-2 loop). */
 static void test_cv_ramp(void) {
   double q[K] = {1e-3, 1e-1, 10.0}, r[K] = {1e-2, 1e-2, 1e-2}, p0[K] = {1e-2, 1e-2, 1e-2};
@@ -295,9 +399,11 @@ int main(void) {
   test_chunks_equal_one_shot();
   test_nonfinite();
   test_smoother();
+  test_smoother_matches_hand_recursion();
   test_cv_ramp();
   test_cv_matches_plain_recursion();
   test_cv_chunks();
+  test_cv_smoother_matches_hand_recursion();
   printf("%d passed, %d failed\n", passed, failed);
   return failed != 0;
 }

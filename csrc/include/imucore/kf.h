@@ -125,8 +125,9 @@ imu_status imu_kf_cv_run(const imu_kf_cv_params *params, imu_kf_cv_state *state,
  * all required): G_t = P_t F' (P'_{t+1})^-1, xs_t = x_t + G_t (xs_{t+1} - F x_t),
  * Ps_t = P_t + G_t (Ps_{t+1} - P'_{t+1}) G_t'. The last row is the terminal condition (only
  * read), so chunks overlapping by one row can be smoothed backwards. Returns IMU_ERR_VALUE if
- * a predicted covariance is singular (possible only with q == 0 and a converged P); the arrays
- * are then partly smoothed. */
+ * a predicted covariance is singular (possible only with q == 0 and a converged P), or
+ * IMU_ERR_NONFINITE if a smoothed value overflows (variances near DBL_MAX); the arrays are then
+ * partly smoothed. */
 imu_status imu_kf_cv_smooth(const imu_kf_cv_params *params, size_t n, double *x, double *v,
                             double *pxx, double *pxv, double *pvv);
 
