@@ -3,8 +3,6 @@ closed forms, the numpy twin, the strict binding and the facade's input checks."
 
 from __future__ import annotations
 
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -264,39 +262,6 @@ def test_binding_rejects_float32_noncontiguous_and_bad_shapes() -> None:
         bad[3] = np.nan
         _core.allan_overlapping(bad, m, out)
     _core.allan_overlapping(y, [1, 2], out)  # a list of ints is accepted
-
-
-def test_binding_releases_the_gil() -> None:
-    # The main thread counts ticks while a worker thread (a) sleeps, which gives the main
-    # thread's tick rate on this machine right now, then (b) runs the C call. Holding the GIL
-    # through the C call would stop the main thread for the whole call (at most one switch
-    # interval of ticks could slip in); released, it keeps ticking at a comparable rate.
-    rng = np.random.default_rng(1)
-    y = rng.standard_normal((1_000_000, 2))
-    m = np.array([2.0**j for j in range(19)])
-    out = np.empty((m.size, 2))
-    counter = [0]
-    done = threading.Event()
-    rates: dict[str, float] = {}
-
-    def measure(name: str, action: object) -> None:
-        c0, t0 = counter[0], time.perf_counter()
-        action()  # type: ignore[operator]
-        c1, t1 = counter[0], time.perf_counter()
-        rates[name] = (c1 - c0) / (t1 - t0)
-
-    def work() -> None:
-        measure("idle", lambda: time.sleep(0.3))
-        measure("c_call", lambda: _core.allan_overlapping(y, m, out, blocked=False))
-        done.set()
-
-    t = threading.Thread(target=work)
-    t.start()
-    while not done.is_set():
-        counter[0] += 1
-    t.join()
-    assert rates["idle"] > 0
-    assert rates["c_call"] > 0.2 * rates["idle"], rates
 
 
 # --- the CLI ---------------------------------------------------------------------------------

@@ -23,9 +23,16 @@ from imulab import _core
 N = 8_000_000  # one column: tens of milliseconds inside one C call
 
 
-def ticks_inside(call: Callable[[], object], out: np.ndarray, first: int, last: int) -> int:
-    """Main-thread ticks at which out[first] is written and out[last] is not, while ``call``
-    runs in a worker thread."""
+def ticks_inside(
+    call: Callable[[], object],
+    out: np.ndarray,
+    first: int,
+    last: int,
+    first_col: int = 0,
+    last_col: int = 0,
+) -> int:
+    """Main-thread ticks at which out[first, first_col] is written and out[last, last_col] is
+    not, while ``call`` runs in a worker thread."""
     done = threading.Event()
     errors: list[BaseException] = []
 
@@ -44,7 +51,7 @@ def ticks_inside(call: Callable[[], object], out: np.ndarray, first: int, last: 
         thread.start()
         inside = 0
         while not done.is_set():
-            if not math.isnan(out[first, 0]) and math.isnan(out[last, 0]):
+            if not math.isnan(out[first, first_col]) and math.isnan(out[last, last_col]):
                 inside += 1
         thread.join()
     finally:
@@ -94,3 +101,16 @@ def test_constant_velocity_filter_releases_the_gil(samples):
         n - 1,
     )
     assert inside > 100, f"the main thread ran only {inside} times while the filter was in C"
+
+
+def test_allan_releases_the_gil() -> None:
+    """The binding writes each column's AVARs when that column is done: ticks with column 0
+    written and column 1 not yet happen only while column 1 is computed in C without the GIL."""
+    y = np.random.default_rng(1).standard_normal((4_000_000, 2))
+    m = np.array([2.0**j for j in range(19)])
+    out = np.full((m.size, 2), np.nan)
+    inside = ticks_inside(
+        lambda: _core.allan_overlapping(y, m, out, blocked=False), out, 0, m.size - 1, 0, 1
+    )
+    assert inside > 100, f"the main thread ran only {inside} times while the OADEV was in C"
+    assert np.isfinite(out).all()

@@ -6,6 +6,7 @@ the same run, so the ratio means something on a shared, noisy machine.
 
 from __future__ import annotations
 
+import math
 import statistics
 import time
 from collections.abc import Callable
@@ -27,6 +28,8 @@ class BenchRow:
         ok: whether the goal is met.
         note: anything else worth printing (memory-bandwidth estimate, accuracy).
         unit: the unit of ours_s / anchor_s ("s" for times, "deg" for accuracy rows).
+        quick_ok: the sanity bound ``imulab bench --quick --check`` judges (None: see
+            :func:`quick_sane`); the headline ``target`` is for full runs on a quiet machine.
     """
 
     name: str
@@ -38,6 +41,31 @@ class BenchRow:
     ok: bool
     note: str = ""
     unit: str = "s"
+    quick_ok: bool | None = None
+
+
+def quick_sane(row: BenchRow) -> bool:
+    """The quick run's sanity bound for a row, which a loaded 2-core machine still meets.
+
+    ``row.quick_ok`` when the area set one. Otherwise: the row measured something (its value is
+    finite, and so is the anchor's when an anchor is named), and a timed row whose headline is
+    "at least N times the anchor" (target ">= ...x") is at least faster than the anchor
+    (ratio > 1).
+    """
+    if row.quick_ok is not None:
+        return row.quick_ok
+    if not math.isfinite(row.ours_s):
+        return False
+    if row.anchor and not math.isfinite(row.anchor_s):
+        return False
+    if row.unit == "s" and row.target.startswith(">=") and row.target.rstrip().endswith("x"):
+        return math.isfinite(row.ratio) and row.ratio > 1.0
+    return True
+
+
+def failed_goals(rows: list[BenchRow], quick: bool) -> list[BenchRow]:
+    """The rows whose goal is not met: the sanity bound in a quick run, ``ok`` in a full one."""
+    return [r for r in rows if not (quick_sane(r) if quick else r.ok)]
 
 
 def median_time(fn: Callable[[], Any], repeats: int) -> float:

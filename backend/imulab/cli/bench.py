@@ -2,6 +2,8 @@
 
 Each area (backend/imulab/bench/<area>.py) times ours and its anchor in the same run and prints
 the ratio, so the figures hold on a shared, noisy machine. The README's tables come from here.
+With ``--check`` the command exits 1 when a goal is not met: the headline targets in a full run,
+the sanity bounds of :func:`imulab.bench.quick_sane` with ``--quick`` (what CI runs).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import math
 import sys
 from typing import Any
 
-from imulab.bench import BenchRow
+from imulab.bench import BenchRow, failed_goals
 
 AREAS = ("allan", "kalman", "attitude", "sim")
 
@@ -26,6 +28,11 @@ def register(sub: Any) -> None:
         "--only", default=",".join(AREAS), help=f"comma-separated areas among {', '.join(AREAS)}"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="exit 1 when a goal is not met (with --quick: the sanity bounds, not the targets)",
+    )
     p.set_defaults(func=run)
 
 
@@ -64,4 +71,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"quick": args.quick, "rows": [r.__dict__ for r in rows]}, default=str))
     else:
         _print_table(rows)
-    return 0
+    failed = failed_goals(rows, args.quick) if args.check else []
+    for r in failed:
+        goal = "sanity bound" if args.quick else f"target {r.target}"
+        print(f"imulab bench: goal not met ({goal}): {r.name}", file=sys.stderr)
+    return 1 if failed else 0
