@@ -67,3 +67,14 @@ def broad_readme_trials() -> list[str]:
     found = re.search(r"Trials here:(.*?)`trials\.json`", text)
     assert found, "the shared data README no longer lists the BROAD trials here"
     return sorted(set(re.findall(r"\b(\d{2})\b", found[1])))
+
+
+def broad_vqf_figures() -> dict[str, tuple[float, float]]:
+    """The README's VQF 2.1.2 (9D, defaults) total / inclination RMSE in deg per BROAD trial
+    ("1.38 / 0.43 deg (02), 0.99 / 0.35 (05), ..."); {} without the data."""
+    if shared_path("README.md") is None:
+        return {}
+    text = " ".join(readme_text().split())
+    section = text[text.index("Known good figures") : text.index("A plain quaternion EKF")]
+    found = re.findall(r"(\d+\.\d+) / (\d+\.\d+)(?: deg)? \((\d{2})\)", section)
+    return {trial: (float(total), float(incl)) for total, incl, trial in found}

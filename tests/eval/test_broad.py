@@ -9,7 +9,7 @@ and ALGORITHMS.md section 6 (Watson's EKF, raw input: 1.13 deg total on trial 02
 from __future__ import annotations
 
 import pytest
-from shareddata import needs_shared, shared_file
+from shareddata import broad_trials, broad_vqf_figures, needs_shared, shared_file
 
 from imulab.core.attitude import estimate_attitude
 from imulab.eval.metrics import attitude_errors
@@ -54,3 +54,24 @@ def test_thesis_filtered_input_makes_it_worse(log):
     filt = estimate_attitude(log, "thesis-ekf", input="filtered", filter_preset="thesis")
     e = attitude_errors(filt.q, log.q_ref, log.movement)
     assert e.total_rmse_deg > 3 * raw.total_rmse_deg  # measured 6.13 vs 1.16 deg
+
+
+FIGURES = broad_vqf_figures()
+
+
+def test_the_readme_gives_a_vqf_figure_for_every_trial_here():
+    assert sorted(FIGURES) == sorted(p.name[:2] for p in broad_trials())
+
+
+@pytest.mark.parametrize("trial", sorted(FIGURES))
+def test_vqf_reproduces_the_readme_figure_of_each_trial(trial):
+    """The data README's VQF 2.1.2 figures (9D, default parameters, BROAD's metric) for every
+    trial here, 07 and 15 among them: a check of the metric, the loader and the estimator glue."""
+    from imulab.io.loader import load
+
+    path = next(p for p in broad_trials() if p.name.startswith(trial))
+    trial_log = load(path)
+    e = attitude_errors(estimate_attitude(trial_log, "vqf").q, trial_log.q_ref, trial_log.movement)
+    total, inclination = FIGURES[trial]
+    assert e.total_rmse_deg == pytest.approx(total, abs=0.01)
+    assert e.inclination_rmse_deg == pytest.approx(inclination, abs=0.01)
