@@ -540,8 +540,8 @@ def test_playback_does_not_stall_the_event_loop(base: str, http: httpx.Client) -
     finally:
         http.post("/api/v1/datasets/sim/cursor", json={"t": 0.0, "playing": False})
     assert state["playing"] is True and state["t"] > 1.0  # playback ran during the requests
-    # every request is answered while frames are sent (latency is a benchmark's business, not a
-    # unit test's on a shared machine)
+    # every request is answered while frames are sent; the latency goal is a benchmark's
+    # (imulab bench --only serve), not a unit test's on a shared machine
     assert answered == 40
 
 
