@@ -4,7 +4,8 @@ imulab (like ROS, REP-103) uses an ENU earth frame (x east, y north, z up) and a
 (x forward, y left, z up); PX4 logs use NED (x north, y east, z down) and FRD (x forward, y right,
 z down). Both changes are proper rotations by 180 degrees:
 
-- body, FRD -> FLU: ``C_b = diag(1, -1, -1)``, a half turn about x; quaternion ``q_b = (0, 1, 0, 0)``;
+- body, FRD -> FLU: ``C_b = diag(1, -1, -1)``, a half turn about x; quaternion
+  ``q_b = (0, 1, 0, 0)``;
 - earth, NED -> ENU: ``C_e = [[0, 1, 0], [1, 0, 0], [0, 0, -1]]`` (swap x and y, negate z), a half
   turn about ``(x + y) / sqrt(2)``; quaternion ``q_e = (0, 1/sqrt(2), 1/sqrt(2), 0)``.
 

@@ -16,7 +16,7 @@ import io
 import math
 import re
 import zlib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -29,6 +29,8 @@ import pyarrow.csv as pacsv
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.columns import UNIT_SCALE, detect_columns, header_unit, normalize_unit
+from imulab.io.formats import LoadOptions
+from imulab.io.formats.source import claimed_path
 
 #: Fewest samples a log may have.
 MIN_SAMPLES = 10
@@ -80,8 +82,10 @@ def load(
     mapping: Mapping[str, Any] | None = None,
     filename: str | None = None,
     max_rows: int | None = None,
+    *,
+    topics: Sequence[str] = (),
 ) -> ImuLog:
-    """Read a CSV, gzip-compressed CSV or zipped IMU log.
+    """Read a CSV, gzip-compressed CSV or zipped IMU log, or a log a registered format claims.
 
     A zip holds one log, or is a Sensor Logger export whose per-sensor files are merged on one
     time base (:mod:`imulab.io.archive`).
@@ -101,6 +105,8 @@ def load(
         Name used in messages and for hints (``Accelerometer.csv``) when a buffer is given.
     max_rows:
         Largest number of data rows accepted (InputError with status 413 beyond it).
+    topics:
+        Topics (ROS bags) or message names (PX4 ULog) to read; empty chooses by default.
 
     Returns
     -------
@@ -117,6 +123,13 @@ def load(
         Unreadable gzip, empty file, no data rows, no recognizable columns, text or NaN in a sensor
         column, fewer than ``MIN_SAMPLES`` samples, non-increasing time, a non-unit quaternion.
     """
+    # -- robotics (issue 12): a file a registered format claims (ROS bag, MCAP, ULog) ---------
+    with claimed_path(path_or_buffer, filename) as claim:
+        if claim is not None:
+            fmt, path = claim
+            options = LoadOptions(mapping, tuple(topics), max_rows, filename or path.name)
+            return fmt.read(path, options)
+    # -- end robotics ----------------------------------------------------------------------
     raw, name = _read_bytes(path_or_buffer, filename)
     limit = text_limit(max_rows)
     data = _decompress(raw, name, limit)

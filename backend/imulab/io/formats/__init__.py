@@ -110,3 +110,7 @@ def detect(head: bytes, name: str) -> LogFormat | None:
         if fmt.sniff(head, name):
             return fmt
     return None
+
+
+# The binary formats register at import (robotics branch).
+from imulab.io.formats import rosbag, ulog  # noqa: E402, F401
