@@ -189,7 +189,8 @@ def run(args: argparse.Namespace) -> int:
 
         if "acc" not in sensors or "gyr" not in sensors:
             raise InputError("--kalibr: needs both accelerometer and gyroscope columns")
-        text = kalibr_yaml(sensors["acc"]["_params"], sensors["gyr"]["_params"], log.rate)
+        topic = log.mapping.get("rostopic", "/imu0")  # robotics: the bag's IMU topic
+        text = kalibr_yaml(sensors["acc"]["_params"], sensors["gyr"]["_params"], log.rate, topic)
         try:
             Path(args.kalibr).write_text(text)
         except OSError as exc:

@@ -16,6 +16,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 from imulab.errors import InputError
@@ -35,7 +36,13 @@ def register(sub: Any) -> None:
         "per step and r a variance, in the squared sensor unit (SI).",
     )
     p.add_argument("file", metavar="FILE", help="input log (.csv or .csv.gz)")
-    p.add_argument("-o", "--output", required=True, help="output CSV (.csv or .csv.gz)")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="output CSV (.csv or .csv.gz), or a bag of the input's kind (.bag, .mcap, a ROS 2 "
+        "folder) with the filtered IMU on <topic>/filtered",
+    )
     p.add_argument(
         "--preset", default="thesis", help="thesis | noise-model | none (default thesis)"
     )
@@ -133,9 +140,15 @@ def run(args: argparse.Namespace) -> int:
             o["cutoff_hz"] = cutoff
         overrides[sensor] = o
     result = filter_log(log, preset=args.preset, smooth=args.smooth, overrides=overrides)
-    write_csv(
-        args.output, result.log, comments=comment_lines(args.preset, args.smooth, result.params)
-    )
+    # -- robotics (issue 12): a bag output (.bag, .mcap, a ROS 2 folder) gets <topic>/filtered
+    from imulab.io.formats.bagexport import is_bag_export, write_filtered_bag
+
+    if is_bag_export(args.file, args.output):
+        write_filtered_bag(Path(args.file), Path(args.output), result.log)
+    else:  # -- end robotics
+        write_csv(
+            args.output, result.log, comments=comment_lines(args.preset, args.smooth, result.params)
+        )
     if args.json:
         out = {
             "output": str(args.output),

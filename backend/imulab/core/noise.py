@@ -492,7 +492,9 @@ def _axis_max(params: NoiseParameters, name: str, what: str) -> float:
     return float(max(vals))
 
 
-def kalibr_yaml(acc: NoiseParameters, gyr: NoiseParameters, rate: float) -> str:
+def kalibr_yaml(
+    acc: NoiseParameters, gyr: NoiseParameters, rate: float, rostopic: str = "/imu0"
+) -> str:
     """A Kalibr imu.yaml (continuous-time densities) from accelerometer and gyro noise terms.
 
     The value of each field is the maximum over the axes where the term was identified (the
@@ -505,6 +507,8 @@ def kalibr_yaml(acc: NoiseParameters, gyr: NoiseParameters, rate: float) -> str:
         From :func:`fit_noise` on the accelerometer (m/s^2) and gyro (rad/s) Allan deviations.
     rate : float
         IMU update rate in Hz.
+    rostopic : str
+        The IMU topic Kalibr reads (the bag topic the log came from).
 
     Returns
     -------
@@ -530,7 +534,7 @@ def kalibr_yaml(acc: NoiseParameters, gyr: NoiseParameters, rate: float) -> str:
         f"accelerometer_random_walk: {ak:.6e}  # [ m / s^3 / sqrt(Hz) ] (bias random walk K)\n"
         f"gyroscope_noise_density: {gn:.6e}  # [ rad / s / sqrt(Hz) ] (white noise N)\n"
         f"gyroscope_random_walk: {gk:.6e}  # [ rad / s^2 / sqrt(Hz) ] (bias random walk K)\n"
-        "rostopic: /imu0\n"
+        f"rostopic: {rostopic}\n"
         f"update_rate: {float(rate):g}  # [ Hz ]\n"
     )
 

@@ -163,15 +163,23 @@ def _zip_head_names(head: bytes) -> list[str]:
     return names
 
 
-def _kind(path: Path) -> str:
-    """``"rosbag1"``, ``"mcap"`` or ``"ros2"`` from the bag's name and content."""
-    if path.is_dir():
-        return "mcap" if any(path.glob("*.mcap")) else "ros2"
-    with path.open("rb") as f:
-        head = f.read(16)
-    if _sniff_ros1(head, path.name):
-        return "rosbag1"
-    return "mcap" if _sniff_mcap(head, path.name) else "ros2"
+def bag_kind(path: Path) -> str | None:
+    """``"rosbag1"``, ``"ros2"`` or ``"mcap"`` from the bag's name and first bytes, else None."""
+    path = Path(path)
+    if path.is_dir() or path.name == "metadata.yaml":
+        folder = path if path.is_dir() else path.parent
+        if not (folder / "metadata.yaml").is_file():
+            return None
+        return "mcap" if any(folder.glob("*.mcap")) else "ros2"
+    try:
+        with path.open("rb") as f:
+            head = f.read(65536)
+    except OSError:
+        return None
+    for kind, sniff in (("rosbag1", _sniff_ros1), ("mcap", _sniff_mcap), ("ros2", _sniff_ros2)):
+        if sniff(head, path.name):
+            return kind
+    return None
 
 
 # -- opening ----------------------------------------------------------------------------------
@@ -219,7 +227,7 @@ def _unzip_bag(path: Path, into: Path) -> Path:
 @contextmanager
 def open_bag(path: Path, name: str) -> Iterator[AnyReader]:
     """An open ``AnyReader`` on ``path``; every reader failure becomes one InputError."""
-    store = Stores.ROS1_NOETIC if _kind(path) == "rosbag1" else Stores.ROS2_HUMBLE
+    store = Stores.ROS1_NOETIC if bag_kind(path) == "rosbag1" else Stores.ROS2_HUMBLE
     reader = AnyReader([path], default_typestore=get_typestore(store))
     try:
         reader.open()
@@ -310,7 +318,7 @@ def choose_topics(
     if imu is None:
         if not imus:
             raise InputError(f"{name}: no {IMU_TYPE} topic in the bag; topics: {_listing(topics)}")
-        imu = max(imus, key=lambda t: (_count(imus[t]), t))
+        imu = min(imus, key=lambda t: (-_count(imus[t]), t))
         if len(imus) > 1:
             notes.append(f"IMU topic {imu} chosen (most messages) among {', '.join(sorted(imus))}")
     if mag is None and mags and not any(t in mags for t in wanted):
@@ -345,7 +353,7 @@ def _wanted(
 
 
 def _matching_mag(imu: str, mags: dict[str, list[Connection]], n_imus: int) -> str | None:
-    best = max(mags, key=lambda t: (_namespace_overlap(imu, t), _count(mags[t]), t))
+    best = min(mags, key=lambda t: (-_namespace_overlap(imu, t), -_count(mags[t]), t))
     if _namespace_overlap(imu, best) > 0:
         return best
     return best if len(mags) == 1 and n_imus == 1 else None
@@ -552,6 +560,7 @@ def build_log(imu: TopicArrays, mag: TopicArrays | None, name: str) -> ImuLog:
     mapping = {f"gyr_{a}": f"{imu.topic}:angular_velocity.{a}" for a in "xyz"}
     mapping |= {f"acc_{a}": f"{imu.topic}:linear_acceleration.{a}" for a in "xyz"}
     mapping["imu_topic"] = imu.topic
+    mapping["rostopic"] = imu.topic  # what Kalibr's imu.yaml names
     units = {"t": "ns", "acc": "m/s^2", "gyr": "rad/s"}
     mag_ut = None
     if mag is not None:
@@ -610,7 +619,7 @@ def read_streams(
     """
     path = Path(path)
     name = options.filename or path.name
-    kind = _kind(path)
+    kind = bag_kind(path) or "ros2"
     with bag_path(path) as opened, open_bag(opened, name) as reader:
         topics = _topics(reader)
         imu_topic, mag_topic, notes = choose_topics(topics, options.topics, name)
