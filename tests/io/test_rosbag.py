@@ -110,7 +110,7 @@ def test_fast_decoder_matches_the_rosbags_deserializer(kind: str, sim: Any, tmp_
         same = raws[0::2]
         fast = rb._fast_decode(same, rb.IMU_TYPE, reader.is2)
     assert fast is not None
-    for key in ("stamp_ns", "gyr", "acc", "q_xyzw", "q_cov"):
+    for key in ("stamp_ns", "gyr", "acc", "q_xyzw", "q_cov0"):
         assert_array_equal(fast[key], slow[key][0::2])
 
 
@@ -246,3 +246,19 @@ def test_sniffers_claim_only_their_files() -> None:
     assert detect(b"SQLite format 3\x00" + bytes(60), "x.sqlite") is None
     assert detect(b"t,ax,ay,az\n0,1,2,3\n", "x.csv") is None
     assert detect(b"PK\x03\x04" + bytes(60), "phone.zip") is None
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_mixed_layouts_fall_back_to_the_deserializer(kind: str, sim: Any, tmp_path: Path) -> None:
+    # Frame ids of two lengths: no batch has one layout (the ROS 1 index path and the batch
+    # decoder both refuse it), so every message goes through rosbags' deserializer.
+    msgs = bagfiles.imu_messages(sim.t, sim.gyr, sim.acc, sim.q_ref)
+    for k, (_, _, fields) in enumerate(msgs):
+        fields["frame_id"] = "imu" if k % 3 else "imu_link_long"
+    path = _write(tmp_path, kind, [Topic("/imu", rb.IMU_TYPE, msgs)])
+    with rb.bag_path(path) as opened, rb.open_bag(opened, path.name) as reader:
+        assert rb._ros1_indexed(reader, reader.connections, None, 0, 0) is None
+    log = load(path)
+    assert_array_equal(log.t, (_stamps(sim.t) - _stamps(sim.t)[0]) * 1e-9)
+    assert_array_equal(log.gyr, sim.gyr)
+    assert_array_equal(log.acc, sim.acc)

@@ -53,7 +53,7 @@ from imulab.io.formats.align import hold, increasing
 IMU_TYPE = "sensor_msgs/msg/Imu"
 MAG_TYPE = "sensor_msgs/msg/MagneticField"
 #: Raw messages decoded together (bounds the memory beside the output arrays).
-BATCH = 65536
+BATCH = 8192
 #: Fewest IMU messages a log may have (the loader's MIN_SAMPLES).
 MIN_MESSAGES = 10
 #: The options when none are given (choose topics by default, no row limit).
@@ -80,7 +80,7 @@ _ERRORS = (
 )
 # Number of float64 fields after the header, per message type, and their column ranges.
 _N_DOUBLES = {IMU_TYPE: 37, MAG_TYPE: 12}
-_IMU_COLUMNS = {"q_xyzw": (0, 4), "q_cov": (4, 13), "gyr": (13, 16), "acc": (25, 28)}
+_IMU_COLUMNS = {"q_xyzw": (0, 4), "q_cov0": (4, 5), "gyr": (13, 16), "acc": (25, 28)}
 _MAG_COLUMNS = {"mag": (0, 3)}
 
 
@@ -96,7 +96,7 @@ class TopicArrays:
         receive_ns: (n,) int64 the bag's receive (record) time of each kept message in ns.
         index: (n,) int64 position of each kept message in the topic (dropped ones are absent).
         values: Imu: ``gyr`` (n, 3) rad/s, ``acc`` (n, 3) m/s^2, ``q_xyzw`` (n, 4) as written,
-            ``q_cov`` (n, 9); MagneticField: ``mag`` (n, 3) tesla.
+            ``q_cov0`` (n, 1) orientation_covariance[0]; MagneticField: ``mag`` (n, 3) tesla.
         frame_id: ``header.frame_id`` of the first message.
         warnings: notes about this topic (time base, dropped messages).
     """
@@ -374,6 +374,12 @@ def _fast_decode(raws: list[bytes], msgtype: str, cdr: bool) -> dict[str, np.nda
     if len(set(map(len, raws))) != 1:
         return None
     buf = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(len(raws), size)
+    return decode_rows(buf, msgtype, cdr)
+
+
+def decode_rows(buf: np.ndarray, msgtype: str, cdr: bool) -> dict[str, np.ndarray] | None:
+    """:func:`_fast_decode` on an (m, size) uint8 array of same-size messages, or None."""
+    size = buf.shape[1]
     sec_at, len_at = (4, 12)
     if cdr and not (np.all(buf[:, 0] == 0) and np.all(buf[:, 1] == 1)):
         return None
@@ -400,6 +406,85 @@ def _u32(buf: np.ndarray, at: int) -> np.ndarray:
     return np.ascontiguousarray(buf[:, at : at + 4]).view("<u4")[:, 0]
 
 
+def _ros1_indexed(
+    reader: AnyReader, conns: list[Connection], progress: Progress | None, done: int, total: int
+) -> tuple[dict[str, np.ndarray], np.ndarray] | None:
+    """ROS 1 only: decode a topic chunk by chunk from the bag index, without a per-message loop.
+
+    The index (already read by rosbags when the bag opened) gives each message's receive time,
+    chunk and offset; each chunk holding the topic is decompressed once and its message records
+    (u32 header length, header, u32 data length, data) are gathered with numpy. Returns
+    (values with ``stamp_ns``, receive times in ns), or None when the records do not all share
+    one layout (then the generic reader runs).
+    """
+    subs = getattr(reader, "readers", ())
+    if reader.is2 or len(subs) != 1 or not hasattr(subs[0], "indexes"):
+        return None
+    bag = subs[0]
+    entries = np.array([e for c in conns for e in bag.indexes[c.id]], dtype=np.int64)
+    if entries.size == 0:
+        return None
+    entries = entries[np.argsort(entries[:, 0], kind="stable")]
+    out: dict[str, np.ndarray] = {}
+    chunk_positions, first_seen = np.unique(entries[:, 1], return_index=True)
+    for count, pos in enumerate(chunk_positions[np.argsort(first_seen)], start=1):
+        rows = np.flatnonzero(entries[:, 1] == pos)
+        decoded = _ros1_chunk(bag, int(pos), entries[rows, 2], conns[0].msgtype)
+        if decoded is None:
+            return None
+        for key, value in decoded.items():
+            if key not in out:
+                out[key] = np.empty((entries.shape[0], *value.shape[1:]), dtype=value.dtype)
+            out[key][rows] = value
+        if progress is not None and count % 16 == 0:
+            progress(done + int(rows[-1]) + 1, total)
+    return out, entries[:, 0].copy()
+
+
+def _ros1_chunk(
+    bag: Any, pos: int, offsets: np.ndarray, msgtype: str
+) -> dict[str, np.ndarray] | None:
+    """Decode the message records at ``offsets`` of one ROS 1 chunk, or None (other layout)."""
+    chunk = bag.chunks[pos]
+    bag.bio.seek(chunk.datapos)
+    data = np.frombuffer(chunk.decompressor(bag.bio.read(chunk.datasize)), dtype=np.uint8)
+    four = np.arange(4)
+    if offsets.size == 0 or int(offsets.max()) + 8 > data.size:
+        return None
+    hlen = data[offsets[:, None] + four].copy().view("<u4")[:, 0].astype(np.int64)
+    if np.any(hlen != hlen[0]) or not _is_message_header(data, int(offsets[0]), int(hlen[0])):
+        return None
+    op_at = _op_offset(data, int(offsets[0]), int(hlen[0]))
+    if op_at is None or np.any(data[offsets + op_at] != 2):
+        return None
+    start = offsets + 4 + hlen
+    if int(start.max()) + 4 > data.size:
+        return None
+    dlen = data[start[:, None] + four].copy().view("<u4")[:, 0].astype(np.int64)
+    if np.any(dlen != dlen[0]) or int(start.max()) + 4 + int(dlen[0]) > data.size:
+        return None
+    rows = data[(start + 4)[:, None] + np.arange(int(dlen[0]))]
+    return decode_rows(rows, msgtype, cdr=False)
+
+
+def _is_message_header(data: np.ndarray, offset: int, hlen: int) -> bool:
+    return hlen > 0 and offset + 4 + hlen <= data.size
+
+
+def _op_offset(data: np.ndarray, offset: int, hlen: int) -> int | None:
+    """Offset (from the record start) of the ``op`` value in a record header, or None."""
+    at, end = offset + 4, offset + 4 + hlen
+    header = data[at:end].tobytes()
+    i = 0
+    while i + 4 <= len(header):
+        (n,) = struct.unpack_from("<I", header, i)
+        field = header[i + 4 : i + 4 + n]
+        if field.startswith(b"op="):
+            return 4 + i + 4 + 3
+        i += 4 + n
+    return None
+
+
 def _slow_decode(
     reader: AnyReader, raws: list[bytes], msgtype: str, topic: str, first: int
 ) -> dict[str, np.ndarray]:
@@ -423,13 +508,19 @@ def _fields(msg: Any, msgtype: str) -> dict[str, Any]:
     if msgtype == IMU_TYPE:
         o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
         out["q_xyzw"] = (o.x, o.y, o.z, o.w)
-        out["q_cov"] = np.asarray(msg.orientation_covariance, dtype=np.float64)
+        out["q_cov0"] = (float(msg.orientation_covariance[0]),)
         out["gyr"] = (w.x, w.y, w.z)
         out["acc"] = (a.x, a.y, a.z)
     else:
         m = msg.magnetic_field
         out["mag"] = (m.x, m.y, m.z)
     return out
+
+
+def _first_frame_id(reader: AnyReader, conns: list[Connection]) -> str:
+    for _, _, raw in reader.messages(connections=conns):
+        return _frame_id(reader, raw, conns[0].msgtype)
+    return ""
 
 
 def _frame_id(reader: AnyReader, raw: bytes, msgtype: str) -> str:
@@ -455,6 +546,16 @@ def read_topic(
     """
     topic, msgtype = conns[0].topic, conns[0].msgtype
     cdr = reader.is2
+    try:
+        indexed = _ros1_indexed(reader, conns, progress, done, total)
+    except _ERRORS as exc:
+        raise InputError(f"{topic}: the bag's chunks cannot be read ({exc})") from None
+    if indexed is not None:
+        values, receive_ns = indexed
+        if progress is not None:
+            progress(done + receive_ns.size, total)
+        frame_id = _first_frame_id(reader, conns)
+        return _time_base(topic, msgtype, values, receive_ns, frame_id)
     parts: list[dict[str, np.ndarray]] = []
     receive: list[np.ndarray] = []
     raws: list[bytes] = []
@@ -537,7 +638,7 @@ def _time_base(
 
 def _reference(imu: TopicArrays) -> np.ndarray | None:
     """(n, 4) wxyz from a driver that fills the orientation; NaN rows where it does not."""
-    q_xyzw, cov0 = imu.values["q_xyzw"], imu.values["q_cov"][:, 0]
+    q_xyzw, cov0 = imu.values["q_xyzw"], imu.values["q_cov0"][:, 0]
     filled = (cov0 != -1.0) & np.any(q_xyzw != 0.0, axis=1) & np.all(np.isfinite(q_xyzw), axis=1)
     if not np.any(filled):
         return None
