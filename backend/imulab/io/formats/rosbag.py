@@ -28,6 +28,7 @@ memory is the output arrays plus one batch.
 
 from __future__ import annotations
 
+import itertools
 import sqlite3
 import struct
 import tempfile
@@ -417,27 +418,30 @@ def _ros1_indexed(
     (values with ``stamp_ns``, receive times in ns), or None when the records do not all share
     one layout (then the generic reader runs).
     """
-    subs = getattr(reader, "readers", ())
+    subs: Sequence[Any] = getattr(reader, "readers", ())
     if reader.is2 or len(subs) != 1 or not hasattr(subs[0], "indexes"):
         return None
     bag = subs[0]
-    entries = np.array([e for c in conns for e in bag.indexes[c.id]], dtype=np.int64)
-    if entries.size == 0:
+    n = sum(len(bag.indexes[c.id]) for c in conns)
+    if n == 0:
         return None
+    flat = itertools.chain.from_iterable(e for c in conns for e in bag.indexes[c.id])
+    entries = np.fromiter(flat, dtype=np.int64, count=3 * n).reshape(n, 3)  # time, chunk, offset
     entries = entries[np.argsort(entries[:, 0], kind="stable")]
     out: dict[str, np.ndarray] = {}
-    chunk_positions, first_seen = np.unique(entries[:, 1], return_index=True)
-    for count, pos in enumerate(chunk_positions[np.argsort(first_seen)], start=1):
-        rows = np.flatnonzero(entries[:, 1] == pos)
-        decoded = _ros1_chunk(bag, int(pos), entries[rows, 2], conns[0].msgtype)
+    by_chunk = np.argsort(entries[:, 1], kind="stable")
+    starts = np.flatnonzero(np.diff(entries[by_chunk, 1], prepend=-1))
+    for count, (a, b) in enumerate(zip(starts, [*starts[1:], n], strict=True), start=1):
+        rows = by_chunk[a:b]
+        decoded = _ros1_chunk(bag, int(entries[rows[0], 1]), entries[rows, 2], conns[0].msgtype)
         if decoded is None:
             return None
         for key, value in decoded.items():
             if key not in out:
-                out[key] = np.empty((entries.shape[0], *value.shape[1:]), dtype=value.dtype)
+                out[key] = np.empty((n, *value.shape[1:]), dtype=value.dtype)
             out[key][rows] = value
         if progress is not None and count % 16 == 0:
-            progress(done + int(rows[-1]) + 1, total)
+            progress(done + int(b), total)
     return out, entries[:, 0].copy()
 
 
@@ -463,8 +467,8 @@ def _ros1_chunk(
     dlen = data[start[:, None] + four].copy().view("<u4")[:, 0].astype(np.int64)
     if np.any(dlen != dlen[0]) or int(start.max()) + 4 + int(dlen[0]) > data.size:
         return None
-    rows = data[(start + 4)[:, None] + np.arange(int(dlen[0]))]
-    return decode_rows(rows, msgtype, cdr=False)
+    windows = np.lib.stride_tricks.sliding_window_view(data, int(dlen[0]))
+    return decode_rows(windows[start + 4], msgtype, cdr=False)
 
 
 def _is_message_header(data: np.ndarray, offset: int, hlen: int) -> bool:
