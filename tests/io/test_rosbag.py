@@ -262,3 +262,15 @@ def test_mixed_layouts_fall_back_to_the_deserializer(kind: str, sim: Any, tmp_pa
     assert_array_equal(log.t, (_stamps(sim.t) - _stamps(sim.t)[0]) * 1e-9)
     assert_array_equal(log.gyr, sim.gyr)
     assert_array_equal(log.acc, sim.acc)
+
+
+@pytest.mark.parametrize("kind", ["rosbag1", "mcap"])
+def test_stored_upload_without_suffix_reads_by_its_filename(
+    kind: str, sim: Any, tmp_path: Path
+) -> None:
+    path = _write(tmp_path, kind, _topics(sim))
+    stored = tmp_path / "a1b2c3"  # how the server keeps an upload
+    stored.write_bytes(path.read_bytes())
+    log = load(stored, filename=f"flight{path.suffix}")
+    assert_array_equal(log.gyr, sim.gyr)
+    assert log.source == f"flight{path.suffix}"

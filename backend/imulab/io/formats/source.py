@@ -43,8 +43,17 @@ def claimed_path(source: Source, filename: str | None) -> Iterator[tuple[LogForm
         except OSError:
             yield None  # the loader names the problem (no such file, unreadable)
             return
-        fmt = detect(head, name)
-        yield None if fmt is None else (fmt, path)
+        shown = Path(filename).name if filename and path.is_file() else name
+        fmt = detect(head, shown)
+        if fmt is None:
+            yield None
+        elif shown == path.name or path.is_dir():
+            yield fmt, path
+        else:  # a stored upload: the readers go by the suffix of the name the user gave
+            with tempfile.TemporaryDirectory(prefix="imulab-log-") as tmp:
+                link = Path(tmp) / shown
+                link.symlink_to(path.resolve())
+                yield fmt, link
         return
     if isinstance(source, (bytes, bytearray, memoryview)):
         head = bytes(source[:HEAD_BYTES])

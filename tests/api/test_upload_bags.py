@@ -1,0 +1,58 @@
+"""Uploading a ROS bag and a PX4 ULog through the HTTP API: stored with the right samples."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+from apidata import upload
+from fastapi.testclient import TestClient
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "io"))
+import bagfiles  # noqa: E402
+from ulogfiles import write_ulog  # noqa: E402
+
+from imulab.core.frames import frd_to_flu  # noqa: E402
+from imulab.sim import simulate  # noqa: E402
+
+
+@pytest.mark.parametrize("kind", ["rosbag1", "mcap"])
+def test_upload_a_bag(kind: str, client: TestClient, tmp_path: Path) -> None:
+    sim = simulate(duration=3.0, rate=100.0, profile="slow-rotation", seed=3).log
+    topics = [
+        bagfiles.Topic(
+            "/imu/data",
+            "sensor_msgs/msg/Imu",
+            bagfiles.imu_messages(sim.t, sim.gyr, sim.acc, sim.q_ref),
+        ),
+        bagfiles.Topic("/cam", "sensor_msgs/msg/Image", bagfiles.image_messages(sim.t[::10])),
+    ]
+    path = bagfiles.write_bag(tmp_path / bagfiles.bag_name(kind), kind, topics)
+    meta = upload(client, path.read_bytes(), f"robot{path.suffix}")["dataset"]
+    assert meta["n"] == sim.n and meta["rate"] == pytest.approx(100.0, rel=1e-9)
+    assert meta["has_reference"]
+
+
+def test_upload_a_ulog_and_a_cut_one(client: TestClient, tmp_path: Path) -> None:
+    spec = {
+        "sensor_combined": "uint64_t timestamp;float[3] gyro_rad;float[3] accelerometer_m_s2",
+    }
+    sim = simulate(duration=3.0, rate=200.0, profile="static", seed=3).log
+    records = [
+        (
+            "sensor_combined",
+            0,
+            {
+                "timestamp": 10_000 + k * 5000,
+                "gyro_rad": frd_to_flu(sim.gyr[k]),
+                "accelerometer_m_s2": frd_to_flu(sim.acc[k]),
+            },
+        )
+        for k in range(sim.n)
+    ]
+    data = write_ulog(tmp_path / "f.ulg", spec, records).read_bytes()
+    meta = upload(client, data, "flight.ulg")["dataset"]
+    assert meta["n"] == sim.n and meta["rate"] == pytest.approx(200.0, rel=1e-6)
+    r = client.post("/api/v1/datasets", files={"file": ("cut.ulg", data[:-5], "x")})
+    assert r.status_code == 400 and "cut mid-message" in r.json()["detail"]
