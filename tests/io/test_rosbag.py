@@ -274,3 +274,13 @@ def test_stored_upload_without_suffix_reads_by_its_filename(
     log = load(stored, filename=f"flight{path.suffix}")
     assert_array_equal(log.gyr, sim.gyr)
     assert log.source == f"flight{path.suffix}"
+
+
+@pytest.mark.parametrize("name", ["run.bag", "run.mcap", "flight.ulg", "run.db3"])
+def test_a_binary_name_with_other_content_says_so(name: str, tmp_path: Path) -> None:
+    path = tmp_path / name
+    path.write_bytes(b"t,ax,ay,az\n0,1,2,3\n")
+    with pytest.raises(InputError, match=rf"{name}: named like a .* file but its content"):
+        load(path)
+    with pytest.raises(InputError, match="named like a"):
+        load(path.read_bytes(), filename=name)

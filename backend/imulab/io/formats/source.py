@@ -14,7 +14,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
-from imulab.io.formats import LogFormat, detect
+from imulab.errors import InputError
+from imulab.io.formats import LogFormat, detect, formats
 
 #: Bytes of the file's start given to the formats' ``sniff`` (zip local headers need more than 64).
 HEAD_BYTES = 65536
@@ -33,6 +34,21 @@ def _head(path: Path) -> tuple[bytes, str]:
         return f.read(HEAD_BYTES), path.name
 
 
+def _claim(head: bytes, name: str) -> LogFormat | None:
+    """The format claiming the file; InputError when only its name says binary format."""
+    fmt = detect(head, name)
+    if fmt is not None or not name:
+        return fmt
+    suffix = Path(name).suffix.lower()
+    for known in formats():
+        if suffix in known.suffixes and suffix != ".zip":
+            raise InputError(
+                f"{name}: named like a {known.label} file but its content is not one "
+                f"(it starts with {head[:16]!r})"
+            )
+    return None
+
+
 @contextmanager
 def claimed_path(source: Source, filename: str | None) -> Iterator[tuple[LogFormat, Path] | None]:
     """(format, path to read) when a registered format claims ``source``, else None."""
@@ -44,7 +60,7 @@ def claimed_path(source: Source, filename: str | None) -> Iterator[tuple[LogForm
             yield None  # the loader names the problem (no such file, unreadable)
             return
         shown = Path(filename).name if filename and path.is_file() else name
-        fmt = detect(head, shown)
+        fmt = _claim(head, shown)
         if fmt is None:
             yield None
         elif shown == path.name or path.is_dir():
@@ -65,7 +81,7 @@ def claimed_path(source: Source, filename: str | None) -> Iterator[tuple[LogForm
         yield None
         return
     name = Path(filename or "upload").name
-    fmt = detect(head, name)
+    fmt = _claim(head, name)
     if fmt is None:
         yield None
         return
