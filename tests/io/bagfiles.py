@@ -34,8 +34,11 @@ def bag_name(kind: str) -> str:
     return {"rosbag1": "log.bag", "ros2": "log_ros2", "mcap": "log_mcap"}[kind]
 
 
-def write_bag(path: Path, kind: str, topics: list[Topic]) -> Path:
-    """Write the topics (merged in receive-time order) as a bag of ``kind``; returns its path."""
+def write_bag(path: Path, kind: str, topics: list[Topic], compression: str | None = None) -> Path:
+    """Write the topics (merged in receive-time order) as a bag of ``kind``; returns its path.
+
+    ``compression`` ("bz2" or "lz4", ROS 1 only) compresses the chunks.
+    """
     ts = typestore(kind)
     records = []
     for index, topic in enumerate(topics):
@@ -44,6 +47,8 @@ def write_bag(path: Path, kind: str, topics: list[Topic]) -> Path:
     records.sort(key=lambda r: (r[0], r[1]))
     if kind == "rosbag1":
         writer: Any = Writer1(path)
+        if compression:
+            writer.set_compression(Writer1.CompressionFormat[compression.upper()])
         serialize = ts.serialize_ros1
     else:
         plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3

@@ -284,3 +284,25 @@ def test_a_binary_name_with_other_content_says_so(name: str, tmp_path: Path) -> 
         load(path)
     with pytest.raises(InputError, match="named like a"):
         load(path.read_bytes(), filename=name)
+
+
+@pytest.mark.parametrize("compression", ["bz2", "lz4"])
+def test_compressed_ros1_chunks(compression: str, sim: Any, tmp_path: Path) -> None:
+    path = bagfiles.write_bag(tmp_path / "c.bag", "rosbag1", _topics(sim), compression)
+    assert b"compression=" + compression.encode() in path.read_bytes()
+    log = load(path)
+    assert_array_equal(log.gyr, sim.gyr)
+    assert_array_equal(log.t, (_stamps(sim.t) - _stamps(sim.t)[0]) * 1e-9)
+    assert log.mapping["frame_id"] == "imu_link"
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_streams_list_imu_like_topics(kind: str, sim: Any, tmp_path: Path) -> None:
+    path = _write(tmp_path, kind, _topics(sim))
+    listed = {s.name: s for s in rb.streams(path)}
+    assert set(listed) == {"/imu/data", "/imu/mag"}  # the image topic is not IMU-like
+    imu, mag = listed["/imu/data"], listed["/imu/mag"]
+    assert (imu.kind, imu.count, imu.chosen) == ("imu", sim.n, True)
+    assert (mag.kind, mag.count, mag.chosen) == ("mag", len(sim.t[::MAG_EVERY]), True)
+    assert imu.rate_hz == pytest.approx(RATE, rel=1e-6)
+    assert mag.rate_hz == pytest.approx(RATE / MAG_EVERY, rel=1e-6)

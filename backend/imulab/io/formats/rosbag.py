@@ -666,6 +666,7 @@ def build_log(imu: TopicArrays, mag: TopicArrays | None, name: str) -> ImuLog:
     mapping |= {f"acc_{a}": f"{imu.topic}:linear_acceleration.{a}" for a in "xyz"}
     mapping["imu_topic"] = imu.topic
     mapping["rostopic"] = imu.topic  # what Kalibr's imu.yaml names
+    mapping["frame_id"] = imu.frame_id
     units = {"t": "ns", "acc": "m/s^2", "gyr": "rad/s"}
     mag_ut = None
     if mag is not None:
@@ -806,8 +807,19 @@ def streams(path: Path, options: LoadOptions = DEFAULTS) -> list[StreamInfo]:
 
 
 def _receive_spans(reader: AnyReader, conns: list[Connection]) -> dict[str, tuple[int, int, int]]:
-    """topic -> (first, last receive time in ns, count), from the records of ``conns`` only."""
+    """topic -> (first, last receive time in ns, count), from the records of ``conns`` only
+    (ROS 1: from the bag index, without reading the records)."""
     spans: dict[str, list[int]] = {}
+    subs: Sequence[Any] = getattr(reader, "readers", ())
+    if not reader.is2 and len(subs) == 1 and hasattr(subs[0], "indexes"):
+        for conn in conns:
+            entries = subs[0].indexes[conn.id]
+            if entries:
+                span = spans.setdefault(conn.topic, [entries[0].time, entries[-1].time, 0])
+                span[0] = min(span[0], entries[0].time)
+                span[1] = max(span[1], entries[-1].time)
+                span[2] += len(entries)
+        return {t: (a, b, c) for t, (a, b, c) in spans.items()}
     try:
         for conn, timestamp, _ in reader.messages(connections=conns):
             span = spans.setdefault(conn.topic, [timestamp, timestamp, 0])
