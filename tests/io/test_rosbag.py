@@ -306,3 +306,22 @@ def test_streams_list_imu_like_topics(kind: str, sim: Any, tmp_path: Path) -> No
     assert (mag.kind, mag.count, mag.chosen) == ("mag", len(sim.t[::MAG_EVERY]), True)
     assert imu.rate_hz == pytest.approx(RATE, rel=1e-6)
     assert mag.rate_hz == pytest.approx(RATE / MAG_EVERY, rel=1e-6)
+
+
+def test_magnetometer_matched_by_frame_id(sim: Any, tmp_path: Path) -> None:
+    n = sim.n
+    topics = [
+        Topic("/xsens/imu", rb.IMU_TYPE, bagfiles.imu_messages(
+            sim.t, sim.gyr, sim.acc, None, frame_id="xsens_link")),
+        Topic("/bosch/imu", rb.IMU_TYPE, bagfiles.imu_messages(
+            sim.t[: n // 2], sim.gyr[: n // 2], sim.acc[: n // 2], None, frame_id="bosch_link")),
+        Topic("/magnetic", rb.MAG_TYPE, [
+            (s, r, {**f, "frame_id": "xsens_link"})
+            for s, r, f in bagfiles.mag_messages(sim.t[::5], sim.mag[::5] * 1e-6)
+        ]),
+    ]  # fmt: skip
+    path = _write(tmp_path, "mcap", topics)
+    log = load(path)
+    assert log.mapping["imu_topic"] == "/xsens/imu" and log.mapping["mag_topic"] == "/magnetic"
+    other = load(path, topics=["/bosch/imu"])
+    assert other.mag is None  # a different frame: not this device's magnetometer

@@ -302,9 +302,16 @@ def _listing(topics: dict[str, list[Connection]]) -> str:
 
 
 def choose_topics(
-    topics: dict[str, list[Connection]], wanted: Sequence[str], name: str
+    topics: dict[str, list[Connection]],
+    wanted: Sequence[str],
+    name: str,
+    frame_of: Callable[[str], str] | None = None,
 ) -> tuple[str, str | None, list[str]]:
     """The IMU topic, the magnetometer topic (or None) and notes, by default or from ``wanted``.
+
+    The magnetometer of the IMU's device: the longest shared namespace; else the one whose
+    ``header.frame_id`` (``frame_of(topic)``, the first message's) is the IMU's; else the only
+    one when the bag has one IMU and one magnetometer topic.
 
     Raises
     ------
@@ -323,7 +330,7 @@ def choose_topics(
         if len(imus) > 1:
             notes.append(f"IMU topic {imu} chosen (most messages) among {', '.join(sorted(imus))}")
     if mag is None and mags and not any(t in mags for t in wanted):
-        mag = _matching_mag(imu, mags, len(imus))
+        mag = _matching_mag(imu, mags, len(imus), frame_of)
         if mag is None:
             notes.append(
                 f"magnetometer topics {', '.join(sorted(mags))} not matched to {imu}; "
@@ -353,10 +360,21 @@ def _wanted(
     return imu, mag
 
 
-def _matching_mag(imu: str, mags: dict[str, list[Connection]], n_imus: int) -> str | None:
+def _matching_mag(
+    imu: str,
+    mags: dict[str, list[Connection]],
+    n_imus: int,
+    frame_of: Callable[[str], str] | None,
+) -> str | None:
     best = min(mags, key=lambda t: (-_namespace_overlap(imu, t), -_count(mags[t]), t))
     if _namespace_overlap(imu, best) > 0:
         return best
+    if frame_of is not None and frame_of(imu):
+        same = sorted(
+            (t for t in mags if frame_of(t) == frame_of(imu)), key=lambda t: (-_count(mags[t]), t)
+        )
+        if same:
+            return same[0]
     return best if len(mags) == 1 and n_imus == 1 else None
 
 
@@ -519,6 +537,18 @@ def _fields(msg: Any, msgtype: str) -> dict[str, Any]:
         m = msg.magnetic_field
         out["mag"] = (m.x, m.y, m.z)
     return out
+
+
+def _frame_lookup(reader: AnyReader, topics: dict[str, list[Connection]]) -> Callable[[str], str]:
+    """topic -> the first message's ``header.frame_id`` (read once per topic, when asked)."""
+    cache: dict[str, str] = {}
+
+    def frame_of(topic: str) -> str:
+        if topic not in cache:
+            cache[topic] = _first_frame_id(reader, topics[topic])
+        return cache[topic]
+
+    return frame_of
 
 
 def _first_frame_id(reader: AnyReader, conns: list[Connection]) -> str:
@@ -728,7 +758,8 @@ def read_streams(
     kind = bag_kind(path) or "ros2"
     with bag_path(path) as opened, open_bag(opened, name) as reader:
         topics = _topics(reader)
-        imu_topic, mag_topic, notes = choose_topics(topics, options.topics, name)
+        frame_of = _frame_lookup(reader, topics)
+        imu_topic, mag_topic, notes = choose_topics(topics, options.topics, name, frame_of)
         total = _count(topics[imu_topic]) + (_count(topics[mag_topic]) if mag_topic else 0)
         if options.max_rows is not None and _count(topics[imu_topic]) > options.max_rows:
             raise InputError(
@@ -783,7 +814,7 @@ def streams(path: Path, options: LoadOptions = DEFAULTS) -> list[StreamInfo]:
             raise InputError(f"{name}: no {IMU_TYPE} topic in the bag; topics: {_listing(topics)}")
         chosen: set[str] = set()
         try:
-            imu, mag, _ = choose_topics(topics, options.topics, name)
+            imu, mag, _ = choose_topics(topics, options.topics, name, _frame_lookup(reader, topics))
             chosen = {imu, mag} - {None}  # type: ignore[assignment]
         except InputError:
             if options.topics:
