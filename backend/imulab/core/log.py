@@ -2,11 +2,34 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from imulab.errors import InputError
+
 SENSORS = ("acc", "gyr", "mag")
+AXES = ("x", "y", "z")
+QUAT = ("qw", "qx", "qy", "qz")
+"""Column names of the reference quaternion (Hamilton, scalar first)."""
+
+
+def channel_names(sensors: tuple[str, ...] = SENSORS) -> list[str]:
+    """Sample column names of ``sensors`` in storage order, e.g. ["acc_x", ..., "gyr_z"]."""
+    return [f"{s}_{a}" for s in sensors for a in AXES]
+
+
+def _triad(cols: Mapping[str, np.ndarray], sensor: str) -> np.ndarray | None:
+    """The (n, 3) float64 array of ``sensor`` from its three columns, or None when absent."""
+    names = [f"{sensor}_{a}" for a in AXES]
+    if names[0] not in cols:
+        return None
+    missing = [c for c in names if c not in cols]
+    if missing:
+        raise InputError(f"{sensor}: column {missing[0]!r} is missing (all of {names} or none)")
+    return np.ascontiguousarray(np.column_stack([cols[c] for c in names]), dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -60,3 +83,47 @@ class ImuLog:
     def sensors(self) -> tuple[str, ...]:
         """Names of the sensors present, in the order acc, gyr, mag."""
         return tuple(s for s in SENSORS if getattr(self, s) is not None)
+
+    def to_columns(self) -> dict[str, np.ndarray]:
+        """The log as flat columns: t, acc_x..mag_z, qw..qz, movement, each (n,) contiguous.
+
+        Sensor and quaternion columns are float64 (SI units, as held); ``movement`` is uint8
+        (1 = moving). Absent channels have no column. :meth:`from_columns` is the inverse.
+        """
+        cols: dict[str, np.ndarray] = {"t": np.ascontiguousarray(self.t, dtype=np.float64)}
+        for sensor in self.sensors():
+            arr = self.sensor(sensor)
+            for i, axis in enumerate(AXES):
+                cols[f"{sensor}_{axis}"] = np.ascontiguousarray(arr[:, i], dtype=np.float64)  # type: ignore[index]
+        if self.q_ref is not None:
+            for i, name in enumerate(QUAT):
+                cols[name] = np.ascontiguousarray(self.q_ref[:, i], dtype=np.float64)
+        if self.movement is not None:
+            cols["movement"] = np.asarray(self.movement, dtype=np.uint8)
+        return cols
+
+    @classmethod
+    def from_columns(cls, cols: Mapping[str, np.ndarray], rate: float, **meta: Any) -> ImuLog:
+        """The log held by ``cols`` (the names of :meth:`to_columns`), sample rate ``rate`` Hz.
+
+        ``meta`` sets the other fields (units, mapping, warnings, source). A sensor is present
+        when its x column is; a quaternion when qw is; movement when its column is (nonzero =
+        moving). Raises InputError when a triad or the quaternion is incomplete.
+        """
+        q_ref = None
+        if "qw" in cols:
+            missing = [c for c in QUAT if c not in cols]
+            if missing:
+                raise InputError(f"reference quaternion: column {missing[0]!r} is missing")
+            q_ref = np.ascontiguousarray(np.column_stack([cols[c] for c in QUAT]), dtype=float)
+        movement = np.asarray(cols["movement"]).astype(bool) if "movement" in cols else None
+        return cls(
+            t=np.ascontiguousarray(cols["t"], dtype=np.float64),
+            acc=_triad(cols, "acc"),
+            gyr=_triad(cols, "gyr"),
+            mag=_triad(cols, "mag"),
+            q_ref=q_ref,
+            rate=float(rate),
+            movement=movement,
+            **meta,
+        )

@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from imulab.core.log import SENSORS, ImuLog
+from imulab.core.log import AXES, QUAT, ImuLog, channel_names
 from imulab.errors import InputError
 from imulab.service import window as win
-from imulab.service.store import AXES, QUAT, DatasetArrays, RunArrays, Store
+from imulab.service.store import DatasetArrays, RunArrays, Store
 
 PRESETS = ("thesis", "noise-model", "none", "best-for-attitude")
 """Filter presets offered by the dashboard: those of ``imulab.core.kalman.filter_log``, and
@@ -45,7 +45,7 @@ DEFAULT_ESTIMATOR = "imulab"
 """The estimator of ``estimate_attitude`` by default: the thesis's (Watson 2013) EKF."""
 
 ATTITUDE_CHANNELS = ("roll", "pitch", "yaw")
-SENSOR_CHANNELS = tuple(f"{s}_{a}" for s in SENSORS for a in AXES)
+SENSOR_CHANNELS = tuple(channel_names())
 
 DEG = 180.0 / math.pi
 BIAS_FLOOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
@@ -492,13 +492,7 @@ def run_filter(
         fr = filter_grouped(log, request, lambda f: progress(0.02 + 0.4 * f, "filtering"))
         attitude_from = 0.45
     flog: ImuLog = fr.log
-    cols: dict[str, np.ndarray] = {}
-    for sensor in flog.sensors():
-        arr = flog.sensor(sensor)
-        if arr is None:
-            continue
-        for i, axis in enumerate(AXES):
-            cols[f"{sensor}_{axis}"] = np.ascontiguousarray(arr[:, i], dtype=np.float64)
+    cols = {c: v for c, v in flog.to_columns().items() if c in SENSOR_CHANNELS}
     summary: dict[str, Any] = {"estimator": None, "errors": None, "verdict": None}
     if log.acc is not None and log.gyr is not None:
         progress(attitude_from, f"attitude ({estimator}) from raw signals")
@@ -779,23 +773,13 @@ def export_log(
     if i1 <= i0:
         raise InputError(f"no samples between t0={t0} and t1={t1}", 400)
     sl = slice(i0, i1)
-
-    def triad(sensor: str) -> np.ndarray | None:
-        names = [f"{sensor}_{a}" for a in AXES]
-        if names[0] not in cols:
-            src = log.sensor(sensor)
-            return None if src is None else np.ascontiguousarray(src[sl])
-        return np.ascontiguousarray(np.column_stack([cols[c][sl] for c in names]))
-
-    t = data.t[sl] - data.t[i0] if i0 else data.t[sl]
-    flog = ImuLog(
-        t=np.ascontiguousarray(t),
-        acc=triad("acc"),
-        gyr=triad("gyr"),
-        mag=triad("mag"),
-        q_ref=None if log.q_ref is None else np.ascontiguousarray(log.q_ref[sl]),
-        rate=log.rate,
-        movement=None if log.movement is None else log.movement[sl],
+    # the run's filtered channels where it has them, the raw ones (and t, q, movement) elsewhere
+    merged = {**log.to_columns(), **{c: cols[c] for c in SENSOR_CHANNELS if c in cols}}
+    merged = {c: v[sl] for c, v in merged.items()}
+    merged["t"] = merged["t"] - data.t[i0]
+    flog = ImuLog.from_columns(
+        merged,
+        log.rate,
         units={"t": "s", "acc": "m/s^2", "gyr": "rad/s", "mag": log.units.get("mag", "uT")},
     )
     extra: dict[str, np.ndarray] = {}

@@ -36,14 +36,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from imulab.core.log import SENSORS, ImuLog
+from imulab.core.log import channel_names as _column_names
 from imulab.errors import InputError
 
 ID_RE = re.compile(r"^(?:[0-9a-f]{16}|demo|demo-static)$")
 """Dataset, run, job and upload ids: 16 lowercase hex digits (``demo`` and ``demo-static`` for
 the demo datasets)."""
 
-AXES = ("x", "y", "z")
-QUAT = ("qw", "qx", "qy", "qz")
 UPLOAD_TTL_S = 3600.0
 
 _SCHEMA = """
@@ -109,7 +108,7 @@ def check_id(value: str, what: str = "id") -> str:
 
 def channel_names(log: ImuLog) -> list[str]:
     """Sample channels of ``log`` in storage order: acc_x..mag_z for the sensors present."""
-    return [f"{s}_{a}" for s in log.sensors() for a in AXES]
+    return _column_names(log.sensors())
 
 
 @dataclass
@@ -146,25 +145,9 @@ class DatasetArrays:
 
 def _log_from_columns(meta: dict[str, Any], cols: dict[str, np.ndarray]) -> ImuLog:
     """The ImuLog of a dataset from its stored columns and catalog metadata."""
-
-    def triad(sensor: str) -> np.ndarray | None:
-        names = [f"{sensor}_{a}" for a in AXES]
-        if names[0] not in cols:
-            return None
-        return np.ascontiguousarray(np.column_stack([cols[c] for c in names]))
-
-    q_ref = None
-    if "qw" in cols:
-        q_ref = np.ascontiguousarray(np.column_stack([cols[c] for c in QUAT]))
-    movement = cols["movement"].astype(bool) if "movement" in cols else None
-    return ImuLog(
-        t=cols["t"],
-        acc=triad("acc"),
-        gyr=triad("gyr"),
-        mag=triad("mag"),
-        q_ref=q_ref,
-        rate=float(meta["rate"]),
-        movement=movement,
+    return ImuLog.from_columns(
+        cols,
+        float(meta["rate"]),
         units=dict(meta["units"]),
         mapping=dict(meta["mapping"]),
         warnings=tuple(meta["warnings"]),
@@ -187,19 +170,7 @@ def _nbytes(value: Any) -> int:
 
 def table_columns(log: ImuLog) -> dict[str, np.ndarray]:
     """The stored columns of ``log``: t, acc_x..mag_z, qw..qz, movement (uint8), contiguous."""
-    cols: dict[str, np.ndarray] = {"t": np.ascontiguousarray(log.t, dtype=np.float64)}
-    for sensor in log.sensors():
-        arr = log.sensor(sensor)
-        if arr is None:
-            continue
-        for i, axis in enumerate(AXES):
-            cols[f"{sensor}_{axis}"] = np.ascontiguousarray(arr[:, i], dtype=np.float64)
-    if log.q_ref is not None:
-        for i, name in enumerate(QUAT):
-            cols[name] = np.ascontiguousarray(log.q_ref[:, i], dtype=np.float64)
-    if log.movement is not None:
-        cols["movement"] = np.asarray(log.movement, dtype=np.uint8)
-    return cols
+    return log.to_columns()
 
 
 def write_parquet_atomic(table: pa.Table, final: Path, tmp_dir: Path) -> None:
