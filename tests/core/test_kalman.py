@@ -18,6 +18,7 @@ from imulab import _core
 from imulab.core import kalman as kf
 from imulab.core import reference as ref
 from imulab.core.log import ImuLog
+from imulab.core.noise import second_difference_noise
 from imulab.errors import InputError
 
 # Thesis (../shared/seed/000_d0a3f693adc953d8.txt), section 2.5, Table 1: 10 accelerometer
@@ -677,7 +678,7 @@ def test_second_difference_noise_recovers_white_noise_under_motion():
     t = np.arange(n) / fs
     motion = np.column_stack([np.sin(2 * np.pi * 0.5 * t), np.cos(2 * np.pi * 0.3 * t), t * 0])
     y = motion + sigma * rng.standard_normal((n, 3))
-    assert_allclose(kf.second_difference_noise(y), sigma**2, rtol=0.05)
+    assert_allclose(second_difference_noise(y), sigma**2, rtol=0.05)
 
 
 def test_noise_model_preset_falls_back_to_the_second_difference_on_a_short_log():
@@ -687,7 +688,7 @@ def test_noise_model_preset_falls_back_to_the_second_difference_on_a_short_log()
     log = make_log(n=30, mag=False)
     run = kf.filter_log(log, preset="noise-model")
     assert log.acc is not None
-    assert_allclose(run.params["acc"]["r"], kf.second_difference_noise(log.acc), rtol=1e-12)
+    assert_allclose(run.params["acc"]["r"], second_difference_noise(log.acc), rtol=1e-12)
     # Giving r explicitly still wins.
     run = kf.filter_log(
         log, preset="noise-model", overrides={"acc": {"r": 0.05**2}, "gyr": {"r": 0.01**2}}

@@ -28,19 +28,29 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from imulab.core.kalman import (
+    DEFAULT_PRESET,
+    FILTER_PRESETS,
+    BaseTuning,
+    FilterRun,
+    filter_log,
+    kalman_filter,
+    preset_base,
+    resolve_tuning,
+    rts_smooth,
+)
 from imulab.core.log import AXES, QUAT, ImuLog, channel_names
 from imulab.errors import InputError
 from imulab.service import window as win
 from imulab.service.store import DatasetArrays, RunArrays, Store
 
-PRESETS = ("thesis", "noise-model", "none", "best-for-attitude")
-"""Filter presets offered by the dashboard: those of ``imulab.core.kalman.filter_log``, and
+PRESETS = tuple(p.name for p in FILTER_PRESETS)
+"""Filter presets offered by the dashboard (``imulab.core.kalman.FILTER_PRESETS``);
 "best-for-attitude" (``imulab.eval.tuning.tune_filter_for_attitude``: the per-sensor cutoff
-that minimizes the estimator's attitude error against the log's reference; always a job)."""
+that minimizes the estimator's attitude error against the log's reference) is always a job."""
 
-BEST = "best-for-attitude"
+BEST = next(p.name for p in FILTER_PRESETS if p.search)
 
-DEFAULT_PRESET = "thesis"
 DEFAULT_ESTIMATOR = "imulab"
 """The estimator of ``estimate_attitude`` by default: the thesis's (Watson 2013) EKF."""
 
@@ -249,7 +259,7 @@ def allan_summary(log: ImuLog, taus: str = "octave") -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- tuning
 class TuningCache:
-    """Per dataset, preset and sensor: the preset's own (q, r) from the core's tuning functions.
+    """Per dataset, preset and sensor: the preset's own (q, r, p0) (``preset_base``).
 
     ``thesis_tuning`` is a pass over the samples and ``noise_model_tuning`` an Allan analysis:
     both run once per dataset, so a preview only costs the filter over the visible window.
@@ -257,83 +267,29 @@ class TuningCache:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._cache: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = {}
+        self._cache: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
-    def base(
-        self, key: str, log: ImuLog, preset: str, sensor: str
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(q, r) per axis of ``preset`` for ``sensor`` (noise-model: q at the default cutoff)."""
-        from imulab.core.kalman import noise_model_tuning, thesis_tuning
+    def base(self, key: str, log: ImuLog) -> BaseTuning:
+        """``base(sensor, preset) -> (q, r, p0)`` for :func:`resolve_tuning`, cached under key."""
 
-        ck = (key, preset, sensor)
-        with self._lock:
-            hit = self._cache.get(ck)
-        if hit is not None:
-            return hit
-        samples = np.ascontiguousarray(log.sensor(sensor), dtype=np.float64)
-        if preset == "thesis":
-            tun = thesis_tuning(samples, log.rate, sensor)
-        else:
-            tun = noise_model_tuning(samples, log.rate)
-        value = (np.ascontiguousarray(np.diag(tun.q)), np.ascontiguousarray(np.diag(tun.r)))
-        with self._lock:
-            self._cache[ck] = value
-        return value
+        def lookup(sensor: str, preset: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            ck = (key, preset, sensor)
+            with self._lock:
+                hit = self._cache.get(ck)
+            if hit is not None:
+                return hit
+            samples = np.ascontiguousarray(log.sensor(sensor), dtype=np.float64)
+            value = preset_base(samples, log.rate, sensor, preset)
+            with self._lock:
+                self._cache[ck] = value
+            return value
+
+        return lookup
 
     def forget(self, key: str) -> None:
         with self._lock:
             for ck in [c for c in self._cache if c[0] == key]:
                 del self._cache[ck]
-
-
-def _axes3(value: Any, what: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64).ravel()
-    if arr.size == 1:
-        arr = np.full(3, float(arr[0]))
-    if arr.shape != (3,):
-        raise InputError(f"{what}: expected one number or 3 (one per axis), got {arr.size}")
-    return arr
-
-
-def resolve_tuning(
-    tunings: TuningCache,
-    key: str,
-    log: ImuLog,
-    sensor: str,
-    preset: str,
-    cutoff_hz: float | None,
-    override: dict[str, Any],
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """(q, r) per axis for one sensor, exactly as ``filter_log`` chooses them; None: unfiltered.
-
-    Mirrors :func:`imulab.core.kalman.filter_log`: the preset's r unless overridden; q from the
-    override, else lambda(cutoff) r when a cutoff applies (the override's, the request's, or for
-    "noise-model" the default), else the preset's q; "none" filters only sensors given r.
-    """
-    from imulab.core.kalman import default_cutoff_hz, lambda_for_cutoff
-
-    if override.get("enabled") is False:
-        return None
-    if override.get("q") is not None and override.get("cutoff_hz") is not None:
-        raise InputError(f"sensors.{sensor}: give q or cutoff_hz, not both")
-    fc = override.get("cutoff_hz", cutoff_hz)
-    if preset == "none":
-        if override.get("r") is None:
-            return None
-        if override.get("q") is None and fc is None:
-            raise InputError(f"sensors.{sensor}: preset 'none' needs q or cutoff_hz with r")
-        q, r = np.zeros(3), _axes3(override["r"], f"sensors.{sensor}.r")
-    else:
-        q, r = tunings.base(key, log, preset, sensor)
-        if override.get("r") is not None:
-            r = _axes3(override["r"], f"sensors.{sensor}.r")
-        if preset == "noise-model" and fc is None:
-            fc = default_cutoff_hz(log.rate)
-    if override.get("q") is not None:
-        q = _axes3(override["q"], f"sensors.{sensor}.q")
-    elif fc is not None:
-        q = lambda_for_cutoff(float(fc), log.rate) * r
-    return np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(r, dtype=np.float64)
 
 
 # --------------------------------------------------------------------------- filter runs
@@ -392,55 +348,21 @@ def _attitude(log: ImuLog, estimator: str, label: str) -> Any:
     return dataclasses.replace(result, input=label)
 
 
-def sensor_presets(log: ImuLog, request: dict[str, Any]) -> dict[str, str]:
-    """The preset of each sensor: its own ``sensors.<s>.preset`` or the request's."""
-    default = request.get("preset") or DEFAULT_PRESET
-    per = request.get("sensors") or {}
-    return {s: (per.get(s) or {}).get("preset") or default for s in log.sensors()}
+def _overrides(request: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The request's per-sensor settings ({sensor: {preset, q, r, cutoff_hz, enabled}})."""
+    return {s: dict(v) for s, v in (request.get("sensors") or {}).items() if v}
 
 
 def filter_grouped(log: ImuLog, request: dict[str, Any], progress: Callable[[float], Any]) -> Any:
-    """``filter_log`` with a preset per sensor: one call per distinct preset, merged.
-
-    Each call filters only its sensors (the others are disabled in its overrides), so every
-    sensor is filtered once, by exactly the code path of ``filter_log``.
-    """
-    from imulab.core.kalman import FilterRun, filter_log
-
-    presets = sensor_presets(log, request)
-    per = request.get("sensors") or {}
-    groups = sorted(set(presets.values()))
-    merged: dict[str, np.ndarray] = {}
-    params: dict[str, Any] = {}
-    for gi, preset in enumerate(groups):
-        overrides: dict[str, dict[str, Any]] = {}
-        for sensor in log.sensors():
-            ov = {
-                k: v for k, v in (per.get(sensor) or {}).items() if k != "preset" and v is not None
-            }
-            if presets[sensor] != preset:
-                ov = {"enabled": False}
-            if ov:
-                overrides[sensor] = ov
-
-        def sub(f: float, gi: int = gi) -> Any:
-            return progress((gi + f) / len(groups))
-
-        fr = filter_log(
-            log,
-            preset=preset,
-            cutoff_hz=request.get("cutoff_hz"),
-            smooth=bool(request.get("smooth")),
-            overrides=overrides or None,
-            progress=sub,
-        )
-        for sensor in log.sensors():
-            if presets[sensor] == preset:
-                params[sensor] = fr.params[sensor]
-                arr = fr.log.sensor(sensor)
-                if arr is not None:
-                    merged[sensor] = arr
-    return FilterRun(log=dataclasses.replace(log, **merged), params=params)  # type: ignore[arg-type]
+    """``filter_log`` of the request: its preset, per-sensor settings, cutoff and smoothing."""
+    return filter_log(
+        log,
+        preset=request.get("preset") or DEFAULT_PRESET,
+        cutoff_hz=request.get("cutoff_hz"),
+        smooth=bool(request.get("smooth")),
+        overrides=_overrides(request) or None,
+        progress=progress,
+    )
 
 
 def _best_for_attitude(log: ImuLog, estimator: str, progress: Progress) -> tuple[Any, Any]:
@@ -449,7 +371,6 @@ def _best_for_attitude(log: ImuLog, estimator: str, progress: Progress) -> tuple
     Returns the FilterRun (params labelled "best-for-attitude") and the search's JSON summary
     (setting, scores on the tuning and held-out halves, its own verdict; the grid is dropped).
     """
-    from imulab.core.kalman import FilterRun, filter_log
     from imulab.eval.tuning import tune_filter_for_attitude
 
     if log.q_ref is None:
@@ -558,7 +479,6 @@ def preview(
     at t0; the smoother gets the same margin after t1. Within that residue the visible samples
     equal those of the full run with the same tuning.
     """
-    from imulab.core.kalman import kalman_filter, rts_smooth, steady_state
 
     started = time.perf_counter()
     data = store.arrays(dataset_id)
@@ -567,7 +487,6 @@ def preview(
     i0, i1 = win.time_range(t, request.get("t0"), request.get("t1"))
     points = int(request.get("points") or 2000)
     preset = request.get("preset") or DEFAULT_PRESET
-    overrides = request.get("sensors") or {}
     channels = [c for c in (request.get("channels") or []) if c in SENSOR_CHANNELS]
     wanted = [s for s in log.sensors() if any(c.startswith(f"{s}_") for c in channels)]
     smooth = bool(request.get("smooth"))
@@ -579,26 +498,24 @@ def preview(
         "sensors": {},
     }
     td = win.time_decimals(log.rate)
+    tunings_now = resolve_tuning(
+        log,
+        preset,
+        _overrides(request),
+        request.get("cutoff_hz"),
+        sensors=tuple(wanted),
+        base=tunings.base(dataset_id, log),
+    )
     for sensor in wanted:
         samples = log.sensor(sensor)
         if samples is None:
             continue
-        ov = {k: v for k, v in (overrides.get(sensor) or {}).items() if v is not None}
-        qr = resolve_tuning(
-            tunings,
-            dataset_id,
-            log,
-            sensor,
-            ov.pop("preset", None) or preset,
-            request.get("cutoff_hz"),
-            ov,
-        )
+        qr = tunings_now[sensor]
         if qr is None or i1 <= i0:
             s0, seg = i0, samples[i0:i1]
             out["sensors"][sensor] = {"enabled": False}
         else:
-            q, r = qr
-            k_ss, lag, cutoff = steady_state(q, r, log.rate)
+            q, r, k_ss, lag, cutoff = qr.q, qr.r, qr.k_ss, qr.lag_samples, qr.cutoff_hz
             m = _margin(np.asarray(k_ss))
             s0 = max(0, i0 - m)
             s1 = min(log.n, i1 + m) if smooth else i1
