@@ -307,7 +307,7 @@ async function showRun(run) {
   tuning.applyParams(run.params, run.request);
   if (run.request) {
     /** @type {HTMLInputElement} */ ($("smooth")).checked = !!run.request.smooth;
-    /** @type {HTMLSelectElement} */ ($("estimator")).value = run.request.estimator || "imulab";
+    /** @type {HTMLSelectElement} */ ($("estimator")).value = run.request.estimator || tuning.defaultEstimator;
   }
   setDownloads(run);
   showAttitudeSummary(run.summary);
@@ -412,7 +412,7 @@ async function requestPreview() {
   try {
     const r = signals.visibleRange();
     const req = tuning.request();
-    if (req.preset === "best-for-attitude") return; // a search, not a preview
+    if (tuning.presets.some((p) => p.search && p.name === req.preset)) return; // a search, not a preview
     const body = {
       ...req,
       t0: r ? r[0] : null,
@@ -444,7 +444,9 @@ async function requestPreview() {
 
 async function start() {
   await status.track("connecting", async () => {
-    state.health = await api("/health");
+    const [health, meta] = await Promise.all([api("/health"), api("/meta")]);
+    state.health = health;
+    tuning.setMeta(meta);
     if (state.health.viser) {
       // the 3D view's own module (issue 6), when it is installed next to this one
       const viz3d = "./viz3d.js"; // a variable: optional, resolved at run time only

@@ -9,12 +9,9 @@ import { SENSOR_LABEL, esc, fmt } from "./format.js";
 
 /** @typedef {{preset: string, mode: "preset" | "cutoff" | "qr", cutoff: number | null, q: number[] | null, r: number[] | null}} SensorState */
 
-const PRESETS = [
-  ["thesis", "thesis"],
-  ["noise-model", "noise model"],
-  ["none", "none (raw)"],
-];
-const BEST = "best-for-attitude";
+/** @typedef {{name: string, label: string, description: string, needs_reference: boolean, search: boolean}} Preset */
+/** @typedef {{name: string, label: string, description: string, available: boolean}} EstimatorInfo */
+/** @typedef {{presets: Preset[], estimators: EstimatorInfo[], default_preset: string, default_estimator: string}} Meta */
 
 /**
  * Parse "a" or "a, b, c" into 3 positive numbers.
@@ -52,6 +49,31 @@ export class TuningPanel {
     this.estimator = /** @type {HTMLSelectElement} */ (document.getElementById("estimator"));
     this.smooth.addEventListener("change", () => this.handlers.onCommit());
     this.estimator.addEventListener("change", () => this.handlers.onCommit());
+    /** @type {Preset[]} */
+    this.presets = [];
+    this.defaultPreset = "";
+    this.defaultEstimator = "";
+    this.best = "";
+  }
+
+  /**
+   * Build the estimator and preset choices from the registries (GET /api/v1/meta).
+   * @param {Meta} meta
+   */
+  setMeta(meta) {
+    this.presets = meta.presets;
+    this.defaultPreset = meta.default_preset;
+    this.defaultEstimator = meta.default_estimator;
+    const search = meta.presets.find((p) => p.search);
+    /** the search preset (best for attitude), the one whose ``search`` is true */
+    this.best = search ? search.name : "";
+    this.estimator.innerHTML = meta.estimators
+      .map((e) => {
+        const missing = e.available ? "" : " (not installed)";
+        return `<option value="${esc(e.name)}" title="${esc(e.description)}"${e.available ? "" : " disabled"}>${esc(e.label + missing)}</option>`;
+      })
+      .join("");
+    this.estimator.value = meta.default_estimator;
   }
 
   /**
@@ -62,7 +84,8 @@ export class TuningPanel {
    */
   setup(sensors, rate, hasReference = false) {
     this.rate = rate;
-    const presets = hasReference ? [...PRESETS, [BEST, "best for attitude (search, all sensors)"]] : PRESETS;
+    const presets = this.presets.filter((p) => hasReference || !p.needs_reference);
+    const help = presets.map((p) => `${p.label}: ${p.description}`).join("; ");
     this.state = {};
     const maxLog = Math.log10(rate / 2);
     const minLog = Math.log10(Math.max(rate / 2e4, 0.01));
@@ -71,8 +94,8 @@ export class TuningPanel {
       <fieldset class="sensor" data-sensor="${s}">
         <legend>${esc(SENSOR_LABEL[s] || s)}</legend>
         <div class="row"><label for="preset-${s}">preset</label>
-          <select id="preset-${s}" data-testid="preset-${s}" title="thesis: R = Allan deviation at τ0, Q = R / sqrt(2n - 1) (the thesis's arithmetic); noise model: R = N² fs from the Allan fit, Q from the cutoff (20 Hz by default); none: unfiltered">
-            ${presets.map(([v, l]) => `<option value="${v}">${esc(l)}</option>`).join("")}
+          <select id="preset-${s}" data-testid="preset-${s}" title="${esc(help)}">
+            ${presets.map((p) => `<option value="${esc(p.name)}">${esc(p.label)}</option>`).join("")}
           </select></div>
         <div class="row"><label for="cutoff-${s}">cutoff</label>
           <input id="cutoff-${s}" data-testid="cutoff-${s}" type="range" min="${minLog.toFixed(2)}"
@@ -87,17 +110,17 @@ export class TuningPanel {
       </fieldset>`)
       .join("");
     for (const s of sensors) {
-      this.state[s] = { preset: "thesis", mode: "preset", cutoff: null, q: null, r: null };
+      this.state[s] = { preset: this.defaultPreset, mode: "preset", cutoff: null, q: null, r: null };
       const sel = this.select(s, "preset");
       const slider = this.input(s, "cutoff");
       const q = this.input(s, "q");
       const r = this.input(s, "r");
       sel.addEventListener("change", () => {
-        if (sel.value === BEST) {
+        if (sel.value === this.best) {
           // one search over every sensor: all selects follow
           for (const other of Object.keys(this.state)) {
-            this.state[other] = { preset: BEST, mode: "preset", cutoff: null, q: null, r: null };
-            this.select(other, "preset").value = BEST;
+            this.state[other] = { preset: this.best, mode: "preset", cutoff: null, q: null, r: null };
+            this.select(other, "preset").value = this.best;
             this.syncDisabled(other);
           }
         } else {
@@ -148,7 +171,7 @@ export class TuningPanel {
    */
   leaveBest() {
     for (const [s, st] of Object.entries(this.state)) {
-      if (st.preset !== BEST) continue;
+      if (st.preset !== this.best) continue;
       const found = this.found[s];
       if (found && found.enabled && found.cutoff) {
         this.state[s] = { preset: "noise-model", mode: "cutoff", cutoff: found.cutoff, q: null, r: null };
@@ -184,8 +207,8 @@ export class TuningPanel {
   request() {
     const smooth = this.smooth.checked;
     const estimator = this.estimator.value;
-    if (Object.values(this.state).some((st) => st.preset === BEST)) {
-      return { preset: BEST, smooth, estimator };
+    if (this.best && Object.values(this.state).some((st) => st.preset === this.best)) {
+      return { preset: this.best, smooth, estimator };
     }
     /** @type {Record<string, any>} */
     const sensors = {};
@@ -200,7 +223,7 @@ export class TuningPanel {
       }
       sensors[s] = o;
     }
-    return { preset: "thesis", smooth, estimator, sensors };
+    return { preset: this.defaultPreset, smooth, estimator, sensors };
   }
 
   /**

@@ -24,7 +24,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from imulab import __version__
-from imulab.api import datasets, runs, system
+from imulab.api import datasets, meta, runs, system
 from imulab.api.deps import Services, check_token
 from imulab.errors import InputError
 from imulab.resources import frontend_dir
@@ -160,6 +160,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(system.router, prefix=API_PREFIX)
     app.include_router(datasets.router, prefix=API_PREFIX, dependencies=guard)
     app.include_router(runs.router, prefix=API_PREFIX, dependencies=guard)
+    app.include_router(meta.router, prefix=API_PREFIX, dependencies=guard)
     app.state.viser_enabled = False
     if system.viser_available():
         viser_routes = importlib.import_module("imulab.api.viser_routes")

@@ -18,3 +18,22 @@ class InputError(ValueError):
 
 class NotIdentifiable(InputError):
     """A noise term cannot be identified from this log (too short for its slope)."""
+
+
+class MissingDependency(InputError):
+    """An optional package a feature needs is not installed (e.g. vqf, ahrs).
+
+    Attributes:
+        package: the PyPI name to install.
+        extra: the imulab extra that brings it ("bench"), or None.
+    """
+
+    def __init__(self, feature: str, package: str, extra: str | None = None) -> None:
+        how = (
+            f"pip install 'imulab[{extra}]' (or pip install {package})"
+            if extra
+            else (f"pip install {package}")
+        )
+        super().__init__(f"{feature} needs the {package} package: {how}")
+        self.package = package
+        self.extra = extra

@@ -128,7 +128,8 @@ def test_attitude_writes_csv_and_summary(sim_file, tmp_path, capsys, sim_log):
     out = tmp_path / "att.csv"
     assert _cli(["attitude", sim_file, "-o", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["estimator"] == "thesis-ekf" and summary["errors"]["n_used"] > 0
+    # one default estimator everywhere (core, CLI, API, page): imulab
+    assert summary["estimator"] == "imulab" and summary["errors"]["n_used"] > 0
     lines = out.read_text().splitlines()
     header = [ln for ln in lines if not ln.startswith("#")][0]
     assert header == "t,qw,qx,qy,qz,roll_deg,pitch_deg,yaw_deg"

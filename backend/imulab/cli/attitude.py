@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
+from imulab.core.estimators import DEFAULT_ESTIMATOR
+from imulab.core.kalman import DEFAULT_PRESET, PRESETS
 from imulab.errors import InputError
 
 
@@ -26,12 +28,12 @@ def register(sub: Any) -> None:
     )
     p.add_argument("file", help="CSV or CSV.gz log")
     p.add_argument("-o", "--output", help="output CSV (gzip when it ends in .gz)")
-    p.add_argument("--estimator", default="thesis-ekf", choices=ESTIMATORS)
+    p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, choices=ESTIMATORS)
     p.add_argument("--input", default="raw", choices=INPUTS, help="raw or Kalman-filtered signals")
     p.add_argument(
         "--preset",
-        default="thesis",
-        choices=("thesis", "noise-model"),
+        default=DEFAULT_PRESET,
+        choices=PRESETS,
         help="filter preset for --input filtered / smoothed",
     )
     p.add_argument("--no-mag", action="store_true", help="6-axis: ignore the magnetometer")

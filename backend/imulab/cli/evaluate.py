@@ -8,6 +8,7 @@ import math
 from typing import Any
 
 from imulab.core.attitude import ESTIMATORS, INPUTS
+from imulab.core.kalman import DEFAULT_PRESET, PRESETS
 from imulab.core.log import SENSORS
 from imulab.errors import InputError
 from imulab.eval.evaluate import DEFAULT_ESTIMATORS, RMSE_FIELDS
@@ -32,7 +33,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--inputs", default=",".join(INPUTS), help="comma-separated among raw,filtered,smoothed"
     )
-    p.add_argument("--preset", default="thesis", choices=("thesis", "noise-model"))
+    p.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESETS)
     p.add_argument(
         "--tune",
         action="store_true",

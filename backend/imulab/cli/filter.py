@@ -18,6 +18,7 @@ import math
 import sys
 from typing import Any
 
+from imulab.core.kalman import DEFAULT_PRESET, FILTER_PRESETS, PRESETS, filter_log
 from imulab.errors import InputError
 
 SENSOR_CHOICES = ("acc", "gyr", "mag")
@@ -37,7 +38,9 @@ def register(sub: Any) -> None:
     p.add_argument("file", metavar="FILE", help="input log (.csv or .csv.gz)")
     p.add_argument("-o", "--output", required=True, help="output CSV (.csv or .csv.gz)")
     p.add_argument(
-        "--preset", default="thesis", help="thesis | noise-model | none (default thesis)"
+        "--preset",
+        default=DEFAULT_PRESET,
+        help="; ".join(f"{p.name}: {p.description}" for p in FILTER_PRESETS if not p.search),
     )
     p.add_argument(
         "--cutoff", default=None, metavar="HZ", help="-3 dB frequency, sets q = lambda r"
@@ -94,7 +97,6 @@ def comment_lines(preset: str, smooth: bool, params: dict[str, dict[str, Any]]) 
 
 def run(args: argparse.Namespace) -> int:
     """Load, filter, write; returns 0."""
-    from imulab.core.kalman import PRESETS, filter_log
     from imulab.io.export import write_csv
     from imulab.io.loader import load
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
 from imulab.core.log import ImuLog
-from imulab.errors import InputError
+from imulab.errors import InputError, MissingDependency
 from imulab.eval.metrics import AttitudeErrors, attitude_errors, clean_quaternions
 
 DEFAULT_ESTIMATORS = ("thesis-ekf", "imulab", "vqf", "madgwick")
@@ -250,12 +250,11 @@ def evaluate_log(
         for inp in inputs:
             try:
                 res = estimate_attitude(sources[inp], est, "raw")
-            except InputError as exc:
-                missing = "needs the" in str(exc) or "not available" in str(exc)
-                if skip_missing and missing:
-                    skipped[est] = str(exc)
-                    break
-                raise
+            except MissingDependency as exc:
+                if not skip_missing:
+                    raise
+                skipped[est] = str(exc)
+                break
             params = dict(res.params)
             if inp != "raw":
                 params["filter"] = {"preset": filter_preset, "params": filter_params[inp]}

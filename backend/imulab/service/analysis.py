@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from imulab.core.estimators import DEFAULT_ESTIMATOR
 from imulab.core.kalman import (
     DEFAULT_PRESET,
     FILTER_PRESETS,
@@ -51,8 +52,6 @@ that minimizes the estimator's attitude error against the log's reference) is al
 
 BEST = next(p.name for p in FILTER_PRESETS if p.search)
 
-DEFAULT_ESTIMATOR = "imulab"
-"""The estimator of ``estimate_attitude`` by default: the thesis's (Watson 2013) EKF."""
 
 ATTITUDE_CHANNELS = ("roll", "pitch", "yaw")
 SENSOR_CHANNELS = tuple(channel_names())
