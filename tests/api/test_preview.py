@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from apidata import imu_csv, make_client, upload
 
-from imulab.service.analysis import SETTLE
+from imulab.service.preview import SETTLE
 
 REQUESTS = [
     {"preset": "noise-model", "sensors": {"acc": {"preset": "thesis"}}},

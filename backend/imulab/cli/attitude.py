@@ -13,6 +13,7 @@ import numpy as np
 
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
 from imulab.core.estimators import DEFAULT_ESTIMATOR
+from imulab.core.jsonable import jsonable
 from imulab.core.kalman import DEFAULT_PRESET, PRESETS
 from imulab.errors import InputError
 
@@ -83,10 +84,7 @@ def run(args: argparse.Namespace) -> int:
             summary["errors"] = None
             summary["errors_note"] = str(exc)
         else:
-            summary["errors"] = {
-                k: (v if not isinstance(v, float) or np.isfinite(v) else None)
-                for k, v in err.summary().items()
-            }
+            summary["errors"] = jsonable(err.summary())
     if args.output:
         comments = [
             f"imulab attitude: estimator={res.estimator} input={res.input} mag={summary['mag']}",

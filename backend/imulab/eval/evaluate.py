@@ -10,7 +10,6 @@ available, and plain-language verdicts on what filtering did to each estimator.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,9 +17,13 @@ from typing import Any
 import numpy as np
 
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
+from imulab.core.jsonable import jsonable
+from imulab.core.kalman import filter_log
 from imulab.core.log import ImuLog
 from imulab.errors import InputError, MissingDependency
-from imulab.eval.metrics import AttitudeErrors, attitude_errors, clean_quaternions
+from imulab.eval.metrics import AttitudeErrors, attitude_errors, clean_quaternions, euler_deg
+from imulab.eval.stats import error_block_analysis, thesis_analysis, verdict
+from imulab.eval.verdicts import input_verdicts
 
 DEFAULT_ESTIMATORS = ("thesis-ekf", "imulab", "vqf", "madgwick")
 
@@ -65,68 +68,10 @@ class Evaluation:
         return {"results": self.rows, "statistics": self.statistics}
 
 
-def _jsonable(obj: Any) -> Any:
-    """Convert dataclasses, numpy scalars / arrays and tuples into JSON-ready values."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if obj is None or isinstance(obj, str | int | bool):
-        return obj
-    return repr(obj)
-
-
-def _verdicts(rows: list[dict[str, Any]]) -> list[str]:
-    """Plain-language statements comparing each estimator's filtered / smoothed to raw input."""
-    out = []
-    by = {(r["estimator"], r["input"]): r for r in rows}
-    for (est, inp), row in by.items():
-        if inp == "raw" or (est, "raw") not in by:
-            continue
-        raw = by[(est, "raw")]["total_rmse_deg"]
-        new = row["total_rmse_deg"]
-        if not (math.isfinite(raw) and math.isfinite(new)):
-            continue
-        rel = (new - raw) / raw if raw > 0 else 0.0
-        if abs(rel) < 0.05:
-            out.append(
-                f"{inp} input leaves {est}'s total error about unchanged: "
-                f"{raw:.2f} deg -> {new:.2f} deg"
-            )
-        else:
-            word = "worse" if new > raw else "better"
-            out.append(
-                f"{inp} input makes {est}'s total error {word}: {raw:.2f} deg -> {new:.2f} deg"
-            )
-    finite = [r for r in rows if math.isfinite(r["total_rmse_deg"])]
-    if finite:
-        best = min(finite, key=lambda r: r["total_rmse_deg"])
-        out.append(
-            f"lowest total error: {best['estimator']} on {best['input']} input, "
-            f"{best['total_rmse_deg']:.2f} deg"
-        )
-    return out
-
-
 def _per_block(
     errors: dict[tuple[str, str], AttitudeErrors],
 ) -> tuple[Any, list[str], str]:
-    """The per-block analysis of imulab.eval.stats on the absolute total errors, if present."""
-    try:
-        from imulab.eval.stats import error_block_analysis, verdict
-    except ImportError:
-        return None, [], "imulab.eval.stats is not available in this build: no tests run"
+    """The per-block analysis of imulab.eval.stats on the absolute total errors."""
     series = {
         f"{est}/{inp}": np.where(e.used, e.total_deg, np.nan) for (est, inp), e in errors.items()
     }
@@ -144,7 +89,7 @@ def _per_block(
         "(Friedman + Nemenyi on reference / EKF-filtered / EKF-raw angle columns), which asks "
         "whether the columns differ, not which estimate is closer to the reference."
     )
-    return _jsonable(result), list(sentences), note
+    return jsonable(result), list(sentences), note
 
 
 def _thesis_style(
@@ -156,12 +101,6 @@ def _thesis_style(
     """
     if ("thesis-ekf", "raw") not in results or ("thesis-ekf", "filtered") not in results:
         return None
-    try:
-        from imulab.eval.stats import thesis_analysis, verdict
-    except ImportError:
-        return None
-    from imulab.eval.metrics import euler_deg
-
     idx = np.nonzero(used)[0]
     if idx.size < 40:
         return None
@@ -174,7 +113,7 @@ def _thesis_style(
         table = np.column_stack((ref[:, j], filt[:, j], raw[:, j]))
         try:
             an = thesis_analysis(table, names=("reference", "ekf_filtered", "ekf_raw"))
-            out[angle] = {"analysis": _jsonable(an), "verdicts": list(verdict(an))}
+            out[angle] = {"analysis": jsonable(an), "verdicts": list(verdict(an))}
         except InputError as exc:
             out[angle] = {"analysis": None, "verdicts": [f"not run: {exc}"]}
     return out
@@ -236,8 +175,6 @@ def evaluate_log(
         if inp == "raw":
             sources[inp] = log
         else:
-            from imulab.core.kalman import filter_log
-
             run = filter_log(log, preset=filter_preset, smooth=(inp == "smoothed"))
             sources[inp] = run.log
             filter_params[inp] = run.params
@@ -278,7 +215,7 @@ def evaluate_log(
     any_err = next(iter(errors.values()), None)
     thesis = _thesis_style(results, q_ref, any_err.used) if any_err is not None else None
     statistics: dict[str, Any] = {
-        "verdicts": _verdicts(rows),
+        "verdicts": input_verdicts(rows),
         "per_block": per_block,
         "per_block_verdicts": block_verdicts,
         "thesis_style": thesis,
@@ -288,8 +225,8 @@ def evaluate_log(
         "skipped": skipped,
     }
     return Evaluation(
-        rows=[_jsonable(r) for r in rows],
-        statistics=_jsonable(statistics),
+        rows=[jsonable(r) for r in rows],
+        statistics=jsonable(statistics),
         errors=errors,
         results=results,
         skipped=skipped,

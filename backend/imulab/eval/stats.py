@@ -28,9 +28,7 @@ from scipy import fft as sp_fft
 from scipy import stats as sps
 
 from imulab.errors import InputError
-
-#: Default significance level.
-ALPHA = 0.05
+from imulab.eval.verdicts import ALPHA  # the default significance level
 
 
 @dataclass(frozen=True)

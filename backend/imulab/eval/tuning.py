@@ -42,10 +42,12 @@ from typing import Any
 import numpy as np
 
 from imulab.core.attitude import ESTIMATORS, estimate_attitude
+from imulab.core.jsonable import jsonable
 from imulab.core.kalman import Cancelled, filter_log, noise_model_tuning, thesis_sigma
 from imulab.core.log import SENSORS, ImuLog
 from imulab.errors import InputError
 from imulab.eval.metrics import attitude_errors, clean_quaternions
+from imulab.eval.verdicts import SEARCH_MIN_GAIN, SEARCH_SAME_WITHIN
 
 METRICS = ("total", "heading", "inclination")
 #: Lowest cutoff of the default grid, Hz (below it every motion of interest is removed).
@@ -58,11 +60,9 @@ POINTS_PER_DECADE = 5
 MAX_PASSES = 3
 #: Fewest scored samples (valid reference, and movement when marked) each half needs.
 MIN_SCORED_PER_HALF = 100
-#: Relative change below which the verdict calls two errors "about the same".
-SAME_WITHIN = 0.01
-#: Smallest relative gain on the tuning half for which the search changes a sensor's setting:
-#: smaller gains are within what a different stretch of the log changes (measured on BROAD).
-MIN_GAIN = 0.01
+#: The verdict's "about the same" and the search's smallest gain (imulab.eval.verdicts).
+SAME_WITHIN = SEARCH_SAME_WITHIN
+MIN_GAIN = SEARCH_MIN_GAIN
 
 SENSOR_NAMES = {"acc": "accelerometer", "gyr": "gyroscope", "mag": "magnetometer"}
 
@@ -196,7 +196,7 @@ class TuningResult:
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict (non-finite numbers become None)."""
-        return _jsonable(
+        return jsonable(
             {
                 "estimator": self.estimator,
                 "metric": self.metric,
@@ -230,23 +230,6 @@ class TuningResult:
 
 
 # ------------------------------------------------------------------------------ helpers
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    return obj
 
 
 def _rmse_json(r: Rmse) -> dict[str, Any]:

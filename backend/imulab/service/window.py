@@ -12,11 +12,17 @@ point: they hold the same extremes, so the picture is the same, and a zoomed-out
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from tsdownsample import MinMaxLTTBDownsampler
+
+from imulab.errors import InputError
+from imulab.service.channels import ATTITUDE_CHANNELS, SENSOR_CHANNELS
+from imulab.service.store import DatasetArrays, RunArrays, Store
 
 OVERVIEW_BUCKETS = (1024, 64)
 """Samples per bucket of the min/max overview levels, coarsest first (2 points per bucket)."""
@@ -143,3 +149,79 @@ def compact(t: np.ndarray, y: np.ndarray, t_decimals: int) -> dict[str, Any]:
 def time_decimals(rate: float) -> int:
     """Decimals that resolve one sample period (plus one) at ``rate`` Hz."""
     return int(min(9, max(3, math.ceil(math.log10(max(rate, 1.0))) + 2)))
+
+
+# --------------------------------------------------------------------------- the endpoint
+def _overview(
+    cache: dict[str, Overview | None], key: str, t: np.ndarray, y: np.ndarray
+) -> Overview | None:
+    """The cached min/max overview of a long, NaN-free channel (None for short or NaN ones)."""
+    if y.shape[0] < OVERVIEW_MIN_SAMPLES:
+        return None
+    if key not in cache:
+        cache[key] = None if np.isnan(y).any() else Overview.build(t, y)
+    return cache[key]
+
+
+def window(
+    store: Store,
+    dataset_id: str,
+    channels: Sequence[str],
+    t0: float | None,
+    t1: float | None,
+    points: int,
+    run_id: str | None,
+) -> dict[str, Any]:
+    """Decimated raw (and, with ``run_id``, filtered and attitude) series over [t0, t1].
+
+    ``channels`` are sample channels (acc_x .. mag_z) and/or attitude angles (roll, pitch, yaw,
+    in degrees: raw and filtered estimates from the run, the reference from the log).
+    """
+    started = time.perf_counter()
+    data: DatasetArrays = store.arrays(dataset_id)
+    t = data.t
+    run: RunArrays | None = None
+    if run_id is not None:
+        info = store.run(run_id)
+        if info["dataset_id"] != dataset_id:
+            raise InputError(f"run {run_id!r} belongs to another dataset", 400)
+        run = store.run_columns(run_id)
+    run_cols = run.columns if run is not None else None
+    unknown = [c for c in channels if c not in SENSOR_CHANNELS and c not in ATTITUDE_CHANNELS]
+    if unknown:
+        raise InputError(
+            f"unknown channel {unknown[0]!r}; expected acc_x..mag_z or roll, pitch, yaw", 400
+        )
+    i0, i1 = time_range(t, t0, t1)
+    td = time_decimals(data.log.rate)
+    out: dict[str, Any] = {
+        "t0": float(t[i0]) if i1 > i0 else None,
+        "t1": float(t[i1 - 1]) if i1 > i0 else None,
+        "samples": i1 - i0,
+        "points": points,
+        "channels": {},
+    }
+    ov_raw = data.overviews
+    ov_run = run.overviews if run is not None else {}
+    for name in channels:
+        series: dict[str, Any] = {}
+        sources: list[tuple[str, np.ndarray | None, dict[str, Any]]] = []
+        if name in SENSOR_CHANNELS:
+            sources.append(("raw", data.columns.get(name), ov_raw))
+            if run_cols is not None:
+                sources.append(("filtered", run_cols.get(name), ov_run))
+        else:
+            if run_cols is not None:
+                sources.append(("raw", run_cols.get(f"{name}_raw"), ov_run))
+                sources.append(("filtered", run_cols.get(f"{name}_filtered"), ov_run))
+                sources.append(("reference", run_cols.get(f"{name}_reference"), ov_run))
+        for label, y, cache in sources:
+            if y is None:
+                continue
+            ov = _overview(cache, f"{label}:{name}", t, y)
+            ts, ys = decimate(t, y, i0, i1, points, ov)
+            series[label] = compact(ts, ys, td)
+        if series:
+            out["channels"][name] = series
+    out["server_ms"] = round((time.perf_counter() - started) * 1000.0, 2)
+    return out

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
+from imulab.core.jsonable import float_list
 from imulab.core.kalman.checks import ProgressCallback, _check_fs, _samples_2d
 from imulab.core.kalman.filters import kalman_filter, rts_smooth
 from imulab.core.kalman.presets import PRESETS, resolve_tuning, sensor_preset
@@ -30,12 +28,6 @@ class FilterRun:
 
     log: ImuLog
     params: dict[str, dict[str, Any]]
-
-
-def _json_list(values: np.ndarray | None) -> list[float | None] | None:
-    if values is None:
-        return None
-    return [float(v) if math.isfinite(float(v)) else None for v in np.asarray(values).ravel()]
 
 
 def filter_log(
@@ -105,11 +97,11 @@ def filter_log(
         result = run(samples, fs, tun.q, tun.r, p0=tun.p0, progress=sub if progress else None)
         replaced[sensor] = result.x
         entry.update(
-            q=_json_list(tun.q),
-            r=_json_list(tun.r),
-            p0=_json_list(tun.p0),
-            k_ss=_json_list(result.k_ss),
-            cutoff_hz=_json_list(result.cutoff_hz),
-            lag_samples=_json_list(result.lag_samples),
+            q=float_list(tun.q),
+            r=float_list(tun.r),
+            p0=float_list(tun.p0),
+            k_ss=float_list(result.k_ss),
+            cutoff_hz=float_list(result.cutoff_hz),
+            lag_samples=float_list(result.lag_samples),
         )
     return FilterRun(log=dataclasses.replace(log, **replaced), params=params)

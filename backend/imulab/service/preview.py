@@ -1,0 +1,160 @@
+"""The window preview: re-filter only the visible samples with the requested tuning, at once.
+
+The tuning comes from :func:`imulab.core.kalman.resolve_tuning`, the same resolution the full
+run's ``filter_log`` uses, with the presets' own (q, r, p0) cached per dataset
+(:class:`TuningCache`); a settle margin before the window makes its samples equal those of the
+full run (tests/api/test_preview.py).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from imulab.core.jsonable import float_list
+from imulab.core.kalman import (
+    DEFAULT_PRESET,
+    BaseTuning,
+    kalman_filter,
+    preset_base,
+    resolve_tuning,
+    rts_smooth,
+)
+from imulab.core.log import AXES, ImuLog
+from imulab.service import window as win
+from imulab.service.channels import SENSOR_CHANNELS
+from imulab.service.runs import request_overrides
+from imulab.service.store import Store
+
+
+class TuningCache:
+    """Per dataset, preset and sensor: the preset's own (q, r, p0) (``preset_base``).
+
+    ``thesis_tuning`` is a pass over the samples and ``noise_model_tuning`` an Allan analysis:
+    both run once per dataset, so a preview only costs the filter over the visible window.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._cache: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def base(self, key: str, log: ImuLog) -> BaseTuning:
+        """``base(sensor, preset) -> (q, r, p0)`` for :func:`resolve_tuning`, cached under key."""
+
+        def lookup(sensor: str, preset: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            ck = (key, preset, sensor)
+            with self._lock:
+                hit = self._cache.get(ck)
+            if hit is not None:
+                return hit
+            samples = np.ascontiguousarray(log.sensor(sensor), dtype=np.float64)
+            value = preset_base(samples, log.rate, sensor, preset)
+            with self._lock:
+                self._cache[ck] = value
+            return value
+
+        return lookup
+
+    def forget(self, key: str) -> None:
+        with self._lock:
+            for ck in [c for c in self._cache if c[0] == key]:
+                del self._cache[ck]
+
+
+SETTLE = 1e-4
+"""Residue of the initial error, relative, left at the first visible sample of a preview."""
+
+MAX_MARGIN = 200_000
+"""Most samples filtered before (and, smoothing, after) the visible window."""
+
+
+def _margin(k_ss: np.ndarray) -> int:
+    """Samples for the error of a steady-state filter with gains ``k_ss`` to fall to SETTLE."""
+    kmin = float(np.min(k_ss))
+    if not kmin > 0.0:
+        return MAX_MARGIN
+    if kmin >= 1.0:
+        return 1
+    return int(min(MAX_MARGIN, max(1, math.ceil(math.log(SETTLE) / math.log1p(-kmin)))))
+
+
+def preview(
+    store: Store,
+    tunings: TuningCache,
+    dataset_id: str,
+    request: dict[str, Any],
+) -> dict[str, Any]:
+    """Re-filter only the visible window [t0, t1] with the requested tuning, decimated.
+
+    The filter starts ``m`` samples before t0 from x0 = that sample and P0 = K_ss r (the
+    steady-state posterior variance), so the start-up error has shrunk by (1 - K_ss)^m <= SETTLE
+    at t0; the smoother gets the same margin after t1. Within that residue the visible samples
+    equal those of the full run with the same tuning.
+    """
+
+    started = time.perf_counter()
+    data = store.arrays(dataset_id)
+    log = data.log
+    t = data.t
+    i0, i1 = win.time_range(t, request.get("t0"), request.get("t1"))
+    points = int(request.get("points") or 2000)
+    preset = request.get("preset") or DEFAULT_PRESET
+    channels = [c for c in (request.get("channels") or []) if c in SENSOR_CHANNELS]
+    wanted = [s for s in log.sensors() if any(c.startswith(f"{s}_") for c in channels)]
+    smooth = bool(request.get("smooth"))
+    out: dict[str, Any] = {
+        "t0": float(t[i0]) if i1 > i0 else None,
+        "t1": float(t[i1 - 1]) if i1 > i0 else None,
+        "samples": i1 - i0,
+        "channels": {},
+        "sensors": {},
+    }
+    td = win.time_decimals(log.rate)
+    tunings_now = resolve_tuning(
+        log,
+        preset,
+        request_overrides(request),
+        request.get("cutoff_hz"),
+        sensors=tuple(wanted),
+        base=tunings.base(dataset_id, log),
+    )
+    for sensor in wanted:
+        samples = log.sensor(sensor)
+        if samples is None:
+            continue
+        qr = tunings_now[sensor]
+        if qr is None or i1 <= i0:
+            s0, seg = i0, samples[i0:i1]
+            out["sensors"][sensor] = {"enabled": False}
+        else:
+            q, r, k_ss, lag, cutoff = qr.q, qr.r, qr.k_ss, qr.lag_samples, qr.cutoff_hz
+            m = _margin(np.asarray(k_ss))
+            s0 = max(0, i0 - m)
+            s1 = min(log.n, i1 + m) if smooth else i1
+            y = np.ascontiguousarray(samples[s0:s1])
+            fn = rts_smooth if smooth else kalman_filter
+            res = fn(y, log.rate, q, r, x0=y[0].copy(), p0=np.asarray(k_ss) * r)
+            seg = np.asarray(res.x)[: i1 - s0]
+            out["sensors"][sensor] = {
+                "enabled": True,
+                "q": q.tolist(),
+                "r": r.tolist(),
+                "k_ss": float_list(np.asarray(k_ss)),
+                "cutoff_hz": float_list(np.asarray(cutoff)),
+                "lag_samples": float_list(np.asarray(lag)),
+                "margin_samples": int(i0 - s0),
+            }
+        tt = t[s0:i1]
+        for i, axis in enumerate(AXES):
+            name = f"{sensor}_{axis}"
+            if name not in channels:
+                continue
+            yy = np.ascontiguousarray(seg[:, i])
+            ts, ys = win.decimate(tt, yy, i0 - s0, i1 - s0, points, None)
+            out["channels"][name] = {"filtered": win.compact(ts, ys, td)}
+    out["server_ms"] = round((time.perf_counter() - started) * 1000.0, 2)
+    return out
