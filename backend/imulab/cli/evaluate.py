@@ -97,6 +97,16 @@ def run(args: argparse.Namespace) -> int:
             out["tuning"] = {est: t.to_json() for est, t in tunings.items()}
         print(json.dumps(out))
         return 0
+    _print_rows(log, args, ev)
+    _print_statistics(ev.statistics)
+    for t in tunings.values():
+        print()
+        _print_tuning(t)
+    return 0
+
+
+def _print_rows(log: Any, args: argparse.Namespace, ev: Any) -> None:
+    """The RMSE table: one row per estimator and input, then the skipped estimators."""
     names = ("total", "heading", "inclin.", "roll", "pitch", "yaw")
     print(
         f"{log.source or args.file}: {log.n} samples, RMSE in degrees ({ev.statistics['metric']})"
@@ -114,7 +124,10 @@ def run(args: argparse.Namespace) -> int:
     for est, why in ev.skipped.items():
         print(f"skipped {est}: {why}")
     print()
-    st = ev.statistics
+
+
+def _print_statistics(st: dict[str, Any]) -> None:
+    """The verdicts, the per-block test and the thesis-style test in words."""
     for v in st["verdicts"]:
         print(f"- {v}")
     print()
@@ -138,10 +151,6 @@ def run(args: argparse.Namespace) -> int:
         for angle in ("roll", "pitch"):
             for v in th[angle]["verdicts"]:
                 print(f"- thesis-style ({angle}): {v}")
-    for t in tunings.values():
-        print()
-        _print_tuning(t)
-    return 0
 
 
 def _tune(log: Any, args: argparse.Namespace, estimators: list[str]) -> dict[str, TuningResult]:

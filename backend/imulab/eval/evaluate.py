@@ -119,6 +119,60 @@ def _thesis_style(
     return out
 
 
+def _check_request(log: ImuLog, estimators: Sequence[str], inputs: Sequence[str]) -> np.ndarray:
+    """The log's reference, cleaned ((n, 4) unit quaternions, NaN rows where lost); InputError
+    for no reference or gyroscope, an unknown estimator or input, or none of either."""
+    if log.q_ref is None:
+        raise InputError(
+            "this log has no reference orientation (qw, qx, qy, qz): nothing to evaluate against"
+        )
+    for e in estimators:
+        if e not in ESTIMATORS:
+            raise InputError(f"unknown estimator {e!r}; choose from {', '.join(ESTIMATORS)}")
+    for i in inputs:
+        if i not in INPUTS:
+            raise InputError(f"unknown input {i!r}; choose from {', '.join(INPUTS)}")
+    if not estimators or not inputs:
+        raise InputError("evaluate needs at least one estimator and one input")
+    q_ref = clean_quaternions(log.q_ref, "q_ref", n=log.n)
+    if log.gyr is None:
+        raise InputError(
+            "this log has no gyroscope: attitude estimation needs gyr_x, gyr_y, gyr_z (rad/s)"
+        )
+    return q_ref
+
+
+def _inputs(
+    log: ImuLog, inputs: Sequence[str], filter_preset: str
+) -> tuple[dict[str, ImuLog], dict[str, Any]]:
+    """The log each input runs on (raw, filtered, smoothed) and the filter runs' parameters."""
+    sources: dict[str, ImuLog] = {}
+    filter_params: dict[str, Any] = {}
+    for inp in inputs:
+        if inp == "raw":
+            sources[inp] = log
+        else:
+            run = filter_log(log, preset=filter_preset, smooth=(inp == "smoothed"))
+            sources[inp] = run.log
+            filter_params[inp] = run.params
+    return sources, filter_params
+
+
+def _row(est: str, inp: str, err: AttitudeErrors, mag: bool) -> dict[str, Any]:
+    """One ``imulab evaluate`` row: estimator, input, the RMSE fields (deg) and how they were
+    measured."""
+    row: dict[str, Any] = {"estimator": est, "input": inp}
+    for f in RMSE_FIELDS:
+        row[f] = getattr(err, f)
+    row.update(
+        n_used=err.n_used,
+        heading_aligned=err.heading_aligned,
+        heading_offset_deg=err.heading_offset_deg,
+        mag=mag,
+    )
+    return row
+
+
 def evaluate_log(
     log: ImuLog,
     estimators: Sequence[str] = DEFAULT_ESTIMATORS,
@@ -151,34 +205,8 @@ def evaluate_log(
     InputError
         No reference, no gyroscope, an unknown estimator or input, or a bad reference.
     """
-    if log.q_ref is None:
-        raise InputError(
-            "this log has no reference orientation (qw, qx, qy, qz): nothing to evaluate against"
-        )
-    for e in estimators:
-        if e not in ESTIMATORS:
-            raise InputError(f"unknown estimator {e!r}; choose from {', '.join(ESTIMATORS)}")
-    for i in inputs:
-        if i not in INPUTS:
-            raise InputError(f"unknown input {i!r}; choose from {', '.join(INPUTS)}")
-    if not estimators or not inputs:
-        raise InputError("evaluate needs at least one estimator and one input")
-    q_ref = clean_quaternions(log.q_ref, "q_ref", n=log.n)
-    if log.gyr is None:
-        raise InputError(
-            "this log has no gyroscope: attitude estimation needs gyr_x, gyr_y, gyr_z (rad/s)"
-        )
-
-    sources: dict[str, ImuLog] = {}
-    filter_params: dict[str, Any] = {}
-    for inp in inputs:
-        if inp == "raw":
-            sources[inp] = log
-        else:
-            run = filter_log(log, preset=filter_preset, smooth=(inp == "smoothed"))
-            sources[inp] = run.log
-            filter_params[inp] = run.params
-
+    q_ref = _check_request(log, estimators, inputs)
+    sources, filter_params = _inputs(log, inputs, filter_preset)
     rows: list[dict[str, Any]] = []
     errors: dict[tuple[str, str], AttitudeErrors] = {}
     results: dict[tuple[str, str], AttitudeResult] = {}
@@ -200,16 +228,7 @@ def evaluate_log(
             err = attitude_errors(res.q, q_ref, log.movement, align_heading=align)
             results[(est, inp)] = res
             errors[(est, inp)] = err
-            row: dict[str, Any] = {"estimator": est, "input": inp}
-            for f in RMSE_FIELDS:
-                row[f] = getattr(err, f)
-            row.update(
-                n_used=err.n_used,
-                heading_aligned=err.heading_aligned,
-                heading_offset_deg=err.heading_offset_deg,
-                mag=bool(res.params.get("mag", False)),
-            )
-            rows.append(row)
+            rows.append(_row(est, inp, err, bool(res.params.get("mag", False))))
 
     per_block, block_verdicts, note = _per_block(errors)
     any_err = next(iter(errors.values()), None)

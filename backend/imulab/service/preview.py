@@ -19,6 +19,7 @@ from imulab.core.jsonable import float_list
 from imulab.core.kalman import (
     DEFAULT_PRESET,
     BaseTuning,
+    SensorTuning,
     kalman_filter,
     preset_base,
     resolve_tuning,
@@ -82,6 +83,39 @@ def _margin(k_ss: np.ndarray) -> int:
     return int(min(MAX_MARGIN, max(1, math.ceil(math.log(SETTLE) / math.log1p(-kmin)))))
 
 
+def _filter_window(
+    samples: np.ndarray,
+    fs: float,
+    tun: SensorTuning | None,
+    i0: int,
+    i1: int,
+    smooth: bool,
+) -> tuple[int, np.ndarray, dict[str, Any]]:
+    """One sensor's (n, 3) samples filtered over [i0, i1) from a settle margin before it.
+
+    Returns the first sample filtered (s0 <= i0), the filtered rows s0 .. i1 - 1 and the
+    sensor's JSON entry (its q, r, steady state and margin; ``enabled`` False: raw rows).
+    """
+    if tun is None or i1 <= i0:
+        return i0, samples[i0:i1], {"enabled": False}
+    m = _margin(np.asarray(tun.k_ss))
+    s0 = max(0, i0 - m)
+    s1 = min(samples.shape[0], i1 + m) if smooth else i1
+    y = np.ascontiguousarray(samples[s0:s1])
+    fn = rts_smooth if smooth else kalman_filter
+    res = fn(y, fs, tun.q, tun.r, x0=y[0].copy(), p0=np.asarray(tun.k_ss) * tun.r)
+    info = {
+        "enabled": True,
+        "q": tun.q.tolist(),
+        "r": tun.r.tolist(),
+        "k_ss": float_list(tun.k_ss),
+        "cutoff_hz": float_list(tun.cutoff_hz),
+        "lag_samples": float_list(tun.lag_samples),
+        "margin_samples": int(i0 - s0),
+    }
+    return s0, np.asarray(res.x)[: i1 - s0], info
+
+
 def preview(
     store: Store,
     tunings: TuningCache,
@@ -126,28 +160,8 @@ def preview(
         samples = log.sensor(sensor)
         if samples is None:
             continue
-        qr = tunings_now[sensor]
-        if qr is None or i1 <= i0:
-            s0, seg = i0, samples[i0:i1]
-            out["sensors"][sensor] = {"enabled": False}
-        else:
-            q, r, k_ss, lag, cutoff = qr.q, qr.r, qr.k_ss, qr.lag_samples, qr.cutoff_hz
-            m = _margin(np.asarray(k_ss))
-            s0 = max(0, i0 - m)
-            s1 = min(log.n, i1 + m) if smooth else i1
-            y = np.ascontiguousarray(samples[s0:s1])
-            fn = rts_smooth if smooth else kalman_filter
-            res = fn(y, log.rate, q, r, x0=y[0].copy(), p0=np.asarray(k_ss) * r)
-            seg = np.asarray(res.x)[: i1 - s0]
-            out["sensors"][sensor] = {
-                "enabled": True,
-                "q": q.tolist(),
-                "r": r.tolist(),
-                "k_ss": float_list(np.asarray(k_ss)),
-                "cutoff_hz": float_list(np.asarray(cutoff)),
-                "lag_samples": float_list(np.asarray(lag)),
-                "margin_samples": int(i0 - s0),
-            }
+        s0, seg, info = _filter_window(samples, log.rate, tunings_now[sensor], i0, i1, smooth)
+        out["sensors"][sensor] = info
         tt = t[s0:i1]
         for i, axis in enumerate(AXES):
             name = f"{sensor}_{axis}"
