@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imulab.sim import GRAVITY, PROFILES, _quat, make_trajectory
+from imulab.core import quaternion as quat
+from imulab.sim import GRAVITY, PROFILES, make_trajectory
 
 
 def _rotation(q_wxyz: np.ndarray) -> Rotation:
@@ -101,10 +102,10 @@ def test_quaternion_scan_matches_sequential_products() -> None:
     # Invariant of the two-level scan for lengths that are not perfect squares.
     rng = np.random.default_rng(3)
     for m in (1, 2, 7, 50, 101):
-        steps = _quat.exp_half(rng.normal(size=(m, 3)), 0.1)
-        q0 = _quat.from_euler(0.3, -0.2, 1.0)
-        track = _quat.cumulative_product(q0, steps)
+        steps = quat.exp_half(rng.normal(size=(m, 3)), 0.1)
+        q0 = quat.from_euler(0.3, -0.2, 1.0)
+        track = quat.cumulative_product(q0, steps)
         q = q0.copy()
         for k in range(m):
-            q = _quat.multiply(q, steps[k])
-            assert _quat.angle(q, track[k + 1]) < 1e-13
+            q = quat.qmul(q, steps[k])
+            assert quat.angle(q, track[k + 1]) < 1e-13

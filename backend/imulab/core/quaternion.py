@@ -1,13 +1,15 @@
 """Vectorized quaternion helpers (numpy).
 
-Convention (ALGORITHMS.md section 1): Hamilton product, scalar first ``(w, x, y, z)``, a unit
-quaternion rotates sensor-frame vectors into the ENU earth frame, ``v_e = q * v_s * conj(q)``.
-Every function takes ``(4,)`` or ``(n, 4)`` arrays and broadcasts like numpy.
+Convention (docs/algorithms.md, "Conventions"): Hamilton product, scalar first ``(w, x, y, z)``,
+a unit quaternion rotates sensor-frame vectors into the ENU earth frame, ``v_e = q * v_s *
+conj(q)``. Every function takes ``(4,)`` or ``(n, 4)`` arrays and broadcasts like numpy. The one
+quaternion module of the package (the simulator's track integration lives here too).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -134,7 +136,7 @@ def from_matrix(r: np.ndarray) -> np.ndarray:
 
 
 def euler_zyx(q: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw in rad (..., 3), ZYX intrinsic relative to ENU (ALGORITHMS.md section 1).
+    """Roll, pitch, yaw in rad (..., 3), ZYX intrinsic relative to ENU (docs/algorithms.md).
 
     yaw = atan2(2(wz + xy), 1 - 2(y^2 + z^2)), pitch = asin(2(wy - zx)),
     roll = atan2(2(wx + yz), 1 - 2(x^2 + y^2)). NaN rows stay NaN.
@@ -145,3 +147,91 @@ def euler_zyx(q: np.ndarray) -> np.ndarray:
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return np.stack((roll, pitch, yaw), axis=-1)
+
+
+def from_euler(roll: ArrayLike, pitch: ArrayLike, yaw: ArrayLike) -> np.ndarray:
+    """q = qz(yaw) qy(pitch) qx(roll) (ZYX intrinsic relative to ENU), angles in rad."""
+    roll, pitch, yaw = np.asarray(roll), np.asarray(pitch), np.asarray(yaw)
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    return np.stack(
+        (
+            cy * cp * cr + sy * sp * sr,
+            cy * cp * sr - sy * sp * cr,
+            cy * sp * cr + sy * cp * sr,
+            sy * cp * cr - cy * sp * sr,
+        ),
+        axis=-1,
+    )
+
+
+def exp_half(omega: np.ndarray, dt: float) -> np.ndarray:
+    """exp(omega dt / 2): the exact rotation of a constant body rate over dt.
+
+    Parameters
+    ----------
+    omega : (..., 3) body angular rate in rad/s.
+    dt : step in seconds.
+
+    Returns
+    -------
+    (..., 4) unit quaternion (cos(|w| dt/2), sin(|w| dt/2) w / |w|), exact at |w| = 0 as well.
+    """
+    half = 0.5 * dt * np.linalg.norm(omega, axis=-1)
+    # sin(h) / |w| written as (dt/2) sinc(h): finite and exact at zero rate.
+    scale = 0.5 * dt * np.sinc(half / np.pi)
+    return np.concatenate((np.cos(half)[..., None], omega * scale[..., None]), axis=-1)
+
+
+def cumulative_product(q0: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """Orientation track q_0, q_0 d_0, q_0 d_0 d_1, ... without a per-sample Python loop.
+
+    Parameters
+    ----------
+    q0 : (4,) initial unit quaternion.
+    steps : (m, 4) unit step quaternions d_k (body-frame increments, right-multiplied).
+
+    Returns
+    -------
+    (m + 1, 4) unit quaternions.
+
+    Notes
+    -----
+    A two-level scan: the steps are cut into about sqrt(m) blocks of about sqrt(m); the running
+    product inside every block is formed for all blocks at once (sqrt(m) vectorized passes), then
+    the block totals are chained (sqrt(m) small products) and each block is left-multiplied by the
+    product of the blocks before it (one vectorized pass). About 3 m quaternion products and
+    2 sqrt(m) Python-level steps; each result is a chain of at most 2 sqrt(m) + 1 products, so the
+    rounding error stays near sqrt(m) eps (1e-13 rad for a million steps).
+    """
+    steps = np.asarray(steps, dtype=float)
+    m = steps.shape[0]
+    out = np.empty((m + 1, 4))
+    out[0] = q0
+    if m == 0:
+        return out
+    if not np.any(steps[:, 1:]):  # no rotation at all (the static profile)
+        out[1:] = out[0]
+        return out
+    length = int(np.ceil(np.sqrt(m)))
+    blocks = -(-m // length)
+    padded = np.zeros((blocks * length, 4))
+    padded[:, 0] = 1.0
+    padded[:m] = steps
+    scan = padded.reshape(blocks, length, 4)
+    for j in range(1, length):
+        scan[:, j] = qmul(scan[:, j - 1], scan[:, j])
+    before = np.empty((blocks, 4))
+    before[0] = q0
+    for b in range(1, blocks):
+        before[b] = qmul(before[b - 1], scan[b - 1, -1])
+    track = qmul(before[:, None, :], scan).reshape(-1, 4)[:m]
+    out[1:] = track / np.linalg.norm(track, axis=1, keepdims=True)
+    return out
+
+
+def angle(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Rotation angle of p * conj(q) in rad (0..pi), accurate for tiny angles."""
+    e = qmul(p, qconj(q))
+    return 2.0 * np.arctan2(np.linalg.norm(e[..., 1:], axis=-1), np.abs(e[..., 0]))

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imulab.core import quaternion as quat
 from imulab.errors import InputError
-from imulab.sim import _quat
 
 #: Standard gravity in m/s^2 (CGPM 1901; the value the thesis uses for 1 g).
 GRAVITY = 9.80665
@@ -97,7 +97,7 @@ class MagneticDisturbance:
         """(n, 3) added field in the sensor frame, uT, for times ``t`` and orientations ``q``."""
         vec = np.asarray(self.field, dtype=float)
         if self.frame == "earth":
-            body = _quat.to_sensor(q, np.broadcast_to(vec, (t.shape[0], 3)))
+            body = quat.qrotate_inv(q, np.broadcast_to(vec, (t.shape[0], 3)))
         else:
             body = np.broadcast_to(vec, (t.shape[0], 3))
         return body * self.window(t)[:, None]

@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from imulab.core import quaternion as quat
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
-from imulab.sim import _quat
 from imulab.sim.field import GRAVITY, MagneticDisturbance, earth_field
 from imulab.sim.presets import SensorModel, get_preset
 from imulab.sim.sensor import (
@@ -146,7 +146,7 @@ def simulate(
     traj = make_trajectory(profile, duration, rate)
     n, fs = traj.t.shape[0], float(rate)
 
-    mag_true = _quat.to_sensor(traj.q, np.broadcast_to(m_earth, (n, 3)))
+    mag_true = quat.qrotate_inv(traj.q, np.broadcast_to(m_earth, (n, 3)))
     mag_dist = np.zeros((n, 3))
     for dist in disturbances:
         mag_dist += dist.in_sensor_frame(traj.t, traj.q)

@@ -9,10 +9,11 @@ orientation from t_{k-1} to t_k): omega_k = omega(t_k - dt / 2), held constant o
     q_k = q_{k-1} * exp(omega_k dt / 2)
 
 so integrating the simulated true gyro reproduces the true orientation to rounding error (the
-products are formed with a parallel prefix scan, see ``_quat.cumulative_product``). Sampling at the
-step midpoint makes the track follow the designed smooth motion to second order in dt. (Sampling
-the rate of the step that *starts* at t_k instead puts the gyro one sample ahead of what the
-estimators assume, which costs them a measurable error on fast motion.)
+products are formed with a parallel prefix scan, see
+``imulab.core.quaternion.cumulative_product``). Sampling at the step midpoint makes the track
+follow the designed smooth motion to second order in dt. (Sampling the rate of the step that
+*starts* at t_k instead puts the gyro one sample ahead of what the estimators assume, which costs
+them a measurable error on fast motion.)
 
 Vehicles move along their body x axis (forward; body frame x forward, y left, z up, so a level
 body with zero yaw faces east). With v_body = (s, 0, 0) the earth acceleration is
@@ -31,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imulab.core import quaternion as quat
 from imulab.errors import InputError
-from imulab.sim import _quat
 from imulab.sim.field import GRAVITY
 
 _DEG = np.pi / 180.0
@@ -96,7 +97,7 @@ def _window(t: np.ndarray, duration: float, ramp_max: float) -> tuple[np.ndarray
 def _static(t: np.ndarray, tm: np.ndarray, duration: float) -> _Motion:
     """At rest, tilted (roll 2 deg, pitch -3 deg, yaw 30 deg) so every axis sees gravity."""
     n = t.shape[0]
-    q0 = _quat.from_euler(2 * _DEG, -3 * _DEG, 30 * _DEG)
+    q0 = quat.from_euler(2 * _DEG, -3 * _DEG, 30 * _DEG)
     return _Motion(q0, np.zeros((n, 3)), np.zeros(n), np.zeros(n))
 
 
@@ -109,7 +110,7 @@ def _rotation(amplitude: float, freqs: tuple[float, float, float]) -> Callable[.
         phases = np.array([0.0, 1.0, 2.0])
         arg = 2 * np.pi * np.asarray(freqs)[None, :] * tm[:, None] + phases[None, :]
         omega = amplitude * w[:, None] * np.sin(arg)
-        q0 = _quat.from_euler(0.0, 0.0, 20 * _DEG)
+        q0 = quat.from_euler(0.0, 0.0, 20 * _DEG)
         return _Motion(q0, omega, np.zeros(n), np.zeros(n))
 
     return profile
@@ -135,7 +136,7 @@ def _vehicle(t: np.ndarray, tm: np.ndarray, duration: float) -> _Motion:
     yaw_rate = sign * (np.pi / 2) * 6 * x * (1 - x) / turn_len * wm
     omega = np.zeros((t.shape[0], 3))
     omega[:, 2] = yaw_rate
-    q0 = _quat.from_euler(0.0, 0.0, 30 * _DEG)
+    q0 = quat.from_euler(0.0, 0.0, 30 * _DEG)
     return _Motion(q0, omega, speed, speed_dot)
 
 
@@ -167,7 +168,7 @@ def _auv(t: np.ndarray, tm: np.ndarray, duration: float) -> _Motion:
         axis=1,
     )
     ws, ws_dot = _window(t, duration, 4.0)
-    q0 = _quat.from_euler(0.0, 0.0, -40 * _DEG)
+    q0 = quat.from_euler(0.0, 0.0, -40 * _DEG)
     return _Motion(q0, omega, 1.5 * ws, 1.5 * ws_dot)
 
 
@@ -201,12 +202,12 @@ def make_trajectory(profile: str, duration: float, rate: float) -> Trajectory:
     dt = 1.0 / rate
     t = np.arange(n) * dt
     motion = PROFILES[profile](t, t - 0.5 * dt, float(duration))
-    q = _quat.cumulative_product(motion.q0, _quat.exp_half(motion.omega[1:], dt))
+    q = quat.cumulative_product(motion.q0, quat.exp_half(motion.omega[1:], dt))
     omega, s = motion.omega, motion.speed
     a_body = np.stack((motion.speed_dot, omega[:, 2] * s, -omega[:, 1] * s), axis=1)
     up = np.broadcast_to(np.array([0.0, 0.0, GRAVITY]), (n, 3))
-    acc = a_body + _quat.to_sensor(q, up)
-    vel = _quat.to_earth(q, np.stack((s, np.zeros(n), np.zeros(n)), axis=1))
+    acc = a_body + quat.qrotate_inv(q, up)
+    vel = quat.qrotate(q, np.stack((s, np.zeros(n), np.zeros(n)), axis=1))
     pos = np.zeros((n, 3))
     pos[1:] = np.cumsum(0.5 * (vel[1:] + vel[:-1]) * dt, axis=0)
     movement = (np.linalg.norm(omega, axis=1) > 0.0) | (s != 0.0) | (motion.speed_dot != 0.0)
