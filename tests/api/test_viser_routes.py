@@ -34,6 +34,7 @@ from fastapi import FastAPI
 from numpy.testing import assert_allclose
 
 from imulab.api.viser_routes import create_router
+from imulab.core.quaternion import qmul
 from imulab.errors import InputError
 from imulab.service.settings import Settings
 from imulab.viz import scene as sc
@@ -63,8 +64,8 @@ def simulated_attitude() -> dict[str, tuple[np.ndarray, np.ndarray]]:
     error); filtered = a 3 deg yaw offset in the earth frame (pure heading error)."""
     t = np.arange(0.0, DURATION, 1.0 / RATE)
     q_ref = quat_axis_angle((0, 0, 1), yaw_deg_at(t))
-    q_raw = sc.quat_multiply(q_ref, quat_axis_angle((1, 0, 0), 5.0))
-    q_filt = sc.quat_multiply(quat_axis_angle((0, 0, 1), 3.0), q_ref)
+    q_raw = qmul(q_ref, quat_axis_angle((1, 0, 0), 5.0))
+    q_filt = qmul(quat_axis_angle((0, 0, 1), 3.0), q_ref)
     return {"reference": (t, q_ref), "raw": (t, q_raw), "filtered": (t, q_filt)}
 
 
@@ -81,7 +82,7 @@ def get_attitude(dataset_id: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 def angle_between_deg(q1: np.ndarray, q2: np.ndarray) -> float:
     """Rotation angle of q1 * conj(q2) in degrees (atan2 form: accurate near zero)."""
-    d = sc.quat_multiply(np.asarray(q1, dtype=np.float64), np.asarray(q2) * [1, -1, -1, -1])
+    d = qmul(np.asarray(q1, dtype=np.float64), np.asarray(q2) * [1, -1, -1, -1])
     return 2.0 * math.degrees(math.atan2(float(np.linalg.norm(d[1:])), abs(float(d[0]))))
 
 
@@ -214,10 +215,11 @@ def test_slerp_between_samples_follows_the_great_circle() -> None:
 
 def test_attitude_error_splits_inclination_and_heading() -> None:
     q_ref = quat_axis_angle((0, 0, 1), 37.0)[0]
-    roll5 = sc.quat_multiply(q_ref, quat_axis_angle((1, 0, 0), 5.0)[0])
-    yaw3 = sc.quat_multiply(quat_axis_angle((0, 0, 1), 3.0)[0], q_ref)
-    assert_allclose(sc.attitude_error_deg(roll5, q_ref), (5.0, 5.0, 0.0), atol=1e-9)
-    assert_allclose(sc.attitude_error_deg(yaw3, q_ref), (3.0, 0.0, 3.0), atol=1e-9)
+    roll5 = qmul(q_ref, quat_axis_angle((1, 0, 0), 5.0)[0])
+    yaw3 = qmul(quat_axis_angle((0, 0, 1), 3.0)[0], q_ref)
+    # BROAD's acos formula (the RMSE table's) is exact to about 1e-6 deg on a zero component
+    assert_allclose(sc.attitude_error_deg(roll5, q_ref), (5.0, 5.0, 0.0), atol=1e-5)
+    assert_allclose(sc.attitude_error_deg(yaw3, q_ref), (3.0, 0.0, 3.0), atol=1e-5)
     assert all(math.isnan(v) for v in sc.attitude_error_deg(np.full(4, np.nan), q_ref))
 
 

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from imulab.core.log import ImuLog
+from imulab.core.quaternion import qmul
 from imulab.io.export import write_csv
 from imulab.viz import scene as sc
 
@@ -77,7 +78,7 @@ READ_QUAT = """(name) => {
 
 
 def angle_deg(q1: np.ndarray, q2: np.ndarray) -> float:
-    d = sc.quat_multiply(np.asarray(q1, dtype=np.float64), np.asarray(q2) * [1, -1, -1, -1])
+    d = qmul(np.asarray(q1, dtype=np.float64), np.asarray(q2) * [1, -1, -1, -1])
     return 2.0 * math.degrees(math.atan2(float(np.linalg.norm(d[1:])), abs(float(d[0]))))
 
 

@@ -150,3 +150,26 @@ def test_clean_quaternions_normalizes():
     q = random_q(4) * 1.05
     out = clean_quaternions(q)
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, rtol=1e-15)
+
+
+def test_3d_readout_uses_the_rmse_tables_error_formula() -> None:
+    """The 3D view's per-sample readout and attitude_errors agree to 1e-9 deg, sample by sample."""
+    from imulab.core.quaternion import from_rotvec, qmul
+    from imulab.eval.metrics import attitude_errors
+    from imulab.viz.scene import attitude_error_deg
+
+    rng = np.random.default_rng(8)
+    q_ref = from_rotvec(rng.normal(size=(200, 3)))
+    q_est = qmul(q_ref, from_rotvec(0.3 * rng.normal(size=(200, 3))))
+    table = attitude_errors(q_est, q_ref)
+    for i in range(200):
+        total, incl, head = attitude_error_deg(q_est[i], q_ref[i])
+        assert abs(total - table.total_deg[i]) < 1e-9
+        assert abs(incl - table.inclination_deg[i]) < 1e-9
+        assert abs(head - table.heading_deg[i]) < 1e-9
+    # and the closed forms: an earth-frame tilt of 5 deg, an earth-frame yaw of 3 deg (BROAD's
+    # acos loses precision near 0: sqrt(eps) rad, about 1e-6 deg, on a zero component)
+    roll = qmul(from_rotvec([np.radians(5.0), 0.0, 0.0]), q_ref[0])  # about earth x
+    np.testing.assert_allclose(attitude_error_deg(roll, q_ref[0]), (5.0, 5.0, 0.0), atol=1e-5)
+    yaw = qmul(from_rotvec([0.0, 0.0, np.radians(3.0)]), q_ref[0])
+    np.testing.assert_allclose(attitude_error_deg(yaw, q_ref[0]), (3.0, 0.0, 3.0), atol=1e-5)

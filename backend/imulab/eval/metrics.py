@@ -129,6 +129,22 @@ def _signed_heading(q_err: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(s * q_err[:, 3], s * q_err[:, 0])
 
 
+def error_angles_deg(q_err: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """BROAD's total, heading and inclination error (deg) of earth-frame error quaternions.
+
+    ``q_err = q_est * conj(q_ref)``, shape (..., 4) wxyz: total = 2 acos(|w|), heading =
+    2 atan(|z / w|), inclination = 2 acos(sqrt(w^2 + z^2)). The one error formula: the RMSE
+    table and the 3D view's readout both use it. NaN rows give NaN.
+    """
+    w = np.abs(np.asarray(q_err, dtype=np.float64)[..., 0])
+    z = np.abs(np.asarray(q_err, dtype=np.float64)[..., 3])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        total = np.degrees(2.0 * np.arccos(np.clip(w, 0.0, 1.0)))
+        heading = np.degrees(2.0 * np.arctan2(z, w))  # = 2 atan(|z / w|), safe at w = 0
+        inclination = np.degrees(2.0 * np.arccos(np.clip(np.sqrt(w * w + z * z), 0.0, 1.0)))
+    return total, heading, inclination
+
+
 def attitude_errors(
     q_est: np.ndarray,
     q_ref: np.ndarray,
@@ -185,12 +201,7 @@ def attitude_errors(
         qe = qmul(from_axis_angle([0.0, 0.0, 1.0], -offset), qe)
         q_err = qmul(qe, qconj(qr))
 
-    w = np.abs(q_err[:, 0])
-    z = np.abs(q_err[:, 3])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        total = np.degrees(2.0 * np.arccos(np.clip(w, 0.0, 1.0)))
-        heading = np.degrees(2.0 * np.arctan2(z, w))  # = 2 atan(|z / w|), safe at w = 0
-        inclination = np.degrees(2.0 * np.arccos(np.clip(np.sqrt(w * w + z * z), 0.0, 1.0)))
+    total, heading, inclination = error_angles_deg(q_err)
     de = _wrap_deg(euler_deg(qe) - euler_deg(qr))
     for arr in (total, heading, inclination):
         arr[~valid] = np.nan

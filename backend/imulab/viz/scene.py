@@ -19,8 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
-from imulab.core.quaternion import qmul
+from imulab.core.quaternion import qconj, qmul
 from imulab.errors import InputError
+from imulab.eval.metrics import error_angles_deg
 
 CONVENTIONS_MD = (
     "**Conventions.** World frame **ENU** (x = East, y = North, z = Up). "
@@ -162,28 +163,17 @@ def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> np.ndarray:
     )
 
 
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of quaternions wxyz, shapes (4,) or (n, 4)."""
-    return qmul(a, b)
-
-
 def attitude_error_deg(q_est: np.ndarray, q_ref: np.ndarray) -> tuple[float, float, float]:
     """Total, inclination and heading error (degrees) of one estimate against the reference.
 
-    BROAD's metric (ALGORITHMS.md): q_err = q_est * conj(q_ref) (an earth-frame rotation);
-    total = 2 acos(|w|), heading = 2 atan(|z / w|), inclination = 2 acos(sqrt(w^2 + z^2)).
-    Evaluated in the equivalent atan2 forms (total = 2 atan2(|(x, y, z)|, |w|), inclination =
-    2 atan2(|(x, y)|, |(w, z)|)), which keep full precision near zero where acos does not.
-    NaN when either quaternion is NaN.
+    BROAD's metric, :func:`imulab.eval.metrics.error_angles_deg` of q_est * conj(q_ref): the
+    same formula as the RMSE table. NaN when either quaternion is NaN.
     """
-    conj = np.asarray(q_ref, dtype=np.float64) * np.array([1.0, -1.0, -1.0, -1.0])
-    w, x, y, z = (abs(float(v)) for v in quat_multiply(q_est, conj))
-    if not all(math.isfinite(v) for v in (w, x, y, z)):
+    q_err = qmul(np.asarray(q_est, dtype=np.float64), qconj(np.asarray(q_ref, dtype=np.float64)))
+    if not np.all(np.isfinite(q_err)):
         return (math.nan, math.nan, math.nan)
-    total = 2.0 * math.degrees(math.atan2(math.sqrt(x * x + y * y + z * z), w))
-    heading = 2.0 * math.degrees(math.atan2(z, w))
-    inclination = 2.0 * math.degrees(math.atan2(math.hypot(x, y), math.hypot(w, z)))
-    return (total, inclination, heading)
+    total, heading, inclination = error_angles_deg(q_err)
+    return (float(total), float(inclination), float(heading))
 
 
 def error_readout_md(tracks: list[AttitudeTrack], t: float) -> str:
