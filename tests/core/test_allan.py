@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from oracles import overlapping_avar_reference
 from scipy.stats import chi2
 
 from imulab import _core
@@ -19,7 +20,6 @@ from imulab.core.allan import (
     noise_id_lag1,
     tau_grid,
 )
-from imulab.core.reference import overlapping_avar_reference
 from imulab.errors import InputError
 
 # NIST SP 1065 (Riley 2008), section 12.3, Table 31: the 9-point NBS14 frequency set.

@@ -1,5 +1,5 @@
 """Tests of imulab.core.kalman against the thesis's printed values, closed forms and the numpy
-matrix-form twins in imulab.core.reference."""
+matrix-form twins in tests/core/oracles.py."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import oracles as ref
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -16,7 +17,6 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from imulab import _core
 from imulab.core import kalman as kf
-from imulab.core import reference as ref
 from imulab.core.log import ImuLog
 from imulab.core.noise import second_difference_noise
 from imulab.errors import InputError

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# --- Overlapping Allan variance (ALGORITHMS.md section 2) -------------------------------------
+# --- Overlapping Allan variance (docs/algorithms.md) -------------------------------------
 
 
 def overlapping_avar_reference(y: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +67,7 @@ def kalman_reference(
     """Textbook linear Kalman filter in full matrix form, one sample at a time.
 
     predict x' = F x, P' = F P F' + Q; update K = P' H' (H P' H' + R)^-1, x = x' + K (y - H x'),
-    P = (I - K H) P' (the thesis's equations, section 2 / ALGORITHMS.md section 4). When x_init
+    P = (I - K H) P' (the thesis's equations, section 2 / docs/algorithms.md). When x_init
     is None the first sample initialises the state without an update: x_0 = H' y_0 (H selects
     states, so this puts y_0 in the measured states and 0 elsewhere) and P_0 = p_init.
 
