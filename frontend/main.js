@@ -4,6 +4,7 @@ import { renderAllan, renderNoiseTable } from "./allan.js";
 import { api, apiUrl, token } from "./api.js";
 import { AXIS_COLORS, SENSOR_LABEL, esc, fmt } from "./format.js";
 import * as status from "./status.js";
+import { Panels } from "./panels.js";
 import { TuningPanel } from "./tuning.js";
 import { Uploader } from "./upload.js";
 import { WindowPlot } from "./windowplot.js";
@@ -53,25 +54,14 @@ const signals = new WindowPlot($("signal-plot"), {
 const attitude = new WindowPlot($("attitude-plot"), {
   rows: ["roll", "pitch", "yaw"].map((a) => ({ title: a, unit: "deg", channels: [a] })),
   kinds: [
-    { kind: "reference", label: "reference", width: 1.4, opacity: 0.9, dash: "dot" },
-    { kind: "raw", label: "from raw", width: 1.2, opacity: 0.8 },
-    { kind: "filtered", label: "from filtered", width: 1.2, opacity: 0.8 },
+    { kind: "reference", label: "reference", width: 1.4, opacity: 0.9, dash: "dot", color: "#222" },
+    { kind: "raw", label: "from raw", width: 1.2, opacity: 0.8, color: "#756bb1" },
+    { kind: "filtered", label: "from filtered", width: 1.2, opacity: 0.8, color: "#e6550d" },
   ],
   colors: ["#1f77b4"],
   config: PLOT_CONFIG,
   onClick: (t) => moveCursor(t, true),
 });
-// distinct colours for raw and filtered attitude: override per kind
-attitude.opts.kinds[1].label = "from raw";
-const origFigure = attitude.figure.bind(attitude);
-attitude.figure = () => {
-  const fig = origFigure();
-  for (const tr of fig.traces) {
-    if (tr.meta.kind === "raw") tr.line.color = "#756bb1";
-    if (tr.meta.kind === "filtered") tr.line.color = "#e6550d";
-  }
-  return fig;
-};
 
 const tuning = new TuningPanel($("sensor-tuning"), {
   onPreview: () => requestPreview(),
@@ -97,8 +87,7 @@ const uploader = new Uploader({
  * @param {boolean} [notify]
  */
 function moveCursor(t, notify = false) {
-  signals.setCursor(t);
-  attitude.setCursor(t);
+  panels.cursor(t);
   if (!notify || !state.health || !state.health.viser || !state.dataset) return;
   state.pendingCursor = t;
   const now = performance.now();
@@ -201,36 +190,88 @@ async function selectDataset(id) {
     state.dataset = meta;
     state.run = null;
     document.querySelectorAll("#dataset-list li").forEach((li) => li.classList.toggle("selected", /** @type {HTMLElement} */ (li).dataset.id === id));
-    tuning.setup(meta.sensors, meta.rate, meta.has_reference && meta.sensors.includes("acc") && meta.sensors.includes("gyr"));
-    /** @type {HTMLAnchorElement} */ ($("kalibr-link")).href = apiUrl(`/datasets/${id}/allan/kalibr.yaml`);
-    setDownloads(null);
-    $("verdict").textContent = "";
-    $("attitude-errors").innerHTML = "";
-    // @ts-ignore Plotly global: no figure of the previous dataset stays on screen
-    for (const el of ["allan-plot", "signal-plot", "attitude-plot"]) Plotly.purge(el);
-    $("noise-table").innerHTML = "";
-    attitude.data = {};
-    attitude.bound = false;
-    signals.bound = false;
-    $("attitude-3d").dataset.dataset = "";
-    setup3d(meta);
-    listenCursor();
-    const rows = meta.sensors.map((/** @type {string} */ s) => ({
-      title: SENSOR_LABEL[s] || s,
-      unit: UNITS[s] || (meta.units && meta.units[s]) || "",
-      channels: ["x", "y", "z"].map((a) => `${s}_${a}`),
-    }));
-    const allan = loadAllan(id);
-    const first = signals.show(id, null, rows);
-    const done = meta.runs.find((/** @type {any} */ r) => r.status === "done");
-    await Promise.all([allan, first]);
+    await panels.dataset(meta);
     if (state.dataset.id !== id) return;
+    const done = meta.runs.find((/** @type {any} */ r) => r.status === "done");
     if (done) await showRun(await api(`/runs/${done.id}`));
     else await commitRun();
     // the 3D view, also when the filter run failed (its raw estimate needs no run)
     if (state.dataset && state.dataset.id === id) setup3d(state.dataset, true);
   });
 }
+
+/** @param {any} meta the dataset's rows of the signal plot: one per sensor, x, y, z */
+function signalRows(meta) {
+  return meta.sensors.map((/** @type {string} */ s) => ({
+    title: SENSOR_LABEL[s] || s,
+    unit: UNITS[s] || (meta.units && meta.units[s]) || "",
+    channels: ["x", "y", "z"].map((a) => `${s}_${a}`),
+  }));
+}
+
+// @ts-ignore Plotly global: no figure of the previous dataset stays on screen
+const purge = (/** @type {string} */ el) => Plotly.purge(el);
+
+// ----------------------------------------------------------------------------- panels
+
+const panels = new Panels();
+panels.register({
+  name: "allan",
+  onDataset: (meta) => {
+    purge("allan-plot");
+    $("noise-table").innerHTML = "";
+    /** @type {HTMLAnchorElement} */ ($("kalibr-link")).href = apiUrl(`/datasets/${meta.id}/allan/kalibr.yaml`);
+    return loadAllan(meta.id);
+  },
+});
+panels.register({
+  name: "signals",
+  onDataset: (meta) => {
+    purge("signal-plot");
+    signals.bound = false;
+    return signals.show(meta.id, null, signalRows(meta));
+  },
+  onRun: (run) => signals.show(run.dataset_id, run.id),
+  onCursor: (t) => signals.setCursor(t),
+});
+panels.register({
+  name: "attitude",
+  onDataset: () => {
+    purge("attitude-plot");
+    attitude.data = {};
+    attitude.bound = false;
+    $("verdict").textContent = "";
+    $("attitude-errors").innerHTML = "";
+  },
+  onRun: (run) => {
+    showAttitudeSummary(run.summary);
+    return run.summary && run.summary.estimator ? attitude.show(run.dataset_id, run.id) : undefined;
+  },
+  onCursor: (t) => attitude.setCursor(t),
+});
+panels.register({
+  name: "tuning",
+  onDataset: (meta) => tuning.setup(meta.sensors, meta.rate, meta.has_reference && meta.sensors.includes("acc") && meta.sensors.includes("gyr")),
+  onRun: (run) => {
+    tuning.applyParams(run.params, run.request);
+    if (!run.request) return;
+    /** @type {HTMLInputElement} */ ($("smooth")).checked = !!run.request.smooth;
+    /** @type {HTMLSelectElement} */ ($("estimator")).value = run.request.estimator || tuning.defaultEstimator;
+  },
+});
+panels.register({
+  name: "downloads",
+  onDataset: () => setDownloads(null),
+  onRun: (run) => setDownloads(run),
+});
+panels.register({
+  name: "3d",
+  onDataset: (meta) => {
+    $("attitude-3d").dataset.dataset = "";
+    setup3d(meta); // attached by selectDataset once the first run is shown (no CPU race)
+    listenCursor();
+  },
+});
 
 /** @param {string} id */
 async function loadAllan(id) {
@@ -259,19 +300,14 @@ async function loadAllan(id) {
  */
 function setup3d(meta, attach = false) {
   const host = $("attitude-3d");
-  if (state.health && state.health.viser) {
-    if (!attach) {
-      host.innerHTML = `<p class="note">The 3D view opens when the first filter run is ready.</p>`;
-      return;
-    }
-    if (host.dataset.dataset === meta.id && host.querySelector("iframe")) return;
-    host.dataset.dataset = meta.id;
-    const src = `/viser/${encodeURIComponent(meta.id)}/${token ? `?token=${encodeURIComponent(token)}` : ""}`;
-    host.innerHTML = `<iframe title="3D attitude of ${esc(meta.name)}" src="${src}" loading="lazy"></iframe>`;
-  } else {
-    host.innerHTML = `<p class="note">The 3D attitude view is not part of this installation
-      (imulab.api.viser_routes is missing). The roll, pitch and yaw plots hold the same data.</p>`;
+  if (!attach) {
+    host.innerHTML = `<p class="note">The 3D view opens when the first filter run is ready.</p>`;
+    return;
   }
+  if (host.dataset.dataset === meta.id && host.querySelector("iframe")) return;
+  host.dataset.dataset = meta.id;
+  const src = `/viser/${encodeURIComponent(meta.id)}/${token ? `?token=${encodeURIComponent(token)}` : ""}`;
+  host.innerHTML = `<iframe title="3D attitude of ${esc(meta.name)}" src="${src}" loading="lazy"></iframe>`;
 }
 
 // ----------------------------------------------------------------------------- runs
@@ -304,20 +340,8 @@ function updateRangeLink() {
 async function showRun(run) {
   if (!state.dataset || run.dataset_id !== state.dataset.id) return;
   state.run = run;
-  tuning.applyParams(run.params, run.request);
-  if (run.request) {
-    /** @type {HTMLInputElement} */ ($("smooth")).checked = !!run.request.smooth;
-    /** @type {HTMLSelectElement} */ ($("estimator")).value = run.request.estimator || tuning.defaultEstimator;
-  }
-  setDownloads(run);
-  showAttitudeSummary(run.summary);
-  const hasAttitude = run.summary && run.summary.estimator;
-  await Promise.all([
-    signals.show(run.dataset_id, run.id),
-    hasAttitude ? attitude.show(run.dataset_id, run.id) : Promise.resolve(),
-  ]);
+  await panels.run(run);
   $("run-info").textContent = `run ${run.id.slice(0, 8)}: ${run.summary ? `${fmt(run.summary.seconds)} s` : ""}`;
-  if (state.dataset && state.dataset.id === run.dataset_id) setup3d(state.dataset, true);
 }
 
 /** @param {any} summary */
@@ -447,11 +471,6 @@ async function start() {
     const [health, meta] = await Promise.all([api("/health"), api("/meta")]);
     state.health = health;
     tuning.setMeta(meta);
-    if (state.health.viser) {
-      // the 3D view's own module (issue 6), when it is installed next to this one
-      const viz3d = "./viz3d.js"; // a variable: optional, resolved at run time only
-      import(viz3d).catch(() => null);
-    }
     const list = await refreshList();
     if (list.length) await selectDataset(list[0].id);
   });

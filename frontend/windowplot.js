@@ -9,7 +9,11 @@ import { api } from "./api.js";
 
 /** @typedef {{t: number[], y: number[]}} Series */
 /** @typedef {{title: string, unit: string, channels: string[]}} Row */
-/** @typedef {{kind: string, label: string, width: number, opacity: number, dash?: string}} Kind */
+/**
+ * A kind of trace (raw, filtered, reference, ...): its style. ``color`` gives every trace of the
+ * kind that colour; without it each channel takes its own colour from ``colors``.
+ * @typedef {{kind: string, label: string, width: number, opacity: number, dash?: string, color?: string}} Kind
+ */
 
 export class WindowPlot {
   /**
@@ -138,7 +142,7 @@ export class WindowPlot {
             name: `${rows.length > 1 && row.channels.length > 1 ? axis : ch} ${k.label}`,
             meta: { channel: ch, kind: k.kind },
             legendgroup: `${ci}-${k.kind}`, showlegend: ri === 0,
-            line: { color: k.kind === "reference" ? "#222" : color, width: k.width, dash: k.dash },
+            line: { color: k.color || color, width: k.width, dash: k.dash },
             opacity: k.opacity,
             hovertemplate: `${ch} ${k.label}: %{y:.4g}<extra></extra>`,
           });

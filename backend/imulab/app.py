@@ -24,7 +24,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from imulab import __version__
-from imulab.api import datasets, meta, runs, system
+from imulab.api import datasets, meta, runs, system, viser_routes
 from imulab.api.deps import Services, check_token
 from imulab.errors import InputError
 from imulab.resources import frontend_dir
@@ -161,18 +161,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(datasets.router, prefix=API_PREFIX, dependencies=guard)
     app.include_router(runs.router, prefix=API_PREFIX, dependencies=guard)
     app.include_router(meta.router, prefix=API_PREFIX, dependencies=guard)
-    app.state.viser_enabled = False
-    if system.viser_available():
-        viser_routes = importlib.import_module("imulab.api.viser_routes")
 
-        def get_attitude(dataset_id: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-            services: Services | None = app.state.services
-            if services is None:
-                raise InputError("the service is not running", 404)
-            return attitude_tracks(services.store, dataset_id)
+    def get_attitude(dataset_id: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        services: Services | None = app.state.services
+        if services is None:
+            raise InputError("the service is not running", 404)
+        return attitude_tracks(services.store, dataset_id)
 
-        app.include_router(viser_routes.create_router(settings, get_attitude))
-        app.state.viser_enabled = True
+    app.include_router(viser_routes.create_router(settings, get_attitude))
+    app.state.viser_enabled = True
     app.include_router(system.static_router)
     static = app.state.frontend_dir
     if static.is_dir():

@@ -15,14 +15,6 @@ router = APIRouter(tags=["system"])
 static_router = APIRouter(include_in_schema=False)
 
 
-def viser_available() -> bool:
-    """True when the 3D view's routes (issue 6) are part of this installation."""
-    try:
-        return importlib.util.find_spec("imulab.api.viser_routes") is not None
-    except (ImportError, ValueError):
-        return False
-
-
 @router.get("/health", summary="Liveness, version and what this server offers")
 async def health(request: Request) -> dict[str, Any]:
     settings = request.app.state.settings

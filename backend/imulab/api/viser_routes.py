@@ -55,7 +55,8 @@ SSE_KEEPALIVE = 15.0  # s between keep-alive comments on an idle event stream
 
 
 class _HasToken(Protocol):
-    token: str | None
+    @property
+    def token(self) -> str | None: ...
 
 
 class CursorRequest(BaseModel):
