@@ -347,8 +347,6 @@ def export_html(
         raise InputError(f"fps must be a positive number, got {fps}")
     if max_frames < 2:
         raise InputError(f"max_frames must be at least 2, got {max_frames}")
-    import viser
-
     t0 = min(tr.t_min for tr in tracks)
     t1 = max(tr.t_max for tr in tracks)
     n_frames = int(min(max_frames, max(2, math.ceil((t1 - t0) * fps) + 1)))
