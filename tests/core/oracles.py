@@ -52,7 +52,7 @@ def overlapping_avar_reference(y: np.ndarray, m: np.ndarray) -> tuple[np.ndarray
     return (avar[:, 0] if squeeze else avar), terms
 
 
-# --- Linear Kalman filter and RTS smoother (ALGORITHMS.md sections 4 and 5) -------------------
+# --- Linear Kalman filter and RTS smoother (docs/algorithms.md) -------------------
 
 
 def kalman_reference(

@@ -1,7 +1,7 @@
 """estimate_attitude and the thesis-ekf core, on generated logs with a known orientation.
 
 Oracles: closed-form orientations (static, known rotation, constant rate), an injected gyro bias,
-and a slow numpy transcription of Watson's EKF (ALGORITHMS.md section 6) that the C core must
+and a slow numpy transcription of Watson's EKF (docs/algorithms.md) that the C core must
 match to rounding.
 """
 
@@ -70,7 +70,7 @@ def rotating_log(n: int, fs: float, seed: int = 1) -> ImuLog:
     return make_log(q, gyr, fs, rng)
 
 
-# --- a slow numpy transcription of Watson's EKF (ALGORITHMS.md section 6) ---------------------
+# --- a slow numpy transcription of Watson's EKF (docs/algorithms.md) ---------------------
 
 
 def _rt(q: np.ndarray) -> np.ndarray:

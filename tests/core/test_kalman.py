@@ -98,7 +98,7 @@ def test_thesis_first_filtered_sample_is_the_first_measurement():
 
 
 def test_thesis_gain_at_broad_length_matches_algorithms_md():
-    # ALGORITHMS.md section 4: at n = 53,000 samples, K_ss = 0.055, 2.6 Hz at 285 Hz, 17 lag.
+    # docs/algorithms.md: at n = 53,000 samples, K_ss = 0.055, 2.6 Hz at 285 Hz, 17 lag.
     n_used = 53_000 * 9 // 10
     k_ss, lag, fc = kf.steady_state(1.0 / math.sqrt(2 * n_used - 1), 1.0, 285.0)
     assert round(k_ss, 3) == 0.055
@@ -546,7 +546,7 @@ def test_noise_model_preset_in_filter_log():
     for sensor in ("acc", "gyr"):
         p = run.params[sensor]
         assert_allclose(p["cutoff_hz"], [10.0] * 3, rtol=1e-12)
-        # ALGORITHMS.md section 5: R = N^2 fs + 3 Q^2 fs^2 from the fit of this very log.
+        # docs/algorithms.md: R = N^2 fs + 3 Q^2 fs^2 from the fit of this very log.
         noise = _noise_for(log.sensor(sensor), log.rate)
         white = np.asarray(noise.white, dtype=np.float64)
         quant = np.nan_to_num(np.asarray(noise.quantization, dtype=np.float64))
@@ -651,7 +651,7 @@ def test_thesis_preset_on_broad_trial_02_matches_algorithms_md():
 
     log = load(TRIAL_02)
     run = kf.filter_log(log, preset="thesis")
-    # ALGORITHMS.md section 4: at about 53,000 samples, K_ss = 0.055, 2.6 Hz at 285 Hz, 17 lag.
+    # docs/algorithms.md: at about 53,000 samples, K_ss = 0.055, 2.6 Hz at 285 Hz, 17 lag.
     for sensor in ("acc", "gyr", "mag"):
         p = run.params[sensor]
         assert [round(v, 3) for v in p["k_ss"]] == [0.055] * 3

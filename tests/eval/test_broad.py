@@ -3,7 +3,7 @@
 BROAD: Laidig, Caruso, Cereatti, Seel, "BROAD - A Benchmark for Robust Inertial Orientation
 Estimation", Data 6(7):72, 2021 (CC BY 4.0). Oracles: the figures in ../shared/data/README.md
 (VQF 2.1.2 online 9D, default parameters: total / inclination RMSE 1.38 / 0.43 deg on trial 02)
-and ALGORITHMS.md section 6 (Watson's EKF, raw input: 1.13 deg total on trial 02).
+and docs/algorithms.md, "Kalman filter" (Watson's EKF, raw input: 1.13 deg total on trial 02).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def test_vqf_online_reproduces_the_documented_figure(log):
 def test_thesis_ekf_raw_in_the_documented_range(log):
     res = estimate_attitude(log, "thesis-ekf")
     e = attitude_errors(res.q, log.q_ref, log.movement)
-    # measured 1.16 deg total (1.09 heading, 0.41 inclination); ALGORITHMS.md gives 1.13
+    # measured 1.16 deg total (1.09 heading, 0.41 inclination); docs/algorithms.md gives 1.13
     assert 1.0 < e.total_rmse_deg < 1.3
     assert e.inclination_rmse_deg < 0.6
     # magnetic north vs the optical frame's y axis: about a degree on this trial
@@ -52,7 +52,7 @@ def test_thesis_ekf_raw_in_the_documented_range(log):
 
 
 def test_thesis_filtered_input_makes_it_worse(log):
-    """ALGORITHMS.md section 4: the thesis preset's filter makes attitude several times worse."""
+    """The thesis preset's filter makes attitude several times worse (docs/algorithms.md)."""
     raw = attitude_errors(estimate_attitude(log, "thesis-ekf").q, log.q_ref, log.movement)
     filt = estimate_attitude(log, "thesis-ekf", input="filtered", filter_preset="thesis")
     e = attitude_errors(filt.q, log.q_ref, log.movement)

@@ -3,7 +3,7 @@
 Oracles: invariants of the search (coordinate descent from "no filter", so never worse than no
 filter on the tuning half; the chosen point is the lowest of the grid within MIN_GAIN), and an
 independent recomputation of every reported RMSE through filter_log + estimate_attitude +
-attitude_errors. On BROAD (skipped without ../shared/data): ALGORITHMS.md section 4 (the thesis
+attitude_errors. On BROAD (skipped without ../shared/data): docs/algorithms.md (the thesis
 preset makes a good estimator several times worse).
 """
 
@@ -291,7 +291,7 @@ def test_broad_trial_02_imulab():
     assert r.best.tune.total_deg <= r.no_filter.tune.total_deg
     assert r.no_filter.full.total_deg < 2.0  # 1.10 measured (VQF: 1.38, data README)
     assert r.thesis is not None
-    # ALGORITHMS.md section 4: the thesis preset makes a good estimator several times worse
+    # docs/algorithms.md: the thesis preset makes a good estimator several times worse
     assert r.thesis.tune.total_deg > 3.0 * r.no_filter.tune.total_deg
     assert r.thesis.held_out.total_deg > 3.0 * r.no_filter.held_out.total_deg
     assert r.thesis.full.total_deg > 2.0 * r.best.full.total_deg  # 6.12 vs 2.24 measured

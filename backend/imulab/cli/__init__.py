@@ -1,4 +1,4 @@
-"""The ``imulab`` command line (CONTRACT in docs: DESIGN.md).
+"""The ``imulab`` command line (its contract: docs/design.md, "Contracts").
 
 Each sub-command lives in its own module of this package and exposes ``register(subparsers)``,
 which adds its parser and sets ``func`` to a callable taking the parsed arguments and returning an

@@ -109,7 +109,7 @@ def clean_quaternions(q: np.ndarray, name: str = "q_ref", n: int | None = None) 
 
 
 def euler_deg(q: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw in degrees, (n, 3), ZYX intrinsic relative to ENU (ALGORITHMS.md 1)."""
+    """Roll, pitch, yaw in degrees, (n, 3), ZYX intrinsic relative to ENU (docs/algorithms.md)."""
     return np.degrees(euler_zyx(np.asarray(q, dtype=np.float64)))
 
 

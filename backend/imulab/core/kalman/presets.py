@@ -115,7 +115,7 @@ class Tuning:
 
     Attributes:
         r: (k, k) diagonal measurement noise covariance, unit^2 (the thesis preset puts a
-            deviation here: that is its arithmetic, ALGORITHMS.md section 4).
+            deviation here: that is its arithmetic, docs/algorithms.md, "Kalman filter").
         q: (k, k) diagonal process noise covariance per step, unit^2.
         p0: (k, k) diagonal initial covariance, unit^2.
         preset: "thesis" or "noise-model".
@@ -139,8 +139,9 @@ def thesis_sigma(samples: Any) -> tuple[np.ndarray, np.ndarray, int]:
     sigma is the overlapping Allan deviation at the shortest cluster (m = 1, tau = tau0) of the
     first n_used = floor(9 n / 10) samples, sqrt(sum (y_{i+1} - y_i)^2 / (2 (n_used - 1))) (which
     does not depend on fs), and sigma_err = sigma / sqrt(2 n_used - 1) (thesis section 2.5,
-    step 3; ALGORITHMS.md section 4). On the thesis's Table 1 this gives the printed 0.170533,
-    0.107733, 0.655225 and 0.041360, 0.026129, 0.158915 (the thesis truncates to 6 decimals).
+    step 3; docs/algorithms.md, "Kalman filter"). On the thesis's Table 1 this gives the
+    printed 0.170533, 0.107733, 0.655225 and 0.041360, 0.026129, 0.158915 (the thesis truncates
+    to 6 decimals).
 
     Returns
     -------
@@ -174,7 +175,7 @@ def _tuning(r: np.ndarray, q: np.ndarray, p0: np.ndarray, preset: str, fs: float
 
 
 def thesis_tuning(samples: Any, fs: float, sensor: str) -> Tuning:
-    """The thesis's tuning of one sensor triad ("thesis" preset, ALGORITHMS.md section 4).
+    """The thesis's tuning of one sensor triad ("thesis" preset, docs/algorithms.md).
 
     R = diag(sigma), Q = diag(sigma_err) from :func:`thesis_sigma`, P0 = diag(d^2) with the
     thesis's state deviation d = 0.001 (acc), 0.08 (gyr), 0.09 (mag). R holds a deviation, not a
@@ -203,8 +204,8 @@ def default_cutoff_hz(fs: float) -> float:
     """Default cutoff of the noise-model preset: min(20 Hz, fs / 4).
 
     20 Hz sits above the bandwidth of body and vehicle motion (mostly below 10 Hz), so the filter
-    removes sensor noise without the attitude penalty ALGORITHMS.md section 4 measured for the
-    thesis preset's 2.6 Hz low-pass; fs / 4 keeps it clear of Nyquist at low sample rates.
+    removes sensor noise without the attitude penalty measured for the thesis preset's 2.6 Hz
+    low-pass (docs/algorithms.md); fs / 4 keeps it clear of Nyquist at low sample rates.
     """
     fs = _check_fs(fs)
     return min(DEFAULT_CUTOFF_HZ, DEFAULT_CUTOFF_FRACTION * fs)
@@ -226,7 +227,7 @@ def noise_model_tuning(
     lam: float | None = None,
     noise: Any = None,
 ) -> Tuning:
-    """Tuning from the sensor's Allan noise model ("noise-model" preset, ALGORITHMS.md 5).
+    """Tuning from the sensor's Allan noise model ("noise-model" preset, docs/algorithms.md).
 
     R = N^2 fs + 3 Q_quant^2 fs^2 per axis (the white-noise and quantization variance of one
     sample, from :func:`imulab.core.noise.fit_noise` of the overlapping Allan deviation); the

@@ -22,7 +22,7 @@ _K_MAX_CUTOFF = 2.0 * math.sqrt(2.0) - 2.0
 
 
 def steady_state(q: Any, r: Any, fs: float) -> tuple[Any, Any, Any]:
-    """Steady state of the random-walk filter (ALGORITHMS.md section 5).
+    """Steady state of the random-walk filter (docs/algorithms.md, "Kalman filter").
 
     With lambda = q / r, the steady-state gain is K = (sqrt(lambda^2 + 4 lambda) - lambda) / 2;
     the filter is then the exponential average x_t = x_{t-1} + K (y_t - x_{t-1}), whose lag is
