@@ -46,27 +46,28 @@ def _runner(online: bool) -> Any:
     return run
 
 
+def _entry(name: str, label: str, description: str, online: bool) -> Estimator:
+    return Estimator(
+        name=name,
+        label=label,
+        description=description,
+        options=(),
+        axes=(6, 9),
+        online=online,
+        run=_runner(online=online),
+        requires="vqf",
+        open_options=True,
+    )
+
+
 ESTIMATORS = (
-    Estimator(
-        name="vqf",
-        label="VQF (real time)",
-        description="VQF (Laidig & Seel 2023), real time, default parameters",
-        options=(),
-        axes=(6, 9),
-        online=True,
-        run=_runner(online=True),
-        requires="vqf",
-        open_options=True,
+    _entry(
+        "vqf", "VQF (real time)", "VQF (Laidig & Seel 2023), real time, default parameters", True
     ),
-    Estimator(
-        name="vqf-offline",
-        label="VQF offline",
-        description="VQF's offline (forward-backward) variant, default parameters",
-        options=(),
-        axes=(6, 9),
-        online=False,
-        run=_runner(online=False),
-        requires="vqf",
-        open_options=True,
+    _entry(
+        "vqf-offline",
+        "VQF offline",
+        "VQF's offline (forward-backward) variant, default parameters",
+        False,
     ),
 )
