@@ -39,7 +39,6 @@ ALLOWED: dict[tuple[str, str], str] = {
     ("py-function-lines", "backend/imulab/bench/allan.py:_rows_for"): _ALLAN,
     ("py-function-lines", "backend/imulab/bench/attitude.py:_speed_rows"): _BENCH,
     ("py-function-lines", "backend/imulab/bench/attitude.py:_accuracy_rows"): _BENCH,
-    ("py-function-lines", "backend/imulab/bench/kalman.py:run"): _BENCH,
     ("py-function-lines", "backend/imulab/io/archive.py:_sensor_logger"): _LOADER,
     ("py-function-lines", "backend/imulab/io/loader.py:_choose_columns"): _LOADER,
     ("py-function-lines", "backend/imulab/io/loader.py:_build"): _LOADER,

@@ -19,7 +19,9 @@ import time
 
 import numpy as np
 
+from imulab import _core
 from imulab.bench import BenchRow, median_time
+from imulab.core.kalman import kalman_filter, rts_smooth
 
 N = 190_001
 FS = 100.0
@@ -28,7 +30,7 @@ Q = np.array([1e-4, 2e-4, 5e-5])
 R = np.array([1e-2, 2e-2, 5e-3])
 P0 = R.copy()
 TARGET_RATIO = 1000.0
-TARGET_RATE = 70.0  # M samples/s, ALGORITHMS.md section 5
+TARGET_RATE = 70.0  # M samples/s, docs/algorithms.md, "Kalman filter"
 
 
 def _signal(n: int, seed: int = 0) -> np.ndarray:
@@ -39,6 +41,7 @@ def _signal(n: int, seed: int = 0) -> np.ndarray:
 
 def _filterpy(y: np.ndarray) -> np.ndarray:
     """FilterPy's per-sample loop, initialised like ours (x_0 = y_0, P_0 = P0)."""
+    # lazy: filterpy is the optional anchor (bench extra); without it the row says so
     from filterpy.kalman import KalmanFilter
 
     kf = KalmanFilter(dim_x=3, dim_z=3)
@@ -58,7 +61,7 @@ def _filterpy(y: np.ndarray) -> np.ndarray:
 
 
 def _rate_row(name: str, seconds: float, note: str, goal: bool) -> BenchRow:
-    """A throughput row; ``goal`` rows carry ALGORITHMS.md's C target, the others are facts."""
+    """A throughput row; ``goal`` rows carry the C target, the others are facts."""
     rate = N / seconds / 1e6
     return BenchRow(
         name=name,
@@ -73,88 +76,86 @@ def _rate_row(name: str, seconds: float, note: str, goal: bool) -> BenchRow:
     )
 
 
-def run(quick: bool) -> list[BenchRow]:
-    """Time ours and FilterPy on 190,001 x 3 samples; see the module docstring."""
-    from imulab import _core
-    from imulab.core.kalman import kalman_filter, rts_smooth
-
-    repeats = 11 if quick else 21
-    y = _signal(N)
-    ours = median_time(lambda: kalman_filter(y, FS, Q, R, p0=P0), repeats)
-    fresh = median_time(lambda: (np.zeros_like(y), np.zeros_like(y)), repeats)
+def _timings(y: np.ndarray, repeats: int) -> dict[str, float]:
+    """Median seconds of each timed call on ``y`` (public API, bare C calls, smoother, CV)."""
     out_x = np.empty_like(y)
     out_p = np.empty_like(y)
     state = np.zeros((2, 3))
-    bare = median_time(lambda: _core.kf_rw_run(y, Q, R, P0, state, False, out_x, out_p), repeats)
-    smooth = median_time(lambda: rts_smooth(y, FS, Q, R, p0=P0), repeats)
     back_x, back_p = out_x.copy(), out_p.copy()
-    backward = median_time(lambda: _core.kf_rw_smooth(out_x, out_p, Q, back_x, back_p), repeats)
-    cv = median_time(lambda: kalman_filter(y, FS, Q * 100.0, R, model="constant-velocity"), repeats)
     cv_state = np.zeros((5, 3))
     cv_out = [np.empty_like(y) for _ in range(3)]
-    cv_bare = median_time(
-        lambda: _core.kf_cv_run(
+    calls = {
+        "ours": lambda: kalman_filter(y, FS, Q, R, p0=P0),
+        "fresh": lambda: (np.zeros_like(y), np.zeros_like(y)),
+        "bare": lambda: _core.kf_rw_run(y, Q, R, P0, state, False, out_x, out_p),
+        "smooth": lambda: rts_smooth(y, FS, Q, R, p0=P0),
+        "backward": lambda: _core.kf_rw_smooth(out_x, out_p, Q, back_x, back_p),
+        "cv": lambda: kalman_filter(y, FS, Q * 100.0, R, model="constant-velocity"),
+        "cv_bare": lambda: _core.kf_cv_run(
             y, 1.0 / FS, Q * 100.0, R, R, R, cv_state, False, *cv_out, None, None
         ),
-        repeats,
+    }
+    return {name: median_time(fn, repeats) for name, fn in calls.items()}
+
+
+def _anchor_row(y: np.ndarray, ours: float, quick: bool) -> BenchRow:
+    """Ours against FilterPy (timed once, on a prefix in quick mode), with their agreement."""
+    name = f"kalman filter {N:,} x 3 (random walk)"
+    try:
+        # lazy: filterpy is the optional anchor (bench extra)
+        import filterpy
+    except ImportError:
+        return BenchRow(
+            name=name,
+            ours_s=ours,
+            anchor="filterpy (not installed)",
+            anchor_s=math.nan,
+            ratio=math.nan,
+            target=f">= {TARGET_RATIO:g}x",
+            ok=False,
+            note="pip install imulab[bench] to measure the anchor",
+        )
+    n_anchor = QUICK_PREFIX if quick else N
+    prefix = y[:n_anchor]
+    t0 = time.perf_counter()
+    theirs = _filterpy(prefix)
+    t_anchor = (time.perf_counter() - t0) * (N / n_anchor)
+    agree = float(np.max(np.abs(theirs - kalman_filter(prefix, FS, Q, R, p0=P0).x)))
+    scaled = (
+        f"FilterPy timed once on a {n_anchor:,}-sample prefix and scaled x{N / n_anchor:.2f}; "
+        if quick
+        else "FilterPy timed once on all samples; "
+    )
+    ratio = t_anchor / ours
+    return BenchRow(
+        name=name,
+        ours_s=ours,
+        anchor=f"filterpy {filterpy.__version__} KalmanFilter",
+        anchor_s=t_anchor,
+        ratio=ratio,
+        target=f">= {TARGET_RATIO:g}x",
+        ok=ratio >= TARGET_RATIO,
+        note=scaled + f"max |ours - FilterPy| = {agree:.1e}",
     )
 
-    rows: list[BenchRow] = []
-    try:
-        import filterpy
 
-        anchor = f"filterpy {filterpy.__version__} KalmanFilter"
-        n_anchor = QUICK_PREFIX if quick else N
-        prefix = y[:n_anchor]
-        t0 = time.perf_counter()
-        theirs = _filterpy(prefix)
-        t_anchor = (time.perf_counter() - t0) * (N / n_anchor)
-        mine = kalman_filter(prefix, FS, Q, R, p0=P0).x
-        agree = float(np.max(np.abs(theirs - mine)))
-        scaled = (
-            f"FilterPy timed once on a {n_anchor:,}-sample prefix and scaled x{N / n_anchor:.2f}; "
-            if quick
-            else "FilterPy timed once on all samples; "
-        )
-        ratio = t_anchor / ours
-        rows.append(
-            BenchRow(
-                name=f"kalman filter {N:,} x 3 (random walk)",
-                ours_s=ours,
-                anchor=anchor,
-                anchor_s=t_anchor,
-                ratio=ratio,
-                target=f">= {TARGET_RATIO:g}x",
-                ok=ratio >= TARGET_RATIO,
-                note=scaled + f"max |ours - FilterPy| = {agree:.1e}",
-            )
-        )
-    except ImportError:
-        rows.append(
-            BenchRow(
-                name=f"kalman filter {N:,} x 3 (random walk)",
-                ours_s=ours,
-                anchor="filterpy (not installed)",
-                anchor_s=math.nan,
-                ratio=math.nan,
-                target=f">= {TARGET_RATIO:g}x",
-                ok=False,
-                note="pip install imulab[bench] to measure the anchor",
-            )
-        )
+def run(quick: bool) -> list[BenchRow]:
+    """Time ours and FilterPy on 190,001 x 3 samples; see the module docstring."""
+    y = _signal(N)
+    t = _timings(y, 11 if quick else 21)
     api = "public API, allocation of the (n, 3) outputs included"
-    rows.append(_rate_row("kalman_filter throughput (random walk)", ours, api, False))
-    rows.append(
+    return [
+        _anchor_row(y, t["ours"], quick),
+        _rate_row("kalman_filter throughput (random walk)", t["ours"], api, False),
         _rate_row(
             "floor: two fresh (n, 3) outputs (np.zeros)",
-            fresh,
+            t["fresh"],
             "page faults of new memory; slow when the machine is loaded",
             False,
-        )
-    )
-    rows.append(_rate_row("kf_rw_run throughput (bare C call)", bare, "preallocated outputs", True))
-    rows.append(_rate_row("rts_smooth throughput (forward + backward)", smooth, api, False))
-    rows.append(_rate_row("kf_rw_smooth throughput (backward pass)", backward, "bare C call", True))
-    rows.append(_rate_row("kalman_filter throughput (constant velocity)", cv, api, False))
-    rows.append(_rate_row("kf_cv_run throughput (bare C call)", cv_bare, "preallocated", False))
-    return rows
+        ),
+        _rate_row("kf_rw_run throughput (bare C call)", t["bare"], "preallocated outputs", True),
+        _rate_row("rts_smooth throughput (forward + backward)", t["smooth"], api, False),
+        _rate_row("kf_rw_smooth throughput (backward pass)", t["backward"], "bare C call", True),
+        _rate_row("kalman_filter throughput (constant velocity)", t["cv"], api, False),
+        _rate_row("kf_cv_run throughput (bare C call)", t["cv_bare"], "preallocated", False),
+    ]
