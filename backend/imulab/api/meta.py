@@ -13,6 +13,7 @@ from pydantic import BaseModel, Field
 
 from imulab.core import estimators
 from imulab.core.kalman import DEFAULT_PRESET, FILTER_PRESETS
+from imulab.io import loader  # noqa: F401  (the loader imports, so registers, every format)
 from imulab.io.formats import formats
 
 router = APIRouter(tags=["meta"])
