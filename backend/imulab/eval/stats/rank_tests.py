@@ -13,7 +13,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-import scikit_posthocs as skp
 from scipy import stats as sps
 
 from imulab.errors import InputError
@@ -130,6 +129,10 @@ def nemenyi(table: Any, names: Sequence[str] | None = None, alpha: float = ALPHA
     values, names = _as_table(table, names)
     n, k = values.shape
     mean_ranks = _ranks(values).mean(axis=0)
+    # lazy: scikit-posthocs imports matplotlib, seaborn and statsmodels (about 2 s), which every
+    # `imulab` command and the server's start would pay for; only a Nemenyi test needs it
+    import scikit_posthocs as skp
+
     p_values = np.clip(skp.posthoc_nemenyi_friedman(values).to_numpy(dtype=np.float64), 0, 1)
     np.fill_diagonal(p_values, 1.0)
     return NemenyiResult(
