@@ -1,5 +1,5 @@
 """Tests of imulab.core.kalman against the thesis's printed values, closed forms and the numpy
-matrix-form twins in imulab.core.reference."""
+matrix-form twins in tests/core/oracles.py."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import json
 import math
 
 import numpy as np
+import oracles as ref
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -17,8 +18,8 @@ from shareddata import needs_shared, shared_file
 from imulab import _core
 from imulab.core import kalman as kf
 from imulab.core import noise as noise_mod
-from imulab.core import reference as ref
 from imulab.core.log import ImuLog
+from imulab.core.noise import second_difference_noise
 from imulab.errors import InputError
 
 # Thesis (../shared/seed/000_d0a3f693adc953d8.txt), section 2.5, Table 1: 10 accelerometer
@@ -98,7 +99,7 @@ def test_thesis_first_filtered_sample_is_the_first_measurement():
 
 
 def test_thesis_gain_at_broad_length_matches_algorithms_md():
-    # ALGORITHMS.md section 4: at n = 53,000 samples, K_ss = 0.055, 2.6 Hz at 285 Hz, 17 lag.
+    # docs/algorithms.md: at n = 53,000 samples, K_ss = 0.055, 2.6 Hz at 285 Hz, 17 lag.
     n_used = 53_000 * 9 // 10
     k_ss, lag, fc = kf.steady_state(1.0 / math.sqrt(2 * n_used - 1), 1.0, 285.0)
     assert round(k_ss, 3) == 0.055
@@ -544,7 +545,7 @@ def test_noise_model_preset_in_filter_log():
     for sensor in ("acc", "gyr"):
         p = run.params[sensor]
         assert_allclose(p["cutoff_hz"], [10.0] * 3, rtol=1e-12)
-        # ALGORITHMS.md section 5: R = N^2 fs + 3 Q^2 fs^2 from the fit of this very log.
+        # docs/algorithms.md: R = N^2 fs + 3 Q^2 fs^2 from the fit of this very log.
         noise = _noise_for(log.sensor(sensor), log.rate)
         white = np.asarray(noise.white, dtype=np.float64)
         quant = np.nan_to_num(np.asarray(noise.quantization, dtype=np.float64))
@@ -648,7 +649,7 @@ def test_thesis_preset_on_broad_trial_02_matches_algorithms_md():
 
     log = load(shared_file(*TRIAL_02))
     run = kf.filter_log(log, preset="thesis")
-    # ALGORITHMS.md section 4: at about 53,000 samples, K_ss = 0.055, 2.6 Hz at 285 Hz, 17 lag.
+    # docs/algorithms.md: at about 53,000 samples, K_ss = 0.055, 2.6 Hz at 285 Hz, 17 lag.
     for sensor in ("acc", "gyr", "mag"):
         p = run.params[sensor]
         assert [round(v, 3) for v in p["k_ss"]] == [0.055] * 3
@@ -675,7 +676,7 @@ def test_second_difference_noise_recovers_white_noise_under_motion():
     t = np.arange(n) / fs
     motion = np.column_stack([np.sin(2 * np.pi * 0.5 * t), np.cos(2 * np.pi * 0.3 * t), t * 0])
     y = motion + sigma * rng.standard_normal((n, 3))
-    assert_allclose(kf.second_difference_noise(y), sigma**2, rtol=0.05)
+    assert_allclose(second_difference_noise(y), sigma**2, rtol=0.05)
 
 
 def test_noise_model_preset_falls_back_to_the_second_difference_on_a_short_log():
@@ -684,7 +685,7 @@ def test_noise_model_preset_falls_back_to_the_second_difference_on_a_short_log()
     log = make_log(n=30, mag=False)
     run = kf.filter_log(log, preset="noise-model")
     assert log.acc is not None
-    assert_allclose(run.params["acc"]["r"], kf.second_difference_noise(log.acc), rtol=1e-12)
+    assert_allclose(run.params["acc"]["r"], second_difference_noise(log.acc), rtol=1e-12)
     # Giving r explicitly still wins.
     run = kf.filter_log(
         log, preset="noise-model", overrides={"acc": {"r": 0.05**2}, "gyr": {"r": 0.01**2}}

@@ -10,7 +10,6 @@ available, and plain-language verdicts on what filtering did to each estimator.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,9 +17,13 @@ from typing import Any
 import numpy as np
 
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
+from imulab.core.jsonable import jsonable
+from imulab.core.kalman import filter_log
 from imulab.core.log import ImuLog
-from imulab.errors import InputError
-from imulab.eval.metrics import AttitudeErrors, attitude_errors, clean_quaternions
+from imulab.errors import InputError, MissingDependency
+from imulab.eval.metrics import AttitudeErrors, attitude_errors, clean_quaternions, euler_deg
+from imulab.eval.stats import error_block_analysis, thesis_analysis, verdict
+from imulab.eval.verdicts import input_verdicts
 
 DEFAULT_ESTIMATORS = ("thesis-ekf", "imulab", "vqf", "madgwick")
 
@@ -65,68 +68,10 @@ class Evaluation:
         return {"results": self.rows, "statistics": self.statistics}
 
 
-def _jsonable(obj: Any) -> Any:
-    """Convert dataclasses, numpy scalars / arrays and tuples into JSON-ready values."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if obj is None or isinstance(obj, str | int | bool):
-        return obj
-    return repr(obj)
-
-
-def _verdicts(rows: list[dict[str, Any]]) -> list[str]:
-    """Plain-language statements comparing each estimator's filtered / smoothed to raw input."""
-    out = []
-    by = {(r["estimator"], r["input"]): r for r in rows}
-    for (est, inp), row in by.items():
-        if inp == "raw" or (est, "raw") not in by:
-            continue
-        raw = by[(est, "raw")]["total_rmse_deg"]
-        new = row["total_rmse_deg"]
-        if not (math.isfinite(raw) and math.isfinite(new)):
-            continue
-        rel = (new - raw) / raw if raw > 0 else 0.0
-        if abs(rel) < 0.05:
-            out.append(
-                f"{inp} input leaves {est}'s total error about unchanged: "
-                f"{raw:.2f} deg -> {new:.2f} deg"
-            )
-        else:
-            word = "worse" if new > raw else "better"
-            out.append(
-                f"{inp} input makes {est}'s total error {word}: {raw:.2f} deg -> {new:.2f} deg"
-            )
-    finite = [r for r in rows if math.isfinite(r["total_rmse_deg"])]
-    if finite:
-        best = min(finite, key=lambda r: r["total_rmse_deg"])
-        out.append(
-            f"lowest total error: {best['estimator']} on {best['input']} input, "
-            f"{best['total_rmse_deg']:.2f} deg"
-        )
-    return out
-
-
 def _per_block(
     errors: dict[tuple[str, str], AttitudeErrors],
 ) -> tuple[Any, list[str], str]:
-    """The per-block analysis of imulab.eval.stats on the absolute total errors, if present."""
-    try:
-        from imulab.eval.stats import error_block_analysis, verdict
-    except ImportError:
-        return None, [], "imulab.eval.stats is not available in this build: no tests run"
+    """The per-block analysis of imulab.eval.stats on the absolute total errors."""
     series = {
         f"{est}/{inp}": np.where(e.used, e.total_deg, np.nan) for (est, inp), e in errors.items()
     }
@@ -144,7 +89,7 @@ def _per_block(
         "(Friedman + Nemenyi on reference / EKF-filtered / EKF-raw angle columns), which asks "
         "whether the columns differ, not which estimate is closer to the reference."
     )
-    return _jsonable(result), list(sentences), note
+    return jsonable(result), list(sentences), note
 
 
 def _thesis_style(
@@ -156,12 +101,6 @@ def _thesis_style(
     """
     if ("thesis-ekf", "raw") not in results or ("thesis-ekf", "filtered") not in results:
         return None
-    try:
-        from imulab.eval.stats import thesis_analysis, verdict
-    except ImportError:
-        return None
-    from imulab.eval.metrics import euler_deg
-
     idx = np.nonzero(used)[0]
     if idx.size < 40:
         return None
@@ -174,10 +113,64 @@ def _thesis_style(
         table = np.column_stack((ref[:, j], filt[:, j], raw[:, j]))
         try:
             an = thesis_analysis(table, names=("reference", "ekf_filtered", "ekf_raw"))
-            out[angle] = {"analysis": _jsonable(an), "verdicts": list(verdict(an))}
+            out[angle] = {"analysis": jsonable(an), "verdicts": list(verdict(an))}
         except InputError as exc:
             out[angle] = {"analysis": None, "verdicts": [f"not run: {exc}"]}
     return out
+
+
+def _check_request(log: ImuLog, estimators: Sequence[str], inputs: Sequence[str]) -> np.ndarray:
+    """The log's reference, cleaned ((n, 4) unit quaternions, NaN rows where lost); InputError
+    for no reference or gyroscope, an unknown estimator or input, or none of either."""
+    if log.q_ref is None:
+        raise InputError(
+            "this log has no reference orientation (qw, qx, qy, qz): nothing to evaluate against"
+        )
+    for e in estimators:
+        if e not in ESTIMATORS:
+            raise InputError(f"unknown estimator {e!r}; choose from {', '.join(ESTIMATORS)}")
+    for i in inputs:
+        if i not in INPUTS:
+            raise InputError(f"unknown input {i!r}; choose from {', '.join(INPUTS)}")
+    if not estimators or not inputs:
+        raise InputError("evaluate needs at least one estimator and one input")
+    q_ref = clean_quaternions(log.q_ref, "q_ref", n=log.n)
+    if log.gyr is None:
+        raise InputError(
+            "this log has no gyroscope: attitude estimation needs gyr_x, gyr_y, gyr_z (rad/s)"
+        )
+    return q_ref
+
+
+def _inputs(
+    log: ImuLog, inputs: Sequence[str], filter_preset: str
+) -> tuple[dict[str, ImuLog], dict[str, Any]]:
+    """The log each input runs on (raw, filtered, smoothed) and the filter runs' parameters."""
+    sources: dict[str, ImuLog] = {}
+    filter_params: dict[str, Any] = {}
+    for inp in inputs:
+        if inp == "raw":
+            sources[inp] = log
+        else:
+            run = filter_log(log, preset=filter_preset, smooth=(inp == "smoothed"))
+            sources[inp] = run.log
+            filter_params[inp] = run.params
+    return sources, filter_params
+
+
+def _row(est: str, inp: str, err: AttitudeErrors, mag: bool) -> dict[str, Any]:
+    """One ``imulab evaluate`` row: estimator, input, the RMSE fields (deg) and how they were
+    measured."""
+    row: dict[str, Any] = {"estimator": est, "input": inp}
+    for f in RMSE_FIELDS:
+        row[f] = getattr(err, f)
+    row.update(
+        n_used=err.n_used,
+        heading_aligned=err.heading_aligned,
+        heading_offset_deg=err.heading_offset_deg,
+        mag=mag,
+    )
+    return row
 
 
 def evaluate_log(
@@ -212,36 +205,8 @@ def evaluate_log(
     InputError
         No reference, no gyroscope, an unknown estimator or input, or a bad reference.
     """
-    if log.q_ref is None:
-        raise InputError(
-            "this log has no reference orientation (qw, qx, qy, qz): nothing to evaluate against"
-        )
-    for e in estimators:
-        if e not in ESTIMATORS:
-            raise InputError(f"unknown estimator {e!r}; choose from {', '.join(ESTIMATORS)}")
-    for i in inputs:
-        if i not in INPUTS:
-            raise InputError(f"unknown input {i!r}; choose from {', '.join(INPUTS)}")
-    if not estimators or not inputs:
-        raise InputError("evaluate needs at least one estimator and one input")
-    q_ref = clean_quaternions(log.q_ref, "q_ref", n=log.n)
-    if log.gyr is None:
-        raise InputError(
-            "this log has no gyroscope: attitude estimation needs gyr_x, gyr_y, gyr_z (rad/s)"
-        )
-
-    sources: dict[str, ImuLog] = {}
-    filter_params: dict[str, Any] = {}
-    for inp in inputs:
-        if inp == "raw":
-            sources[inp] = log
-        else:
-            from imulab.core.kalman import filter_log
-
-            run = filter_log(log, preset=filter_preset, smooth=(inp == "smoothed"))
-            sources[inp] = run.log
-            filter_params[inp] = run.params
-
+    q_ref = _check_request(log, estimators, inputs)
+    sources, filter_params = _inputs(log, inputs, filter_preset)
     rows: list[dict[str, Any]] = []
     errors: dict[tuple[str, str], AttitudeErrors] = {}
     results: dict[tuple[str, str], AttitudeResult] = {}
@@ -250,12 +215,11 @@ def evaluate_log(
         for inp in inputs:
             try:
                 res = estimate_attitude(sources[inp], est, "raw")
-            except InputError as exc:
-                missing = "needs the" in str(exc) or "not available" in str(exc)
-                if skip_missing and missing:
-                    skipped[est] = str(exc)
-                    break
-                raise
+            except MissingDependency as exc:
+                if not skip_missing:
+                    raise
+                skipped[est] = str(exc)
+                break
             params = dict(res.params)
             if inp != "raw":
                 params["filter"] = {"preset": filter_preset, "params": filter_params[inp]}
@@ -264,22 +228,13 @@ def evaluate_log(
             err = attitude_errors(res.q, q_ref, log.movement, align_heading=align)
             results[(est, inp)] = res
             errors[(est, inp)] = err
-            row: dict[str, Any] = {"estimator": est, "input": inp}
-            for f in RMSE_FIELDS:
-                row[f] = getattr(err, f)
-            row.update(
-                n_used=err.n_used,
-                heading_aligned=err.heading_aligned,
-                heading_offset_deg=err.heading_offset_deg,
-                mag=bool(res.params.get("mag", False)),
-            )
-            rows.append(row)
+            rows.append(_row(est, inp, err, bool(res.params.get("mag", False))))
 
     per_block, block_verdicts, note = _per_block(errors)
     any_err = next(iter(errors.values()), None)
     thesis = _thesis_style(results, q_ref, any_err.used) if any_err is not None else None
     statistics: dict[str, Any] = {
-        "verdicts": _verdicts(rows),
+        "verdicts": input_verdicts(rows),
         "per_block": per_block,
         "per_block_verdicts": block_verdicts,
         "thesis_style": thesis,
@@ -289,8 +244,8 @@ def evaluate_log(
         "skipped": skipped,
     }
     return Evaluation(
-        rows=[_jsonable(r) for r in rows],
-        statistics=_jsonable(statistics),
+        rows=[jsonable(r) for r in rows],
+        statistics=jsonable(statistics),
         errors=errors,
         results=results,
         skipped=skipped,
