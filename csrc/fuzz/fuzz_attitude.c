@@ -3,7 +3,7 @@
  * Invariants: on IMU_OK every output quaternion is finite and of unit norm. */
 #include "fuzz_common.h"
 #include "imucore/ahrs.h"
-#include "imucore/attitude.h"
+#include "imucore/ekf_thesis.h"
 
 #define N_ATT 256
 

@@ -94,7 +94,7 @@ static inline PyObject *imu_py_status_error(imu_status st, const char *func) {
 /* Each binding file adds its functions to the module. */
 int imu_py_add_allan(PyObject *module);
 int imu_py_add_kf(PyObject *module);
-int imu_py_add_attitude(PyObject *module);
+int imu_py_add_ekf_thesis(PyObject *module);
 int imu_py_add_ahrs(PyObject *module);
 
 #endif /* IMU_BIND_COMMON_H */

@@ -186,291 +186,361 @@ static void clip_bias(imu_ahrs_state *s) {
   }
 }
 
-/* One step. gyr_int is integrated (if integrate), gyr is the sample seen by the rest detector.
- * Inputs are finite (checked by the callers). Returns the flags. */
+/* ---- the named steps of one sample (ahrs_step calls them in this order) ---- */
+
+/* Rest detection: low-passed squared deviations of gyr and acc from their low-passes, below the
+ * thresholds for rest_min_time; at rest the bias is the running mean of the gyro. Returns
+ * IMU_AHRS_FLAG_REST or 0. */
+static unsigned rest_update(imu_ahrs_state *s, const double acc[3], const double gyr[3]) {
+  double dg = 0.0, da = 0.0, k;
+  int below, i;
+  if (s->n_samples == 0.0) {
+    memcpy(s->rest_gyr_lp, gyr, sizeof(s->rest_gyr_lp));
+    memcpy(s->rest_acc_lp, acc, sizeof(s->rest_acc_lp));
+  }
+  for (i = 0; i < 3; ++i) {
+    double eg, ea;
+    s->rest_gyr_lp[i] += s->k_rest * (gyr[i] - s->rest_gyr_lp[i]);
+    s->rest_acc_lp[i] += s->k_rest * (acc[i] - s->rest_acc_lp[i]);
+    eg = gyr[i] - s->rest_gyr_lp[i];
+    ea = acc[i] - s->rest_acc_lp[i];
+    dg += eg * eg;
+    da += ea * ea;
+  }
+  s->rest_dev_gyr += s->k_rest * (dg - s->rest_dev_gyr);
+  s->rest_dev_acc += s->k_rest * (da - s->rest_dev_acc);
+  below = s->rest_dev_gyr < s->rest_th_gyr2 && s->rest_dev_acc < s->rest_th_acc2 &&
+          fabs(s->rest_gyr_lp[0]) < s->p.bias_max && fabs(s->rest_gyr_lp[1]) < s->p.bias_max &&
+          fabs(s->rest_gyr_lp[2]) < s->p.bias_max;
+  if (below) {
+    s->rest_time += s->dt;
+  } else {
+    s->rest_time = 0.0;
+    s->rest_n = 0.0;
+  }
+  s->rest = below && s->rest_time >= s->p.rest_min_time;
+  if (!s->rest) {
+    return 0u;
+  }
+  s->rest_n += 1.0;
+  k = 1.0 / s->rest_n;
+  if (k < s->k_bias_rest_min) {
+    k = s->k_bias_rest_min;
+  }
+  for (i = 0; i < 3; ++i) {
+    s->bias[i] += k * (gyr[i] - s->bias[i]);
+  }
+  clip_bias(s);
+  /* variance of that mean of white noise (per-sample variance N^2 fs) */
+  if (s->bias_var > k * s->gyr_var) {
+    s->bias_var = k * s->gyr_var;
+  }
+  return IMU_AHRS_FLAG_REST;
+}
+
+/* Gyro propagation: exact strapdown integration of w (bias removed, rad/s) into I. */
+static void gyro_propagate(imu_ahrs_state *s, const double w[3]) {
+  double c, soh, dq[4];
+  double wn2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
+  double h = 0.5 * sqrt(wn2) * s->dt;
+  half_cs(h, &c, &soh);
+  soh *= 0.5 * s->dt;
+  dq[0] = c;
+  dq[1] = w[0] * soh;
+  dq[2] = w[1] * soh;
+  dq[3] = w[2] * soh;
+  imu_quat_mul(s->q_gyr, dq, s->q_gyr);
+  q_normalize(s->q_gyr);
+}
+
+/* Sets the Butterworth delay states so that the filter sits in its steady state at acc_lp. */
+static void acc_filter_hold(imu_ahrs_state *s) {
+  int i;
+  for (i = 0; i < 3; ++i) {
+    s->acc_z1[i] = (1.0 - s->acc_b[0]) * s->acc_lp[i];
+    s->acc_z2[i] = (s->acc_b[2] - s->acc_a[1]) * s->acc_lp[i];
+  }
+}
+
+/* The accelerometer aI (in I, m/s^2) through the inclination low-pass: a running mean at
+ * start-up, the Butterworth filter after, the fast at-rest low-pass while at rest. Also tracks
+ * the linear acceleration (deviation of aI from the low-pass). */
+static void acc_lowpass(imu_ahrs_state *s, const double aI[3]) {
+  double e0, e1, e2;
+  int i;
+  if (s->acc_init_n * s->dt < s->p.tau_acc) {
+    s->acc_init_n += 1.0;
+    for (i = 0; i < 3; ++i) {
+      s->acc_init_sum[i] += aI[i];
+      s->acc_lp[i] = s->acc_init_sum[i] / s->acc_init_n;
+    }
+    acc_filter_hold(s);
+  } else {
+    for (i = 0; i < 3; ++i) {
+      double y = s->acc_b[0] * aI[i] + s->acc_z1[i];
+      s->acc_z1[i] = s->acc_b[1] * aI[i] - s->acc_a[0] * y + s->acc_z2[i];
+      s->acc_z2[i] = s->acc_b[2] * aI[i] - s->acc_a[1] * y;
+      s->acc_lp[i] = y;
+    }
+  }
+  if (s->k_acc_rest > 0.0) {
+    /* at rest there is no linear acceleration: a faster first-order low-pass, which the
+     * inclination filter follows while the rest lasts */
+    for (i = 0; i < 3; ++i) {
+      s->acc_fast[i] += s->k_acc_rest * (aI[i] - s->acc_fast[i]);
+    }
+    if (s->n_samples == 0.0) {
+      memcpy(s->acc_fast, aI, sizeof(s->acc_fast));
+    }
+    if (s->rest) {
+      memcpy(s->acc_lp, s->acc_fast, sizeof(s->acc_lp));
+      acc_filter_hold(s);
+    }
+  }
+  e0 = aI[0] - s->acc_lp[0];
+  e1 = aI[1] - s->acc_lp[1];
+  e2 = aI[2] - s->acc_lp[2];
+  s->lin_dev += s->k_rest * (e0 * e0 + e1 * e1 + e2 * e2 - s->lin_dev);
+}
+
+/* Inclination correction: rotate q_acc about a horizontal axis so that the low-passed
+ * accelerometer points up; corr[0..1] receive the correction angles (rad). */
+static void inclination_correct(imu_ahrs_state *s, const double acc[3], double corr[3]) {
+  double aI[3], aE[3], n, qw, cq[4];
+  imu_quat_rotate(s->q_gyr, acc, aI);
+  acc_lowpass(s, aI);
+  imu_quat_rotate(s->q_acc, s->acc_lp, aE);
+  n = sqrt(aE[0] * aE[0] + aE[1] * aE[1] + aE[2] * aE[2]);
+  if (!(n > 0.0)) {
+    return;
+  }
+  aE[0] /= n;
+  aE[1] /= n;
+  aE[2] /= n;
+  qw = sqrt(0.5 * (aE[2] + 1.0));
+  if (qw > 1e-6) {
+    cq[0] = qw;
+    cq[1] = 0.5 * aE[1] / qw;
+    cq[2] = -0.5 * aE[0] / qw;
+    cq[3] = 0.0;
+    corr[0] = 2.0 * cq[1];
+    corr[1] = 2.0 * cq[2];
+  } else {
+    cq[0] = 0.0;
+    cq[1] = 1.0;
+    cq[2] = 0.0;
+    cq[3] = 0.0;
+  }
+  imu_quat_mul(cq, s->q_acc, s->q_acc);
+  q_normalize(s->q_acc);
+}
+
+/* The field in the 6-axis earth frame, advanced by the magnetometer lag to first order:
+ * m6 = R m - d R (w x m). In reversed time the lag is a lead (and w is negated), so the sign
+ * flips. rm = R m and ru = R (w x m) are returned for the lag estimate. */
+static void mag_earth(const imu_ahrs_state *s, const double mag[3], const double w[3],
+                      const double q6[4], double m6[3], double rm[3], double ru[3]) {
+  double mc[3], d = s->p.mag_delay;
+  int i;
+  if (s->p.mag_delay_auto != 0.0 && s->dl_valid) {
+    d = s->dl_est;
+  }
+  if (s->reversed) {
+    d = -d;
+  }
+  mc[0] = w[1] * mag[2] - w[2] * mag[1];
+  mc[1] = w[2] * mag[0] - w[0] * mag[2];
+  mc[2] = w[0] * mag[1] - w[1] * mag[0];
+  imu_quat_rotate(q6, mag, rm);
+  imu_quat_rotate(q6, mc, ru);
+  for (i = 0; i < 3; ++i) {
+    m6[i] = rm[i] - d * ru[i];
+  }
+}
+
+/* Lag estimate: with a lag d the earth-frame field wobbles by d R (w x m); least squares of the
+ * high-passed field on the high-passed rotation term (forward, undisturbed samples only). */
+static void mag_delay_learn(imu_ahrs_state *s, const double rm[3], const double ru[3]) {
+  int i;
+  for (i = 0; i < 3; ++i) {
+    double hr, hu;
+    if (s->dl_n == 0.0) {
+      s->dl_lp_m[i] = rm[i];
+      s->dl_lp_u[i] = ru[i];
+    }
+    s->dl_lp_m[i] += s->k_dl * (rm[i] - s->dl_lp_m[i]);
+    s->dl_lp_u[i] += s->k_dl * (ru[i] - s->dl_lp_u[i]);
+    hr = rm[i] - s->dl_lp_m[i];
+    hu = ru[i] - s->dl_lp_u[i];
+    s->dl_ru += hr * hu;
+    s->dl_uu += hu * hu;
+    s->dl_mm += rm[i] * rm[i];
+  }
+  s->dl_n += 1.0;
+  s->dl_valid = imu_ahrs_mag_delay(s, &s->dl_est) == IMU_OK && s->dl_n * s->dt >= 10.0 &&
+                s->dl_uu >= 0.01 * s->dl_mm;
+}
+
+/* Magnetic disturbance detection from the field norm and dip (rad) against their references;
+ * a consistent new field (candidate) becomes the reference after mag_new_time s of rotation
+ * faster than mag_new_min_gyr. Sets s->mag_disturbed; returns the flags. */
+static unsigned mag_disturbance_check(imu_ahrs_state *s, double norm, double dip, double wn) {
+  unsigned flags = 0;
+  int disturbed;
+  if (!s->mag_ref_valid) {
+    s->mag_norm_ref = norm;
+    s->mag_dip_ref = dip;
+    s->mag_cand_norm = norm;
+    s->mag_cand_dip = dip;
+    s->mag_ref_valid = 1;
+  }
+  disturbed = fabs(norm - s->mag_norm_ref) > s->p.mag_norm_th * s->mag_norm_ref ||
+              fabs(dip - s->mag_dip_ref) > s->p.mag_dip_th;
+  if (disturbed) {
+    if (fabs(norm - s->mag_cand_norm) <= s->p.mag_norm_th * s->mag_cand_norm &&
+        fabs(dip - s->mag_cand_dip) <= s->p.mag_dip_th) {
+      s->mag_cand_norm += s->k_mag_ref * (norm - s->mag_cand_norm);
+      s->mag_cand_dip += s->k_mag_ref * (dip - s->mag_cand_dip);
+      if (wn >= s->p.mag_new_min_gyr) {
+        s->mag_cand_time += s->dt;
+      }
+      if (s->mag_cand_time >= s->p.mag_new_time) {
+        s->mag_norm_ref = s->mag_cand_norm;
+        s->mag_dip_ref = s->mag_cand_dip;
+        s->mag_cand_time = 0.0;
+        disturbed = 0;
+        flags |= IMU_AHRS_FLAG_MAG_NEW_FIELD;
+      }
+    } else {
+      s->mag_cand_norm = norm;
+      s->mag_cand_dip = dip;
+      s->mag_cand_time = 0.0;
+    }
+  }
+  s->mag_disturbed = disturbed;
+  if (disturbed) {
+    return flags | IMU_AHRS_FLAG_MAG_DISTURBED;
+  }
+  s->mag_norm_ref += s->k_mag_ref * (norm - s->mag_norm_ref);
+  s->mag_dip_ref += s->k_mag_ref * (dip - s->mag_dip_ref);
+  s->mag_cand_norm = norm;
+  s->mag_cand_dip = dip;
+  s->mag_cand_time = 0.0;
+  return flags;
+}
+
+/* Heading correction: rotate q_mag about the vertical by k times the azimuth of the horizontal
+ * field m6 (clockwise from north), a running mean at start-up; corr[2] receives the angle (rad)
+ * for the motion bias once the start-up is over. */
+static void heading_correct(imu_ahrs_state *s, const double m6[3], double corr[3]) {
+  double cd, sd, mex, mey, err, k, alpha, c, soh, dq0, dq3, qw, qz, nq;
+  int startup;
+  cd = s->q_mag[0] * s->q_mag[0] - s->q_mag[1] * s->q_mag[1];
+  sd = 2.0 * s->q_mag[0] * s->q_mag[1];
+  mex = cd * m6[0] - sd * m6[1];
+  mey = sd * m6[0] + cd * m6[1];
+  if (mex == 0.0 && mey == 0.0) {
+    return;
+  }
+  err = atan2(mex, mey);
+  s->mag_n += 1.0;
+  k = s->k_mag;
+  startup = 1.0 / s->mag_n > k;
+  if (startup) {
+    k = 1.0 / s->mag_n; /* running mean of the heading at start-up */
+  }
+  alpha = k * err;
+  half_cs(0.5 * alpha, &c, &soh);
+  dq0 = c;
+  dq3 = 0.5 * alpha * soh;
+  qw = dq0 * s->q_mag[0] - dq3 * s->q_mag[1];
+  qz = dq0 * s->q_mag[1] + dq3 * s->q_mag[0];
+  nq = 1.0 / sqrt(qw * qw + qz * qz);
+  s->q_mag[0] = qw * nq;
+  s->q_mag[1] = qz * nq;
+  if (!startup && s->p.bias_mag) {
+    corr[2] = alpha;
+  }
+}
+
+/* The magnetometer step: lag compensation, disturbance check, heading correction. */
+static unsigned heading_update(imu_ahrs_state *s, const double mag[3], const double w[3],
+                               const double q6[4], double corr[3]) {
+  double m6[3], rm[3], ru[3], norm, dip, wn;
+  unsigned flags;
+  mag_earth(s, mag, w, q6, m6, rm, ru);
+  if (s->p.mag_delay_auto != 0.0 && !s->reversed && !s->mag_disturbed) {
+    mag_delay_learn(s, rm, ru);
+  }
+  norm = sqrt(m6[0] * m6[0] + m6[1] * m6[1] + m6[2] * m6[2]);
+  dip = asin(m6[2] / norm);
+  wn = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+  flags = mag_disturbance_check(s, norm, dip, wn);
+  if (!s->mag_disturbed) {
+    heading_correct(s, m6, corr);
+  }
+  return flags;
+}
+
+/* Bias update in motion: the correction angles corr (rad, earth frame), rotated into the sensor,
+ * measure the bias error; gain k_bias_motion var / (var + sigma_motion^2). */
+static void bias_motion_update(imu_ahrs_state *s, const double q6[4], const double corr[3]) {
+  double cs[3], sm2, ratio, g;
+  int i;
+  s->bias_var += s->p.bias_drift * s->p.bias_drift * s->dt;
+  if (s->rest || !(s->k_bias_motion > 0.0) || s->acc_init_n * s->dt < s->p.tau_acc ||
+      !(s->lin_dev < s->p.bias_acc_th * s->p.bias_acc_th)) {
+    return;
+  }
+  sm2 = s->p.bias_sigma_motion * s->p.bias_sigma_motion;
+  ratio = s->bias_var / (s->bias_var + sm2);
+  g = s->k_bias_motion * ratio;
+  imu_quat_rotate_inv(q6, corr, cs);
+  for (i = 0; i < 3; ++i) {
+    s->bias[i] -= g * cs[i];
+  }
+  clip_bias(s);
+  s->bias_var *= 1.0 - s->dt * g;
+}
+
+/* The output: heading rotation (about the vertical) times the 6-axis orientation. */
+static void compose_output(const imu_ahrs_state *s, const double q6[4], double q_out[4]) {
+  double a = s->q_mag[0], z = s->q_mag[1];
+  q_out[0] = a * q6[0] - z * q6[3];
+  q_out[1] = a * q6[1] - z * q6[2];
+  q_out[2] = a * q6[2] + z * q6[1];
+  q_out[3] = a * q6[3] + z * q6[0];
+}
+
+/* One sample: rest detection, gyro propagation, inclination correction, heading correction, bias
+ * update in motion. gyr is integrated (if integrate) and seen by the rest detector. Inputs are
+ * finite (checked by the callers). Returns the flags. */
 static unsigned ahrs_step(imu_ahrs_state *s, const double acc[3], const double gyr[3],
                           const double mag[3], int integrate, double q_out[4]) {
-  const double dt = s->dt;
   unsigned flags = 0;
   double w[3], q6[4], corr[3] = {0.0, 0.0, 0.0};
   int have_acc = acc != NULL && (acc[0] != 0.0 || acc[1] != 0.0 || acc[2] != 0.0);
   int have_mag = mag != NULL && (mag[0] != 0.0 || mag[1] != 0.0 || mag[2] != 0.0);
-  int i;
-
   w[0] = gyr[0] - s->bias[0];
   w[1] = gyr[1] - s->bias[1];
   w[2] = gyr[2] - s->bias[2];
-
-  /* ---- rest detection ---- */
   if (have_acc) {
-    double dg = 0.0, da = 0.0;
-    int below;
-    if (s->n_samples == 0.0) {
-      memcpy(s->rest_gyr_lp, gyr, sizeof(s->rest_gyr_lp));
-      memcpy(s->rest_acc_lp, acc, sizeof(s->rest_acc_lp));
-    }
-    for (i = 0; i < 3; ++i) {
-      double eg, ea;
-      s->rest_gyr_lp[i] += s->k_rest * (gyr[i] - s->rest_gyr_lp[i]);
-      s->rest_acc_lp[i] += s->k_rest * (acc[i] - s->rest_acc_lp[i]);
-      eg = gyr[i] - s->rest_gyr_lp[i];
-      ea = acc[i] - s->rest_acc_lp[i];
-      dg += eg * eg;
-      da += ea * ea;
-    }
-    s->rest_dev_gyr += s->k_rest * (dg - s->rest_dev_gyr);
-    s->rest_dev_acc += s->k_rest * (da - s->rest_dev_acc);
-    below = s->rest_dev_gyr < s->rest_th_gyr2 && s->rest_dev_acc < s->rest_th_acc2 &&
-            fabs(s->rest_gyr_lp[0]) < s->p.bias_max && fabs(s->rest_gyr_lp[1]) < s->p.bias_max &&
-            fabs(s->rest_gyr_lp[2]) < s->p.bias_max;
-    if (below) {
-      s->rest_time += dt;
-    } else {
-      s->rest_time = 0.0;
-      s->rest_n = 0.0;
-    }
-    s->rest = below && s->rest_time >= s->p.rest_min_time;
-    if (s->rest) {
-      double k;
-      s->rest_n += 1.0;
-      k = 1.0 / s->rest_n;
-      if (k < s->k_bias_rest_min) {
-        k = s->k_bias_rest_min;
-      }
-      for (i = 0; i < 3; ++i) {
-        s->bias[i] += k * (gyr[i] - s->bias[i]);
-      }
-      clip_bias(s);
-      /* variance of that mean of white noise (per-sample variance N^2 fs) */
-      if (s->bias_var > k * s->gyr_var) {
-        s->bias_var = k * s->gyr_var;
-      }
-      flags |= IMU_AHRS_FLAG_REST;
-    }
+    flags |= rest_update(s, acc, gyr);
   }
-
-  /* ---- gyroscope strapdown integration into I ---- */
   if (integrate) {
-    double h, c, soh, dq[4];
-    double wn2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
-    h = 0.5 * sqrt(wn2) * dt;
-    half_cs(h, &c, &soh);
-    soh *= 0.5 * dt;
-    dq[0] = c;
-    dq[1] = w[0] * soh;
-    dq[2] = w[1] * soh;
-    dq[3] = w[2] * soh;
-    imu_quat_mul(s->q_gyr, dq, s->q_gyr);
-    q_normalize(s->q_gyr);
+    gyro_propagate(s, w);
   }
-
-  /* ---- inclination: low-pass the accelerometer in I, align it with the vertical ---- */
   if (have_acc) {
-    double aI[3], aE[3], n, qw, cq[4];
-    imu_quat_rotate(s->q_gyr, acc, aI);
-    if (s->acc_init_n * dt < s->p.tau_acc) {
-      /* start-up: running mean, then the filter starts in its steady state at that mean */
-      s->acc_init_n += 1.0;
-      for (i = 0; i < 3; ++i) {
-        s->acc_init_sum[i] += aI[i];
-        s->acc_lp[i] = s->acc_init_sum[i] / s->acc_init_n;
-        s->acc_z1[i] = (1.0 - s->acc_b[0]) * s->acc_lp[i];
-        s->acc_z2[i] = (s->acc_b[2] - s->acc_a[1]) * s->acc_lp[i];
-      }
-    } else {
-      for (i = 0; i < 3; ++i) {
-        double y = s->acc_b[0] * aI[i] + s->acc_z1[i];
-        s->acc_z1[i] = s->acc_b[1] * aI[i] - s->acc_a[0] * y + s->acc_z2[i];
-        s->acc_z2[i] = s->acc_b[2] * aI[i] - s->acc_a[1] * y;
-        s->acc_lp[i] = y;
-      }
-    }
-    if (s->k_acc_rest > 0.0) {
-      /* at rest there is no linear acceleration: a faster first-order low-pass, which the
-       * inclination filter follows while the rest lasts */
-      for (i = 0; i < 3; ++i) {
-        s->acc_fast[i] += s->k_acc_rest * (aI[i] - s->acc_fast[i]);
-      }
-      if (s->n_samples == 0.0) {
-        memcpy(s->acc_fast, aI, sizeof(s->acc_fast));
-      }
-      if (s->rest) {
-        for (i = 0; i < 3; ++i) {
-          s->acc_lp[i] = s->acc_fast[i];
-          s->acc_z1[i] = (1.0 - s->acc_b[0]) * s->acc_lp[i];
-          s->acc_z2[i] = (s->acc_b[2] - s->acc_a[1]) * s->acc_lp[i];
-        }
-      }
-    }
-    {
-      /* linear acceleration: deviation of acc from its low-pass in I (rotation-invariant) */
-      double e0 = aI[0] - s->acc_lp[0], e1 = aI[1] - s->acc_lp[1], e2 = aI[2] - s->acc_lp[2];
-      s->lin_dev += s->k_rest * (e0 * e0 + e1 * e1 + e2 * e2 - s->lin_dev);
-    }
-    imu_quat_rotate(s->q_acc, s->acc_lp, aE);
-    n = sqrt(aE[0] * aE[0] + aE[1] * aE[1] + aE[2] * aE[2]);
-    if (n > 0.0) {
-      aE[0] /= n;
-      aE[1] /= n;
-      aE[2] /= n;
-      qw = sqrt(0.5 * (aE[2] + 1.0));
-      if (qw > 1e-6) {
-        cq[0] = qw;
-        cq[1] = 0.5 * aE[1] / qw;
-        cq[2] = -0.5 * aE[0] / qw;
-        cq[3] = 0.0;
-        corr[0] = 2.0 * cq[1];
-        corr[1] = 2.0 * cq[2];
-      } else {
-        cq[0] = 0.0;
-        cq[1] = 1.0;
-        cq[2] = 0.0;
-        cq[3] = 0.0;
-      }
-      imu_quat_mul(cq, s->q_acc, s->q_acc);
-      q_normalize(s->q_acc);
-    }
+    inclination_correct(s, acc, corr);
   }
   imu_quat_mul(s->q_acc, s->q_gyr, q6);
-
-  /* ---- heading: rotation about the vertical from the horizontal field direction ---- */
   if (have_mag) {
-    double m6[3], mc[3], norm, dip, cd, sd, mex, mey, err, k, alpha;
-    int disturbed;
-    /* the magnetometer lags the gyro by mag_delay: m(t) = m(t - d) - d w x m (first order);
-     * in reversed time the lag is a lead (and w is negated), so the sign flips */
-    double d = s->p.mag_delay, rm[3], ru[3];
-    if (s->p.mag_delay_auto != 0.0 && s->dl_valid) {
-      d = s->dl_est;
-    }
-    if (s->reversed) {
-      d = -d;
-    }
-    mc[0] = w[1] * mag[2] - w[2] * mag[1];
-    mc[1] = w[2] * mag[0] - w[0] * mag[2];
-    mc[2] = w[0] * mag[1] - w[1] * mag[0];
-    imu_quat_rotate(q6, mag, rm);
-    imu_quat_rotate(q6, mc, ru);
-    for (i = 0; i < 3; ++i) {
-      m6[i] = rm[i] - d * ru[i];
-    }
-    if (s->p.mag_delay_auto != 0.0 && !s->reversed && !s->mag_disturbed) {
-      /* lag estimate: with a lag d the earth-frame field wobbles by d R (w x m); least squares
-       * of the high-passed field on the high-passed rotation term */
-      for (i = 0; i < 3; ++i) {
-        double hr, hu;
-        if (s->dl_n == 0.0) {
-          s->dl_lp_m[i] = rm[i];
-          s->dl_lp_u[i] = ru[i];
-        }
-        s->dl_lp_m[i] += s->k_dl * (rm[i] - s->dl_lp_m[i]);
-        s->dl_lp_u[i] += s->k_dl * (ru[i] - s->dl_lp_u[i]);
-        hr = rm[i] - s->dl_lp_m[i];
-        hu = ru[i] - s->dl_lp_u[i];
-        s->dl_ru += hr * hu;
-        s->dl_uu += hu * hu;
-        s->dl_mm += rm[i] * rm[i];
-      }
-      s->dl_n += 1.0;
-      s->dl_valid = imu_ahrs_mag_delay(s, &s->dl_est) == IMU_OK && s->dl_n * dt >= 10.0 &&
-                    s->dl_uu >= 0.01 * s->dl_mm;
-    }
-    norm = sqrt(m6[0] * m6[0] + m6[1] * m6[1] + m6[2] * m6[2]);
-    dip = asin(m6[2] / norm);
-    if (!s->mag_ref_valid) {
-      s->mag_norm_ref = norm;
-      s->mag_dip_ref = dip;
-      s->mag_cand_norm = norm;
-      s->mag_cand_dip = dip;
-      s->mag_ref_valid = 1;
-    }
-    disturbed = fabs(norm - s->mag_norm_ref) > s->p.mag_norm_th * s->mag_norm_ref ||
-                fabs(dip - s->mag_dip_ref) > s->p.mag_dip_th;
-    if (disturbed) {
-      if (fabs(norm - s->mag_cand_norm) <= s->p.mag_norm_th * s->mag_cand_norm &&
-          fabs(dip - s->mag_cand_dip) <= s->p.mag_dip_th) {
-        double wn = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-        s->mag_cand_norm += s->k_mag_ref * (norm - s->mag_cand_norm);
-        s->mag_cand_dip += s->k_mag_ref * (dip - s->mag_cand_dip);
-        if (wn >= s->p.mag_new_min_gyr) {
-          s->mag_cand_time += dt;
-        }
-        if (s->mag_cand_time >= s->p.mag_new_time) {
-          s->mag_norm_ref = s->mag_cand_norm;
-          s->mag_dip_ref = s->mag_cand_dip;
-          s->mag_cand_time = 0.0;
-          disturbed = 0;
-          flags |= IMU_AHRS_FLAG_MAG_NEW_FIELD;
-        }
-      } else {
-        s->mag_cand_norm = norm;
-        s->mag_cand_dip = dip;
-        s->mag_cand_time = 0.0;
-      }
-    }
-    s->mag_disturbed = disturbed;
-    if (disturbed) {
-      flags |= IMU_AHRS_FLAG_MAG_DISTURBED;
-    } else {
-      s->mag_norm_ref += s->k_mag_ref * (norm - s->mag_norm_ref);
-      s->mag_dip_ref += s->k_mag_ref * (dip - s->mag_dip_ref);
-      s->mag_cand_norm = norm;
-      s->mag_cand_dip = dip;
-      s->mag_cand_time = 0.0;
-      /* azimuth of the field in ENU (clockwise from north); the correction brings it to 0 */
-      cd = s->q_mag[0] * s->q_mag[0] - s->q_mag[1] * s->q_mag[1];
-      sd = 2.0 * s->q_mag[0] * s->q_mag[1];
-      mex = cd * m6[0] - sd * m6[1];
-      mey = sd * m6[0] + cd * m6[1];
-      if (mex != 0.0 || mey != 0.0) {
-        double c, soh, dq0, dq3, qw, qz, nq;
-        int startup;
-        err = atan2(mex, mey);
-        s->mag_n += 1.0;
-        k = s->k_mag;
-        startup = 1.0 / s->mag_n > k;
-        if (startup) {
-          k = 1.0 / s->mag_n; /* running mean of the heading at start-up */
-        }
-        alpha = k * err;
-        half_cs(0.5 * alpha, &c, &soh);
-        dq0 = c;
-        dq3 = 0.5 * alpha * soh;
-        qw = dq0 * s->q_mag[0] - dq3 * s->q_mag[1];
-        qz = dq0 * s->q_mag[1] + dq3 * s->q_mag[0];
-        nq = 1.0 / sqrt(qw * qw + qz * qz);
-        s->q_mag[0] = qw * nq;
-        s->q_mag[1] = qz * nq;
-        if (!startup && s->p.bias_mag) {
-          corr[2] = alpha;
-        }
-      }
-    }
+    flags |= heading_update(s, mag, w, q6, corr);
   }
-
-  /* ---- gyro bias in motion: the correction rates measure the bias error ---- */
-  s->bias_var += s->p.bias_drift * s->p.bias_drift * dt;
-  if (!s->rest && s->k_bias_motion > 0.0 && s->acc_init_n * dt >= s->p.tau_acc &&
-      s->lin_dev < s->p.bias_acc_th * s->p.bias_acc_th) {
-    /* time constant bias_tau_motion while the bias is uncertain (variance >> sigma_motion^2),
-     * slower once a rest has pinned it down; the variance shrinks as the updates accumulate */
-    double cs[3], sm2 = s->p.bias_sigma_motion * s->p.bias_sigma_motion;
-    double ratio = s->bias_var / (s->bias_var + sm2), g = s->k_bias_motion * ratio;
-    imu_quat_rotate_inv(q6, corr, cs);
-    for (i = 0; i < 3; ++i) {
-      s->bias[i] -= g * cs[i];
-    }
-    clip_bias(s);
-    s->bias_var *= 1.0 - dt * g;
-  }
-
+  bias_motion_update(s, q6, corr);
   s->n_samples += 1.0;
   if (q_out != NULL) {
-    double a = s->q_mag[0], z = s->q_mag[1];
-    q_out[0] = a * q6[0] - z * q6[3];
-    q_out[1] = a * q6[1] - z * q6[2];
-    q_out[2] = a * q6[2] + z * q6[1];
-    q_out[3] = a * q6[3] + z * q6[0];
+    compose_output(s, q6, q_out);
   }
   return flags;
 }

@@ -1,8 +1,8 @@
-/* Watson's 2013 quaternion + gyro-bias EKF (see include/imucore/attitude.h). */
+/* Watson's 2013 quaternion + gyro-bias EKF (see include/imucore/ekf_thesis.h). */
 #include <math.h>
 #include <string.h>
 
-#include "imucore/attitude.h"
+#include "imucore/ekf_thesis.h"
 #include "imucore/quat.h"
 
 #define NX IMU_EKF_THESIS_NX

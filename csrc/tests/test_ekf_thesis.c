@@ -1,11 +1,11 @@
-/* Tests of Watson's EKF (include/imucore/attitude.h) on synthetic, noise-free sensor signals whose
+/* Tests of Watson's EKF (include/imucore/ekf_thesis.h) on synthetic, noise-free sensor signals whose
  * true orientation is known in closed form: the estimate must converge to it. */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
 #include <time.h>
 
-#include "imucore/attitude.h"
+#include "imucore/ekf_thesis.h"
 #include "imucore/quat.h"
 
 #define FS 200.0

@@ -22,8 +22,8 @@
  *
  * 6-axis mode (use_mag = 0 or mag == NULL): the accelerometer update only; heading then drifts
  * with the gyro. */
-#ifndef IMUCORE_ATTITUDE_H
-#define IMUCORE_ATTITUDE_H
+#ifndef IMUCORE_EKF_THESIS_H
+#define IMUCORE_EKF_THESIS_H
 
 #include <stddef.h>
 
@@ -103,4 +103,4 @@ imu_status imu_ekf_thesis_run(imu_ekf_thesis_state *state, const imu_ekf_thesis_
 #ifdef __cplusplus
 }
 #endif
-#endif /* IMUCORE_ATTITUDE_H */
+#endif /* IMUCORE_EKF_THESIS_H */

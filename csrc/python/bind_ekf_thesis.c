@@ -1,6 +1,6 @@
-/* Binding for the attitude functions of csrc/ (see include/imucore/attitude.h). */
+/* Binding for the thesis EKF (see include/imucore/ekf_thesis.h). */
 #include "bind_common.h"
-#include "imucore/attitude.h"
+#include "imucore/ekf_thesis.h"
 
 static PyObject *py_ekf_thesis(PyObject *self, PyObject *args, PyObject *kwargs) {
   static char *kwlist[] = {"acc",
@@ -94,7 +94,7 @@ done:
   return result;
 }
 
-static PyMethodDef attitude_methods[] = {
+static PyMethodDef ekf_thesis_methods[] = {
     {"ekf_thesis", (PyCFunction)(void (*)(void))py_ekf_thesis, METH_VARARGS | METH_KEYWORDS,
      "ekf_thesis(acc, gyr, mag, dt, t, q_out, bias_out=None, q_bias=0.2, q_quat=0.0, r_acc=5e5, "
      "r_mag=1e7, p0=1e8, init_from_sample=False)\n\n"
@@ -104,6 +104,6 @@ static PyMethodDef attitude_methods[] = {
      "(Watson's defaults). GIL released."},
     {NULL, NULL, 0, NULL}};
 
-int imu_py_add_attitude(PyObject *module) {
-  return PyModule_AddFunctions(module, attitude_methods);
+int imu_py_add_ekf_thesis(PyObject *module) {
+  return PyModule_AddFunctions(module, ekf_thesis_methods);
 }
