@@ -25,7 +25,9 @@ static const ahrs_field ahrs_fields[] = {
     AHRS_FIELD(bias_mag),        AHRS_FIELD(bias_acc_th),       AHRS_FIELD(bias_max),
     AHRS_FIELD(mag_norm_th),     AHRS_FIELD(mag_dip_th),        AHRS_FIELD(mag_ref_tau),
     AHRS_FIELD(mag_new_time),    AHRS_FIELD(mag_new_min_gyr),   AHRS_FIELD(mag_delay),
-    AHRS_FIELD(mag_delay_auto),
+    AHRS_FIELD(mag_delay_auto),  AHRS_FIELD(mag_gyr_ref),       AHRS_FIELD(tau_mag_min),
+    AHRS_FIELD(mag_head_th),     AHRS_FIELD(mag_head_tau),      AHRS_FIELD(mag_reject_max),
+    AHRS_FIELD(rest_bias_th),    AHRS_FIELD(rest_kalman),
 };
 #define AHRS_NFIELDS (sizeof(ahrs_fields) / sizeof(ahrs_fields[0]))
 

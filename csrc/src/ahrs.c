@@ -33,6 +33,13 @@ const imu_ahrs_params imu_ahrs_params_default = {
     20.0 * AHRS_PI / 180.0,  /* mag_new_min_gyr rad/s */
     0.0,                     /* mag_delay s */
     1.0,                     /* mag_delay_auto */
+    0.0,                     /* mag_gyr_ref rad/s (off) */
+    1.0,                     /* tau_mag_min s */
+    0.0,                     /* mag_head_th rad (off) */
+    1.0,                     /* mag_head_tau s */
+    60.0,                    /* mag_reject_max s */
+    0.0,                     /* rest_bias_th rad/s (off) */
+    0.0,                     /* rest_kalman */
 };
 
 /* ---- quaternion helpers (w, x, y, z): imucore/quat.h, plus a normalize that falls back to
@@ -87,6 +94,13 @@ static imu_status check_params(const imu_ahrs_params *p) {
       !(p->mag_norm_th > 0.0) || !(p->mag_dip_th > 0.0) || !(p->mag_ref_tau > 0.0) ||
       !(p->mag_new_time > 0.0) || !(p->mag_new_min_gyr >= 0.0) || !(p->mag_delay >= 0.0) ||
       !(p->mag_delay < 1.0) || !(p->mag_delay_auto == 0.0 || p->mag_delay_auto == 1.0)) {
+    return IMU_ERR_VALUE;
+  }
+  if (!(p->mag_gyr_ref >= 0.0) || !isfinite(p->mag_gyr_ref) || !(p->tau_mag_min > 0.0) ||
+      !isfinite(p->tau_mag_min) || !(p->mag_head_th >= 0.0) || !isfinite(p->mag_head_th) ||
+      !(p->mag_head_tau > 0.0) || !isfinite(p->mag_head_tau) || !(p->mag_reject_max > 0.0) ||
+      !isfinite(p->mag_reject_max) || !(p->rest_bias_th >= 0.0) || !isfinite(p->rest_bias_th) ||
+      !(p->rest_kalman == 0.0 || p->rest_kalman == 1.0)) {
     return IMU_ERR_VALUE;
   }
   if (!isfinite(p->tau_acc) || !isfinite(p->tau_mag) || !isfinite(p->gyr_noise) ||
@@ -144,6 +158,9 @@ imu_status imu_ahrs_init(imu_ahrs_state *s, const imu_ahrs_params *p, double fs)
   s->bias_var = p->bias_sigma_init * p->bias_sigma_init;
   s->k_mag_ref = gain_from_tau(p->mag_ref_tau, dt);
   s->k_dl = gain_from_tau(IMU_AHRS_DELAY_HP_TAU, dt);
+  s->k_mag_max = gain_from_tau(p->tau_mag_min, dt);
+  s->k_head = gain_from_tau(p->mag_head_tau, dt);
+  s->head_var = s->k_mag; /* steady state at rest: var = k / (1 - k) ~ k */
   /* Rest thresholds: the mean squared deviation of 3 axes of white noise sampled at fs is
    * 3 N^2 fs (N the density); rest if the RMS deviation is below rest_k times that. */
   sg2 = 3.0 * p->gyr_noise * p->gyr_noise * fs;
@@ -188,6 +205,14 @@ static void clip_bias(imu_ahrs_state *s) {
 
 /* ---- the named steps of one sample (ahrs_step calls them in this order) ---- */
 
+/* A candidate rest whose gyro low-pass (rad/s) is within rest_bias_th plus 3 bias sigmas of the
+ * bias estimate; further away it is a slow steady rotation, not a rest. */
+static int rest_consistent_with_bias(const imu_ahrs_state *s) {
+  double e0 = s->rest_gyr_lp[0] - s->bias[0], e1 = s->rest_gyr_lp[1] - s->bias[1];
+  double e2 = s->rest_gyr_lp[2] - s->bias[2], th = s->p.rest_bias_th + 3.0 * sqrt(s->bias_var);
+  return e0 * e0 + e1 * e1 + e2 * e2 < th * th;
+}
+
 /* Rest detection: low-passed squared deviations of gyr and acc from their low-passes, below the
  * thresholds for rest_min_time; at rest the bias is the running mean of the gyro. Returns
  * IMU_AHRS_FLAG_REST or 0. */
@@ -212,6 +237,9 @@ static unsigned rest_update(imu_ahrs_state *s, const double acc[3], const double
   below = s->rest_dev_gyr < s->rest_th_gyr2 && s->rest_dev_acc < s->rest_th_acc2 &&
           fabs(s->rest_gyr_lp[0]) < s->p.bias_max && fabs(s->rest_gyr_lp[1]) < s->p.bias_max &&
           fabs(s->rest_gyr_lp[2]) < s->p.bias_max;
+  if (below && s->p.rest_bias_th > 0.0) {
+    below = rest_consistent_with_bias(s);
+  }
   if (below) {
     s->rest_time += s->dt;
   } else {
@@ -223,9 +251,17 @@ static unsigned rest_update(imu_ahrs_state *s, const double acc[3], const double
     return 0u;
   }
   s->rest_n += 1.0;
-  k = 1.0 / s->rest_n;
-  if (k < s->k_bias_rest_min) {
-    k = s->k_bias_rest_min;
+  if (s->p.rest_kalman != 0.0) {
+    k = s->bias_var / (s->bias_var + s->gyr_var);
+    if (k < s->k_bias_rest_min) {
+      k = s->k_bias_rest_min;
+    }
+    s->bias_var *= 1.0 - k;
+  } else {
+    k = 1.0 / s->rest_n;
+    if (k < s->k_bias_rest_min) {
+      k = s->k_bias_rest_min;
+    }
   }
   for (i = 0; i < 3; ++i) {
     s->bias[i] += k * (gyr[i] - s->bias[i]);
@@ -429,26 +465,45 @@ static unsigned mag_disturbance_check(imu_ahrs_state *s, double norm, double dip
   return flags;
 }
 
-/* Heading correction: rotate q_mag about the vertical by k times the azimuth of the horizontal
- * field m6 (clockwise from north), a running mean at start-up; corr[2] receives the angle (rad)
- * for the motion bias once the start-up is over. */
-static void heading_correct(imu_ahrs_state *s, const double m6[3], double corr[3]) {
-  double cd, sd, mex, mey, err, k, alpha, c, soh, dq0, dq3, qw, qz, nq;
-  int startup;
-  cd = s->q_mag[0] * s->q_mag[0] - s->q_mag[1] * s->q_mag[1];
-  sd = 2.0 * s->q_mag[0] * s->q_mag[1];
-  mex = cd * m6[0] - sd * m6[1];
-  mey = sd * m6[0] + cd * m6[1];
+/* Azimuth (rad, clockwise from north) of the horizontal field m6 after the current heading
+ * rotation: the heading correction brings it to 0. Returns 0 when the field is vertical. */
+static int heading_error(const imu_ahrs_state *s, const double m6[3], double *err) {
+  double cd = s->q_mag[0] * s->q_mag[0] - s->q_mag[1] * s->q_mag[1];
+  double sd = 2.0 * s->q_mag[0] * s->q_mag[1];
+  double mex = cd * m6[0] - sd * m6[1];
+  double mey = sd * m6[0] + cd * m6[1];
   if (mex == 0.0 && mey == 0.0) {
-    return;
+    return 0;
   }
-  err = atan2(mex, mey);
+  *err = atan2(mex, mey);
+  return 1;
+}
+
+/* Heading gain per sample: 1/tau_mag, or (mag_gyr_ref > 0) the Kalman gain of the heading
+ * variance, capped at k_mag_max; a running mean at start-up. Sets *startup. */
+static double heading_gain(imu_ahrs_state *s, int *startup) {
+  double k = s->k_mag;
+  if (s->p.mag_gyr_ref > 0.0) {
+    k = s->head_var / (s->head_var + 1.0);
+    if (k > s->k_mag_max) {
+      k = s->k_mag_max;
+    }
+    s->head_var *= 1.0 - k;
+  }
   s->mag_n += 1.0;
-  k = s->k_mag;
-  startup = 1.0 / s->mag_n > k;
-  if (startup) {
+  *startup = 1.0 / s->mag_n > k;
+  if (*startup) {
     k = 1.0 / s->mag_n; /* running mean of the heading at start-up */
   }
+  return k;
+}
+
+/* Heading correction: rotate q_mag about the vertical by k err (err from heading_error, rad);
+ * corr[2] receives the angle (rad) for the motion bias once the start-up is over. */
+static void heading_correct(imu_ahrs_state *s, double err, double corr[3]) {
+  double k, alpha, c, soh, dq0, dq3, qw, qz, nq;
+  int startup;
+  k = heading_gain(s, &startup);
   alpha = k * err;
   half_cs(0.5 * alpha, &c, &soh);
   dq0 = c;
@@ -463,10 +518,42 @@ static void heading_correct(imu_ahrs_state *s, const double m6[3], double corr[3
   }
 }
 
-/* The magnetometer step: lag compensation, disturbance check, heading correction. */
+/* Heading variance growth per sample: k_mag^2 (the steady state gives gain k_mag at rest) times
+ * 1 + (|w| / mag_gyr_ref)^2; wn is |w| in rad/s. */
+static void heading_predict(imu_ahrs_state *s, double wn) {
+  double r = wn / s->p.mag_gyr_ref;
+  s->head_var += s->k_mag * s->k_mag * (1.0 + r * r);
+}
+
+/* Disagreement between the magnetometer heading and the gyro-propagated one (err, rad): 1
+ * (reject) while the low-passed error exceeds mag_head_th (scaled by the heading sigma relative
+ * to its steady state) and the rejection has lasted less than mag_reject_max. */
+static int heading_disagrees(imu_ahrs_state *s, double err) {
+  double th = s->p.mag_head_th;
+  if (s->p.mag_gyr_ref > 0.0) {
+    double ratio = s->head_var / s->k_mag;
+    th *= ratio > 1.0 ? sqrt(ratio) : 1.0;
+  }
+  s->head_err_lp += s->k_head * (err - s->head_err_lp);
+  if (fabs(s->head_err_lp) <= th) {
+    s->head_reject_time -= s->dt;
+    if (s->head_reject_time < 0.0) {
+      s->head_reject_time = 0.0;
+    }
+    return 0;
+  }
+  if (s->head_reject_time >= s->p.mag_reject_max) {
+    return 0;
+  }
+  s->head_reject_time += s->dt;
+  return 1;
+}
+
+/* The magnetometer step: lag compensation, disturbance checks (norm and dip, then the heading
+ * disagreement), heading correction. */
 static unsigned heading_update(imu_ahrs_state *s, const double mag[3], const double w[3],
                                const double q6[4], double corr[3]) {
-  double m6[3], rm[3], ru[3], norm, dip, wn;
+  double m6[3], rm[3], ru[3], norm, dip, wn, err;
   unsigned flags;
   mag_earth(s, mag, w, q6, m6, rm, ru);
   if (s->p.mag_delay_auto != 0.0 && !s->reversed && !s->mag_disturbed) {
@@ -475,10 +562,17 @@ static unsigned heading_update(imu_ahrs_state *s, const double mag[3], const dou
   norm = sqrt(m6[0] * m6[0] + m6[1] * m6[1] + m6[2] * m6[2]);
   dip = asin(m6[2] / norm);
   wn = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-  flags = mag_disturbance_check(s, norm, dip, wn);
-  if (!s->mag_disturbed) {
-    heading_correct(s, m6, corr);
+  if (s->p.mag_gyr_ref > 0.0) {
+    heading_predict(s, wn);
   }
+  flags = mag_disturbance_check(s, norm, dip, wn);
+  if (s->mag_disturbed || !heading_error(s, m6, &err)) {
+    return flags;
+  }
+  if (s->p.mag_head_th > 0.0 && s->mag_n * s->dt > s->p.tau_mag && heading_disagrees(s, err)) {
+    return flags | IMU_AHRS_FLAG_MAG_DISTURBED | IMU_AHRS_FLAG_MAG_HEADING;
+  }
+  heading_correct(s, err, corr);
   return flags;
 }
 

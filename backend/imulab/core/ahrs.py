@@ -128,6 +128,13 @@ class AhrsParams:
     mag_new_min_gyr: float = 20.0 * _DEG
     mag_delay: float = 0.0
     mag_delay_auto: float = 1.0
+    mag_gyr_ref: float = 0.0
+    tau_mag_min: float = 1.0
+    mag_head_th: float = 0.0
+    mag_head_tau: float = 1.0
+    mag_reject_max: float = 60.0
+    rest_bias_th: float = 0.0
+    rest_kalman: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """The fields as {name: float}, the form the C binding takes."""

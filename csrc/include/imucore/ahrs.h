@@ -51,6 +51,7 @@ extern "C" {
 #define IMU_AHRS_FLAG_REST 1u          /* rest detected (bias estimated from the gyro mean) */
 #define IMU_AHRS_FLAG_MAG_DISTURBED 2u /* magnetometer rejected (norm or dip off its reference) */
 #define IMU_AHRS_FLAG_MAG_NEW_FIELD 4u /* a new magnetic field was accepted at this sample */
+#define IMU_AHRS_FLAG_MAG_HEADING 8u   /* magnetometer rejected: heading disagrees with the gyro */
 
 typedef struct imu_ahrs_params {
   double tau_acc;           /* s, > 0: time constant of the inclination correction (acc low-pass
@@ -90,6 +91,26 @@ typedef struct imu_ahrs_params {
                                undisturbed samples) and use it once identified (10 s of data
                                and enough rotation) instead of mag_delay; the offline mode uses
                                the whole first pass's estimate for its other passes */
+  double mag_gyr_ref;       /* rad/s, >= 0 (0 = off: constant gain 1/tau_mag): the heading
+                               uncertainty grows by (1 + (|w| / mag_gyr_ref)^2) times its at-rest
+                               rate (gyro scale errors act in rotation), and while the
+                               magnetometer is rejected; the heading gain is its Kalman gain,
+                               1/tau_mag in the steady state at rest */
+  double tau_mag_min;       /* s, > 0: shortest heading time constant (the gain cap, so that a
+                               re-acquisition after a long rejection turns smoothly) */
+  double mag_head_th;       /* rad, >= 0 (0 = off): reject the magnetometer while its heading
+                               disagrees with the gyro-propagated heading by more than this
+                               (low-passed over mag_head_tau), scaled by the heading standard
+                               deviation relative to its steady state */
+  double mag_head_tau;      /* s, > 0: low-pass of that disagreement */
+  double mag_reject_max;    /* s, > 0: longest rejection by disagreement; after it the
+                               magnetometer is trusted again (the gyro may be the one wrong) */
+  double rest_bias_th;      /* rad/s, >= 0 (0 = off): a candidate rest whose gyro low-pass is
+                               further than this plus 3 bias sigmas from the bias estimate is
+                               motion (a slow steady turn is not a rest) */
+  double rest_kalman;       /* 0 or 1: the at-rest bias update weighs the new mean against the
+                               bias already known (Kalman gain var / (var + N^2 fs)), instead of
+                               restarting a running mean at every rest */
 } imu_ahrs_params;
 
 /* Defaults. Noise densities: InvenSense MPU-6050 datasheet (gyro 0.005 deg/s/sqrt(Hz), acc 400
@@ -132,6 +153,12 @@ typedef struct imu_ahrs_state {
   double mag_n;                      /* accepted magnetometer samples (start-up averaging) */
   double mag_norm_ref, mag_dip_ref;  /* reference norm (input unit) and dip (rad) */
   double mag_cand_norm, mag_cand_dip, mag_cand_time;
+  double k_mag_max;        /* heading gain cap per sample */
+  double k_head;           /* disagreement low-pass gain per sample */
+  double head_var;         /* heading variance, in units of the per-sample heading
+                              measurement variance */
+  double head_err_lp;      /* low-passed heading disagreement (rad) */
+  double head_reject_time; /* s rejected by disagreement */
   double n_samples;
   int rest;          /* 1 while at rest */
   int mag_disturbed; /* 1 while the magnetometer is rejected */
