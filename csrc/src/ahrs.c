@@ -40,6 +40,8 @@ const imu_ahrs_params imu_ahrs_params_default = {
     60.0,                    /* mag_reject_max s */
     0.0,                     /* rest_bias_th rad/s (off) */
     0.0,                     /* rest_kalman */
+    0.0,                     /* mag_hi_tau s (off) */
+    5.0,                     /* mag_hi_time s */
 };
 
 /* ---- quaternion helpers (w, x, y, z): imucore/quat.h, plus a normalize that falls back to
@@ -100,7 +102,8 @@ static imu_status check_params(const imu_ahrs_params *p) {
       !isfinite(p->tau_mag_min) || !(p->mag_head_th >= 0.0) || !isfinite(p->mag_head_th) ||
       !(p->mag_head_tau > 0.0) || !isfinite(p->mag_head_tau) || !(p->mag_reject_max > 0.0) ||
       !isfinite(p->mag_reject_max) || !(p->rest_bias_th >= 0.0) || !isfinite(p->rest_bias_th) ||
-      !(p->rest_kalman == 0.0 || p->rest_kalman == 1.0)) {
+      !(p->rest_kalman == 0.0 || p->rest_kalman == 1.0) || !(p->mag_hi_tau >= 0.0) ||
+      !isfinite(p->mag_hi_tau) || !(p->mag_hi_time > 0.0) || !isfinite(p->mag_hi_time)) {
     return IMU_ERR_VALUE;
   }
   if (!isfinite(p->tau_acc) || !isfinite(p->tau_mag) || !isfinite(p->gyr_noise) ||
@@ -160,6 +163,7 @@ imu_status imu_ahrs_init(imu_ahrs_state *s, const imu_ahrs_params *p, double fs)
   s->k_dl = gain_from_tau(IMU_AHRS_DELAY_HP_TAU, dt);
   s->k_mag_max = gain_from_tau(p->tau_mag_min, dt);
   s->k_head = gain_from_tau(p->mag_head_tau, dt);
+  s->k_hi = p->mag_hi_tau > 0.0 ? gain_from_tau(p->mag_hi_tau, dt) : 0.0;
   s->head_var = s->k_mag; /* steady state at rest: var = k / (1 - k) ~ k */
   /* Rest thresholds: the mean squared deviation of 3 axes of white noise sampled at fs is
    * 3 N^2 fs (N the density); rest if the RMS deviation is below rest_k times that. */
@@ -549,12 +553,119 @@ static int heading_disagrees(imu_ahrs_state *s, double err) {
   return 1;
 }
 
+/* Moving hard iron (a magnet carried with the sensor): exponentially weighted moments of the
+ * raw field over mag_hi_tau, for the sphere fit |m|^2 = 2 h.m + c. */
+static void hard_iron_accumulate(imu_ahrs_state *s, const double mag[3]) {
+  double k = s->k_hi, q = mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2];
+  int i, j, n = 0;
+  if (s->hi_n == 0.0) {
+    k = 1.0;
+  }
+  s->hi_n += 1.0;
+  for (i = 0; i < 3; ++i) {
+    s->hi_m[i] += k * (mag[i] - s->hi_m[i]);
+    s->hi_qm[i] += k * (q * mag[i] - s->hi_qm[i]);
+    for (j = i; j < 3; ++j, ++n) {
+      s->hi_mm[n] += k * (mag[i] * mag[j] - s->hi_mm[n]);
+    }
+  }
+  s->hi_q += k * (q - s->hi_q);
+}
+
+/* Centre h of the sphere through the recent raw field (the hard-iron offset) and the earth
+ * field norm it implies, sqrt(c + |h|^2). Returns 0 when the rotation does not span the sphere
+ * (the field's covariance has a determinant below (0.2 |m|)^6). */
+static int hard_iron_fit(const imu_ahrs_state *s, double h[3], double *earth_norm) {
+  double c[6], b[3], det, inv[6], cc, lim;
+  int i, j, n = 0;
+  for (i = 0; i < 3; ++i) {
+    b[i] = 0.5 * (s->hi_qm[i] - s->hi_q * s->hi_m[i]);
+    for (j = i; j < 3; ++j, ++n) {
+      c[n] = s->hi_mm[n] - s->hi_m[i] * s->hi_m[j];
+    }
+  }
+  /* c = [xx xy xz yy yz zz] */
+  inv[0] = c[3] * c[5] - c[4] * c[4];
+  inv[1] = c[2] * c[4] - c[1] * c[5];
+  inv[2] = c[1] * c[4] - c[2] * c[3];
+  inv[3] = c[0] * c[5] - c[2] * c[2];
+  inv[4] = c[1] * c[2] - c[0] * c[4];
+  inv[5] = c[0] * c[3] - c[1] * c[1];
+  det = c[0] * inv[0] + c[1] * inv[1] + c[2] * inv[2];
+  lim = 0.04 * s->hi_q;
+  if (!(det > lim * lim * lim)) {
+    return 0;
+  }
+  h[0] = (inv[0] * b[0] + inv[1] * b[1] + inv[2] * b[2]) / det;
+  h[1] = (inv[1] * b[0] + inv[3] * b[1] + inv[4] * b[2]) / det;
+  h[2] = (inv[2] * b[0] + inv[4] * b[1] + inv[5] * b[2]) / det;
+  cc = s->hi_q - 2.0 * (h[0] * s->hi_m[0] + h[1] * s->hi_m[1] + h[2] * s->hi_m[2]);
+  cc += h[0] * h[0] + h[1] * h[1] + h[2] * h[2];
+  if (!(cc > 0.0)) {
+    return 0;
+  }
+  *earth_norm = sqrt(cc);
+  return 1;
+}
+
+/* 1 when the field mag - h (sensor frame), rotated by q6, has the reference norm and dip. */
+static int field_matches_ref(const imu_ahrs_state *s, const double mag[3], const double h[3],
+                             const double q6[4]) {
+  double mc[3], me[3], norm, dip;
+  mc[0] = mag[0] - h[0];
+  mc[1] = mag[1] - h[1];
+  mc[2] = mag[2] - h[2];
+  imu_quat_rotate(q6, mc, me);
+  norm = sqrt(me[0] * me[0] + me[1] * me[1] + me[2] * me[2]);
+  if (!(norm > 0.0)) {
+    return 0;
+  }
+  dip = asin(me[2] / norm);
+  return fabs(norm - s->mag_norm_ref) <= s->p.mag_norm_th * s->mag_norm_ref &&
+         fabs(dip - s->mag_dip_ref) <= s->p.mag_dip_th;
+}
+
+/* While the field is rejected: an offset that explains it (the corrected field has the
+ * reference norm and dip) for mag_hi_time seconds becomes the new hard-iron offset. The
+ * candidates are no offset (the magnet went away) and the centre of the sphere fit (whose
+ * implied earth field norm must match the reference). Returns IMU_AHRS_FLAG_MAG_NEW_FIELD when
+ * adopted. */
+static unsigned hard_iron_update(imu_ahrs_state *s, const double mag[3], const double q6[4]) {
+  static const double zero[3] = {0.0, 0.0, 0.0};
+  double h[3], en;
+  int has_off = s->hi_off[0] != 0.0 || s->hi_off[1] != 0.0 || s->hi_off[2] != 0.0;
+  if (has_off && field_matches_ref(s, mag, zero, q6)) {
+    memcpy(h, zero, sizeof(h));
+  } else if (!hard_iron_fit(s, h, &en) ||
+             fabs(en - s->mag_norm_ref) > s->p.mag_norm_th * s->mag_norm_ref ||
+             !field_matches_ref(s, mag, h, q6)) {
+    s->hi_time = 0.0;
+    return 0u;
+  }
+  s->hi_time += s->dt;
+  if (s->hi_time < s->p.mag_hi_time) {
+    return 0u;
+  }
+  memcpy(s->hi_off, h, sizeof(s->hi_off));
+  s->hi_time = 0.0;
+  s->mag_disturbed = 0;
+  return IMU_AHRS_FLAG_MAG_NEW_FIELD;
+}
+
 /* The magnetometer step: lag compensation, disturbance checks (norm and dip, then the heading
  * disagreement), heading correction. */
-static unsigned heading_update(imu_ahrs_state *s, const double mag[3], const double w[3],
+static unsigned heading_update(imu_ahrs_state *s, const double mag_raw[3], const double w[3],
                                const double q6[4], double corr[3]) {
-  double m6[3], rm[3], ru[3], norm, dip, wn, err;
+  double m6[3], rm[3], ru[3], norm, dip, wn, err, mag_hi[3];
+  const double *mag = mag_raw;
   unsigned flags;
+  if (s->k_hi > 0.0) {
+    hard_iron_accumulate(s, mag_raw);
+    mag_hi[0] = mag_raw[0] - s->hi_off[0];
+    mag_hi[1] = mag_raw[1] - s->hi_off[1];
+    mag_hi[2] = mag_raw[2] - s->hi_off[2];
+    mag = mag_hi;
+  }
   mag_earth(s, mag, w, q6, m6, rm, ru);
   if (s->p.mag_delay_auto != 0.0 && !s->reversed && !s->mag_disturbed) {
     mag_delay_learn(s, rm, ru);
@@ -566,6 +677,12 @@ static unsigned heading_update(imu_ahrs_state *s, const double mag[3], const dou
     heading_predict(s, wn);
   }
   flags = mag_disturbance_check(s, norm, dip, wn);
+  if (s->k_hi > 0.0 && s->mag_disturbed) {
+    flags |= hard_iron_update(s, mag_raw, q6);
+    if (!s->mag_disturbed) {
+      return flags; /* the new offset applies from the next sample */
+    }
+  }
   if (s->mag_disturbed || !heading_error(s, m6, &err)) {
     return flags;
   }

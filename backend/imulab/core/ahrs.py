@@ -135,6 +135,8 @@ class AhrsParams:
     mag_reject_max: float = 60.0
     rest_bias_th: float = 0.0
     rest_kalman: float = 0.0
+    mag_hi_tau: float = 0.0
+    mag_hi_time: float = 5.0
 
     def as_dict(self) -> dict[str, float]:
         """The fields as {name: float}, the form the C binding takes."""

@@ -111,6 +111,11 @@ typedef struct imu_ahrs_params {
   double rest_kalman;       /* 0 or 1: the at-rest bias update weighs the new mean against the
                                bias already known (Kalman gain var / (var + N^2 fs)), instead of
                                restarting a running mean at every rest */
+  double mag_hi_tau;        /* s, >= 0 (0 = off): window of the sphere fit that finds a hard-iron
+                               offset carried with the sensor (a magnet attached to it) */
+  double mag_hi_time;       /* s, > 0: a rejected field whose fitted offset explains it (the
+                               corrected field has the reference norm and dip) for this long
+                               becomes the new offset (flag MAG_NEW_FIELD) */
 } imu_ahrs_params;
 
 /* Defaults. Noise densities: InvenSense MPU-6050 datasheet (gyro 0.005 deg/s/sqrt(Hz), acc 400
@@ -153,12 +158,18 @@ typedef struct imu_ahrs_state {
   double mag_n;                      /* accepted magnetometer samples (start-up averaging) */
   double mag_norm_ref, mag_dip_ref;  /* reference norm (input unit) and dip (rad) */
   double mag_cand_norm, mag_cand_dip, mag_cand_time;
-  double k_mag_max;        /* heading gain cap per sample */
-  double k_head;           /* disagreement low-pass gain per sample */
-  double head_var;         /* heading variance, in units of the per-sample heading
-                              measurement variance */
-  double head_err_lp;      /* low-passed heading disagreement (rad) */
-  double head_reject_time; /* s rejected by disagreement */
+  double k_mag_max;                         /* heading gain cap per sample */
+  double k_head;                            /* disagreement low-pass gain per sample */
+  double head_var;                          /* heading variance, in units of the per-sample heading
+                                               measurement variance */
+  double head_err_lp;                       /* low-passed heading disagreement (rad) */
+  double head_reject_time;                  /* s rejected by disagreement */
+  double k_hi;                              /* sphere-fit moment gain per sample (0 = off) */
+  double hi_n;                              /* samples in the moments */
+  double hi_m[3], hi_mm[6], hi_qm[3], hi_q; /* E[m], E[m m'] (xx xy xz yy yz zz), E[|m|^2 m],
+                                               E[|m|^2] */
+  double hi_off[3];                         /* hard-iron offset subtracted from the field */
+  double hi_time;                           /* s the fitted offset has explained the field */
   double n_samples;
   int rest;          /* 1 while at rest */
   int mag_disturbed; /* 1 while the magnetometer is rejected */
