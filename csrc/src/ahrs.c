@@ -33,14 +33,14 @@ const imu_ahrs_params imu_ahrs_params_default = {
     20.0 * AHRS_PI / 180.0,  /* mag_new_min_gyr rad/s */
     0.0,                     /* mag_delay s */
     1.0,                     /* mag_delay_auto */
-    0.0,                     /* mag_gyr_ref rad/s (off) */
+    1.0,                     /* mag_gyr_ref rad/s */
     1.0,                     /* tau_mag_min s */
-    0.0,                     /* mag_head_th rad (off) */
+    10.0 * AHRS_PI / 180.0,  /* mag_head_th rad */
     1.0,                     /* mag_head_tau s */
     60.0,                    /* mag_reject_max s */
     0.0,                     /* rest_bias_th rad/s (off) */
-    0.0,                     /* rest_kalman */
-    0.0,                     /* mag_hi_tau s (off) */
+    1.0,                     /* rest_kalman */
+    5.0,                     /* mag_hi_tau s */
     5.0,                     /* mag_hi_time s */
 };
 

@@ -192,7 +192,9 @@ def test_mag_disturbance_does_not_tilt_and_is_rejected() -> None:
     assert heading[win].max() < 0.5
     # without the gate, the same disturbance drags the heading by degrees; the correction itself
     # is a rotation about the vertical (exactly no tilt with the bias feed off) ...
-    loose = dataclasses.replace(AhrsParams(), mag_norm_th=10.0, mag_dip_th=math.pi, bias_mag=0.0)
+    loose = dataclasses.replace(
+        AhrsParams(), mag_norm_th=10.0, mag_dip_th=math.pi, bias_mag=0.0, mag_head_th=0.0
+    )
     h2, i2, _, d2 = _disturbed_run(loose)
     assert not d2.any()
     assert h2[win].max() > 5.0

@@ -1,10 +1,16 @@
-"""imulab's estimator on real BROAD trials (Laidig et al., Data 6(7):72, 2021; CC BY 4.0).
+"""imulab's estimator on the nine shared BROAD trials (Laidig et al., Data 6(7):72, 2021).
+
+BROAD data licence CC BY 4.0.
 
 BROAD's metric over movement samples: q_err = q_est * conj(q_ref); total = 2 acos(|w|),
-heading = 2 atan(|z / w|), inclination = 2 acos(sqrt(w^2 + z^2)); RMSE = sqrt(nanmean(e^2)).
-The thresholds are what these trials measured (2026-12-12, default parameters) plus a margin:
-forward 1.10 / 0.67 deg total on trials 02 / 05 (inclination 0.44 / 0.36), offline 0.61 / 0.42,
-VQF 2.1.2 (9D defaults, same run) 1.38 / 0.99. Skips when ../shared/data is absent.
+heading = 2 atan(|z / w|), inclination = 2 acos(sqrt(w^2 + z^2)); RMSE = sqrt(nanmean(e^2)),
+computed here independently of eval/metrics.py.
+
+The default parameters were chosen on these nine trials (and on simulated disturbed logs) by
+scripts/choose_estimator_params.py, so these are in-sample figures: the bounds below are what the
+defaults measured (2026-12-17) plus 5 % + 0.05 deg, a regression guard, not a claim about unseen
+data. The script's leave-one-trial-out figures (in docs/notes-estimator.md) are the honest
+predictor. Skips when ../shared/data is absent.
 """
 
 from __future__ import annotations
@@ -17,11 +23,34 @@ import pytest
 from imulab.core.ahrs import run_ahrs
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "broad"
-TRIALS = ("02_undisturbed_slow_rotation_B", "05_undisturbed_slow_rotation_with_breaks_B")
+TRIALS = {
+    "02": "02_undisturbed_slow_rotation_B",
+    "05": "05_undisturbed_slow_rotation_with_breaks_B",
+    "06": "06_undisturbed_fast_rotation_A",
+    "07": "07_undisturbed_fast_rotation_B",
+    "15": "15_undisturbed_fast_translation_A",
+    "25": "25_disturbed_tapping_B",
+    "26": "26_disturbed_phone_vibration_A",
+    "29": "29_disturbed_stationary_magnet_B",
+    "33": "33_disturbed_attached_magnet_2cm",
+}
 FS = 285.714
 
+#: Total RMSE (deg), online and offline, of the defaults (in-sample), 2026-12-17.
+MEASURED = {
+    "02": (1.160, 0.744),
+    "05": (0.755, 0.434),
+    "06": (3.750, 3.847),
+    "07": (1.705, 1.389),
+    "15": (2.190, 2.591),
+    "25": (1.927, 1.101),
+    "26": (1.675, 1.277),
+    "29": (2.055, 1.362),
+    "33": (2.814, 1.808),
+}
+
 pytestmark = pytest.mark.skipif(
-    not all((DATA / f"{t}.csv.gz").exists() for t in TRIALS),
+    not all((DATA / f"{t}.csv.gz").exists() for t in TRIALS.values()),
     reason=f"BROAD trials not found in {DATA} (shared reference data absent)",
 )
 
@@ -55,28 +84,48 @@ def broad_rmse(q_est: np.ndarray, q_ref: np.ndarray, movement: np.ndarray) -> np
 
 
 @pytest.fixture(scope="module")
-def trials() -> list[tuple[np.ndarray, ...]]:
-    return [_load(t) for t in TRIALS]
+def trials() -> dict[str, tuple[np.ndarray, ...]]:
+    return {k: _load(name) for k, name in TRIALS.items()}
 
 
-def test_forward_and_offline_on_broad(trials: list[tuple[np.ndarray, ...]]) -> None:
-    fwd, off = [], []
-    for acc, gyr, mag, q_ref, mv in trials:
-        fwd.append(broad_rmse(run_ahrs(acc, gyr, mag, FS), q_ref, mv))
-        off.append(broad_rmse(run_ahrs(acc, gyr, mag, FS, offline=True), q_ref, mv))
-    f, o = np.mean(fwd, axis=0), np.mean(off, axis=0)
-    assert f[0] < 0.95  # measured 0.885
-    assert f[2] < 0.45  # inclination, measured 0.40
-    assert o[0] < 0.60  # measured 0.515
-    assert o[0] < 0.7 * f[0]
+@pytest.fixture(scope="module")
+def ours(trials: dict[str, tuple[np.ndarray, ...]]) -> dict[str, tuple[float, float]]:
+    out = {}
+    for k, (acc, gyr, mag, q_ref, mv) in trials.items():
+        on = broad_rmse(run_ahrs(acc, gyr, mag, FS), q_ref, mv)[0]
+        off = broad_rmse(run_ahrs(acc, gyr, mag, FS, offline=True), q_ref, mv)[0]
+        out[k] = (float(on), float(off))
+    return out
 
 
-def test_forward_beats_vqf_on_these_trials(trials: list[tuple[np.ndarray, ...]]) -> None:
+@pytest.mark.parametrize("trial", sorted(TRIALS))
+def test_each_trial_within_its_measured_bound(
+    trial: str, ours: dict[str, tuple[float, float]]
+) -> None:
+    for mode, got, measured in zip(
+        ("online", "offline"), ours[trial], MEASURED[trial], strict=True
+    ):
+        assert got < 1.05 * measured + 0.05, (trial, mode, got, measured)
+
+
+def test_offline_beats_online_on_average(ours: dict[str, tuple[float, float]]) -> None:
+    on, off = np.mean(list(ours.values()), axis=0)
+    assert off < 0.85 * on  # measured 1.62 vs 2.00
+
+
+def test_against_vqf_in_the_same_run(
+    trials: dict[str, tuple[np.ndarray, ...]], ours: dict[str, tuple[float, float]]
+) -> None:
     vqf = pytest.importorskip("vqf", reason="vqf (bench extra) not installed")
-    ours, theirs = [], []
-    for acc, gyr, mag, q_ref, mv in trials:
-        ours.append(broad_rmse(run_ahrs(acc, gyr, mag, FS), q_ref, mv)[0])
-        out = vqf.VQF(1.0 / FS).updateBatch(gyr, acc, mag)
-        theirs.append(broad_rmse(out["quat9D"], q_ref, mv)[0])
-    assert np.mean(theirs) == pytest.approx(1.185, abs=0.02)  # VQF 9D default, as published
-    assert np.mean(ours) < np.mean(theirs) - 0.1
+    theirs = {}
+    for k, (acc, gyr, mag, q_ref, mv) in trials.items():
+        on = vqf.VQF(1.0 / FS).updateBatch(gyr, acc, mag)["quat9D"]
+        off = vqf.offlineVQF(gyr, acc, mag, 1.0 / FS)["quat9D"]
+        theirs[k] = (broad_rmse(on, q_ref, mv)[0], broad_rmse(off, q_ref, mv)[0])
+    v_on, v_off = np.mean(list(theirs.values()), axis=0)
+    assert v_on == pytest.approx(2.219, abs=0.02)  # VQF 9D default, as in the data README
+    o_on, o_off = np.mean(list(ours.values()), axis=0)
+    assert o_on < 0.95 * v_on  # measured 0.90 (in-sample)
+    assert o_off < 0.93 * v_off  # measured 0.88 (in-sample)
+    worst = max(ours[k][0] / theirs[k][0] for k in TRIALS)
+    assert worst < 1.25  # measured 1.19 (trial 25, tapping)

@@ -54,6 +54,11 @@ RECORDED_PARAMS = AhrsParams(
     mag_new_min_gyr=20.0 * _DEG,
     mag_delay=0.0,
     mag_delay_auto=1.0,
+    mag_gyr_ref=0.0,  # the features added since, off
+    mag_head_th=0.0,
+    rest_bias_th=0.0,
+    rest_kalman=0.0,
+    mag_hi_tau=0.0,
 )
 
 CASES = {

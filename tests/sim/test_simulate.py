@@ -66,7 +66,16 @@ def test_log_contract(profile: str) -> None:
 def test_public_api_exports_simulate() -> None:
     assert imulab.simulate is simulate
     assert set(PRESETS) == {"phone", "mpu6050", "adis16405", "ideal"}
-    assert set(PROFILES) == {"static", "slow-rotation", "fast-rotation", "vehicle", "auv"}
+    assert set(PROFILES) == {
+        "static",
+        "slow-rotation",
+        "fast-rotation",
+        "vehicle",
+        "auv",
+        "fast-rotation-breaks",
+        "vibration",
+        "tapping",
+    }
 
 
 @pytest.mark.parametrize(

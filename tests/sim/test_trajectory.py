@@ -47,6 +47,9 @@ def test_shapes_units_and_rest_periods(profile: str) -> None:
     np.testing.assert_allclose(np.linalg.norm(traj.acc[rest], axis=1), GRAVITY, rtol=1e-12)
     if profile == "static":
         assert not traj.movement.any()
+    elif profile == "fast-rotation-breaks":  # rests from 7 s to 10 s, 17 s to 20 s, ...
+        assert traj.movement[(traj.t > 5.0) & (traj.t < 6.5)].all()
+        assert not traj.movement[(traj.t > 7.5) & (traj.t < 9.5)].any()
     else:
         assert traj.movement[(traj.t > 5.0) & (traj.t < 25.0)].all()
 

@@ -128,14 +128,14 @@ class AhrsParams:
     mag_new_min_gyr: float = 20.0 * _DEG
     mag_delay: float = 0.0
     mag_delay_auto: float = 1.0
-    mag_gyr_ref: float = 0.0
+    mag_gyr_ref: float = 1.0
     tau_mag_min: float = 1.0
-    mag_head_th: float = 0.0
+    mag_head_th: float = 10.0 * _DEG
     mag_head_tau: float = 1.0
     mag_reject_max: float = 60.0
     rest_bias_th: float = 0.0
-    rest_kalman: float = 0.0
-    mag_hi_tau: float = 0.0
+    rest_kalman: float = 1.0
+    mag_hi_tau: float = 5.0
     mag_hi_time: float = 5.0
 
     def as_dict(self) -> dict[str, float]:

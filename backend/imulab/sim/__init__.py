@@ -9,7 +9,13 @@ sensor-frame vectors into ENU, accelerometer = specific force (+9.80665 m/s^2 up
 
 from __future__ import annotations
 
-from imulab.sim.field import GRAVITY, MagneticDisturbance, earth_field
+from imulab.sim.field import (
+    GRAVITY,
+    MagneticDisturbance,
+    earth_field,
+    moving_hard_iron,
+    room_disturbances,
+)
 from imulab.sim.presets import PRESETS, SensorModel, get_preset
 from imulab.sim.sensor import TriadErrors
 from imulab.sim.simulation import Simulation, Truth, demo_log, demo_static_log, simulate
@@ -30,5 +36,7 @@ __all__ = [
     "earth_field",
     "get_preset",
     "make_trajectory",
+    "moving_hard_iron",
+    "room_disturbances",
     "simulate",
 ]

@@ -117,3 +117,50 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
     """C1 step 3x^2 - 2x^3 on [0, 1], 0 below and 1 above."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+def moving_hard_iron(
+    t_on: float, field_ut: tuple[float, float, float], t_off: float | None = None, ramp: float = 1.0
+) -> MagneticDisturbance:
+    """A magnet that becomes attached to the sensor at ``t_on`` s (a hard-iron offset that
+    appears during the log and moves with the sensor), removed at ``t_off`` s or never (None).
+
+    ``field_ut`` is the offset in the sensor frame, uT: a small magnet 2 to 5 cm away adds 10 to
+    100 uT, comparable to the earth field. ``ramp`` is the approach time, s.
+    """
+    return MagneticDisturbance(
+        t_on, 1e9 if t_off is None else t_off, field_ut, frame="sensor", ramp=ramp
+    )
+
+
+def room_disturbances(
+    duration: float,
+    seed: int,
+    count: int = 4,
+    strength_ut: tuple[float, float] = (8.0, 30.0),
+    length_s: tuple[float, float] = (3.0, 15.0),
+) -> tuple[MagneticDisturbance, ...]:
+    """``count`` disturbances fixed in the room (steel furniture, a loudspeaker, a magnet on the
+    desk passed at 10 to 30 cm), each of a random ENU direction, a strength drawn uniformly in
+    ``strength_ut`` (uT) and a length in ``length_s`` (s), with 1 s onsets, spread over the
+    middle 80 % of a ``duration`` s log without overlapping. Seeded: the same seed gives the same
+    disturbances."""
+    if count < 1 or duration <= 0.0:
+        raise InputError(
+            f"room_disturbances: need count >= 1 and duration > 0, got {count}, {duration}"
+        )
+    rng = np.random.default_rng(seed)
+    slot = 0.8 * duration / count
+    out = []
+    for i in range(count):
+        length = min(rng.uniform(*length_s), 0.8 * slot)
+        t0 = 0.1 * duration + i * slot + rng.uniform(0.0, slot - length)
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        vec = rng.uniform(*strength_ut) * direction
+        out.append(
+            MagneticDisturbance(
+                t0, t0 + length, (float(vec[0]), float(vec[1]), float(vec[2])), "earth", 1.0
+            )
+        )
+    return tuple(out)

@@ -47,12 +47,12 @@ ideal: no noise, bias, scale, misalignment, quantization or saturation (the trut
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
 from imulab.errors import InputError
-from imulab.sim.field import GRAVITY
+from imulab.sim.field import GRAVITY, moving_hard_iron, room_disturbances
 from imulab.sim.sensor import BIAS_INSTABILITY_FACTOR, TriadErrors
 
 _DEG = np.pi / 180.0
@@ -221,3 +221,56 @@ def get_preset(name: str) -> SensorModel:
     if model is None:
         raise InputError(f"unknown sensor preset {name!r}; expected one of {', '.join(PRESETS)}")
     return model
+
+
+#: The MPU-6050 preset with its magnetometer calibrated for hard and soft iron (as the BROAD
+#: recordings are): the disturbance scenarios below add the disturbances on top of it.
+MPU6050_MAG_CALIBRATED = replace(
+    MPU6050,
+    name="mpu6050-magcal",
+    description=MPU6050.description + ", magnetometer calibrated (no hard or soft iron)",
+    mag=replace(MPU6050.mag, bias_sigma=0.0, scale_sigma=0.0, misalignment_sigma=0.0),
+)
+
+#: Disturbed scenario name -> what it exercises (see :func:`disturbed_scenario`).
+DISTURBED_SCENARIOS = {
+    "room": "slow rotation past 4 room disturbances of 8 to 30 uT lasting 3 to 15 s",
+    "hard-iron": "slow rotation; a 32 uT magnet attached to the sensor from 40 s to 90 s",
+    "vibration": "slow rotation with a 45 Hz buzz (0.3 rad/s, 3 m/s^2)",
+    "tapping": "slow rotation with a 20 ms tap (40 m/s^2, 2 rad/s) every 2.5 s",
+    "breaks": "fast rotation (up to 260 deg/s) with a 3 s rest every 10 s",
+}
+
+
+def disturbed_scenario(kind: str, seed: int = 0, duration: float = 120.0) -> dict[str, object]:
+    """Keyword arguments of ``imulab.sim.simulate`` for a disturbed scenario at 200 Hz.
+
+    Parameters
+    ----------
+    kind : one of ``DISTURBED_SCENARIOS``.
+    seed : the noise (and, for "room", the disturbances') seed.
+    duration : s, >= 100 (the hard iron is attached from 40 s to 90 s).
+
+    Raises
+    ------
+    InputError : unknown kind or too short a duration.
+    """
+    if kind not in DISTURBED_SCENARIOS:
+        raise InputError(
+            f"unknown scenario {kind!r}; expected one of {', '.join(DISTURBED_SCENARIOS)}"
+        )
+    if not duration >= 100.0:
+        raise InputError(f"disturbed scenarios need duration >= 100 s, got {duration}")
+    profile = {"vibration": "vibration", "tapping": "tapping", "breaks": "fast-rotation-breaks"}
+    kw: dict[str, object] = dict(
+        duration=float(duration),
+        rate=200.0,
+        profile=profile.get(kind, "slow-rotation"),
+        sensor=MPU6050_MAG_CALIBRATED,
+        seed=int(seed),
+    )
+    if kind == "room":
+        kw["disturbance"] = room_disturbances(duration, seed)
+    elif kind == "hard-iron":
+        kw["disturbance"] = moving_hard_iron(40.0, (25.0, -15.0, 12.0), t_off=90.0)
+    return kw

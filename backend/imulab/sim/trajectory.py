@@ -171,14 +171,91 @@ def _auv(t: np.ndarray, tm: np.ndarray, duration: float) -> _Motion:
     return _Motion(q0, omega, 1.5 * ws, 1.5 * ws_dot)
 
 
+def _breaks(base: Callable[..., _Motion], period: float, rest: float) -> Callable[..., _Motion]:
+    """``base`` with a rest of ``rest`` s every ``period`` s (1 s C1 ramps): short rests inside
+    the motion, where a rest detector must start and stop cleanly."""
+
+    def profile(t: np.ndarray, tm: np.ndarray, duration: float) -> _Motion:
+        m = base(t, tm, duration)
+        phase = np.mod(tm, period)
+        x_dn = np.clip((period - rest - phase) / 1.0, 0.0, 1.0)
+        x_up = np.clip(phase / 1.0, 0.0, 1.0)
+        gate = x_dn * x_dn * (3 - 2 * x_dn) * x_up * x_up * (3 - 2 * x_up)
+        return _Motion(m.q0, m.omega * gate[:, None], m.speed, m.speed_dot)
+
+    return profile
+
+
+def _vibration(
+    base: Callable[..., _Motion], freq: float, rate_amp: float, acc_amp: float
+) -> Callable[..., _Motion]:
+    """``base`` plus a vibration inside its motion envelope W (a phone buzzing on the sensor):
+    body rates rate_amp sin(2 pi freq t + phi_i) (rad/s) and a forward acceleration
+    acc_amp cos(2 pi freq t) (m/s^2), both times W; the speed is its exact integral."""
+
+    def profile(t: np.ndarray, tm: np.ndarray, duration: float) -> _Motion:
+        m = base(t, tm, duration)
+        w_m, _ = _window(tm, duration, 2.0)
+        w, w_dot = _window(t, duration, 2.0)
+        arg = 2 * np.pi * freq * tm[:, None] + np.array([0.0, 2.1, 4.2])[None, :]
+        omega = m.omega + rate_amp * w_m[:, None] * np.sin(arg)
+        om = 2 * np.pi * freq
+        speed = m.speed + w * acc_amp / om * np.sin(om * t)
+        speed_dot = (
+            m.speed_dot + w_dot * acc_amp / om * np.sin(om * t) + w * acc_amp * np.cos(om * t)
+        )
+        return _Motion(m.q0, omega, speed, speed_dot)
+
+    return profile
+
+
+def _taps(
+    base: Callable[..., _Motion], every: float, width: float, rate_amp: float, acc_amp: float
+) -> Callable[..., _Motion]:
+    """``base`` plus a tap every ``every`` s inside the motion (from 1 s after the rest to 1 s
+    before the end rest): one full sine period of ``width`` s of forward acceleration
+    (acc_amp, m/s^2) and of rate about body y (rate_amp, rad/s), so that neither velocity nor
+    orientation is changed by a tap."""
+
+    def pulse(x: np.ndarray) -> np.ndarray:
+        return np.where((x >= 0.0) & (x < 1.0), np.sin(2 * np.pi * x), 0.0)
+
+    def profile(t: np.ndarray, tm: np.ndarray, duration: float) -> _Motion:
+        m = base(t, tm, duration)
+        rest = min(5.0, 0.1 * duration)
+        lo, hi = rest + 1.0, duration - rest - 1.0
+        starts = np.arange(lo, hi - width, every)
+        omega, speed, speed_dot = m.omega.copy(), m.speed.copy(), m.speed_dot.copy()
+        for t0 in starts:
+            omega[:, 1] += rate_amp * pulse((tm - t0) / width)
+            x = (t - t0) / width
+            inside = (x >= 0.0) & (x < 1.0)
+            speed_dot += acc_amp * pulse(x)
+            speed += np.where(
+                inside, acc_amp * width / (2 * np.pi) * (1 - np.cos(2 * np.pi * x)), 0
+            )
+        return _Motion(m.q0, omega, speed, speed_dot)
+
+    return profile
+
+
+_SLOW = _rotation(20 * _DEG, (0.050, 0.037, 0.061))
+_FAST = _rotation(150 * _DEG, (0.35, 0.27, 0.43))
+
 #: Profile name -> generator. Amplitudes: slow-rotation 20 deg/s per axis, fast-rotation
 #: 150 deg/s per axis (up to about 260 deg/s in norm), both about a wandering axis.
+#: fast-rotation-breaks: fast rotation with a 3 s rest every 10 s; vibration: slow rotation plus
+#: a 45 Hz buzz (0.3 rad/s, 3 m/s^2); tapping: slow rotation plus a tap every 2.5 s (20 ms,
+#: 40 m/s^2 and 2 rad/s peak).
 PROFILES: dict[str, Callable[[np.ndarray, np.ndarray, float], _Motion]] = {
     "static": _static,
-    "slow-rotation": _rotation(20 * _DEG, (0.050, 0.037, 0.061)),
-    "fast-rotation": _rotation(150 * _DEG, (0.35, 0.27, 0.43)),
+    "slow-rotation": _SLOW,
+    "fast-rotation": _FAST,
     "vehicle": _vehicle,
     "auv": _auv,
+    "fast-rotation-breaks": _breaks(_FAST, 10.0, 3.0),
+    "vibration": _vibration(_SLOW, 45.0, 0.3, 3.0),
+    "tapping": _taps(_SLOW, 2.5, 0.02, 2.0, 40.0),
 }
 
 
