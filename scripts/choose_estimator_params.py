@@ -19,7 +19,7 @@ everything. Prints both per trial beside VQF's figures from the same run, and th
 choice (the estimator's defaults should be that choice).
 
 Usage: PYTHONPATH=backend python scripts/choose_estimator_params.py [--broad DIR] [--seeds N]
-About 4 minutes on one core.
+About 3 minutes on one (unloaded) core.
 """
 
 from __future__ import annotations
@@ -53,13 +53,19 @@ BASELINE = AhrsParams(
     tau_mag=30.0,
 )
 
-#: The grid: parameter -> candidate values (units as in AhrsParams).
+#: The grid: parameter -> candidate values (units as in AhrsParams). rest_kalman is fixed at 1:
+#: an earlier run of this script with {0, 1} chose 1 in every fold, and on the simulated rests
+#: inside fast rotation the restarted running mean (0) leaves a bias error ten times larger.
+#: mag_lin_ref stays 0 (off): a run with {0, 2, 4} improved the in-sample mean (0.86 of VQF) but
+#: its held-out choice flipped from fold to fold (held-out 1.02 of VQF online, trials 29 and 33
+#: far worse), so it is not offered here.
 GRID: dict[str, tuple[float, ...]] = {
-    "tau_mag": (30.0, 60.0),
-    "mag_gyr_ref": (0.0, 1.0, 2.0, 4.0),
+    "tau_mag": (20.0, 30.0),
+    "mag_gyr_ref": (0.5, 1.0, 2.0),
     "mag_head_th": (0.0, 10.0 * _DEG),
     "mag_hi_tau": (0.0, 5.0),
-    "rest_kalman": (0.0, 1.0),
+    "rest_kalman": (1.0,),
+    "rest_clip": (0.0, 3.0),
 }
 
 
@@ -140,7 +146,7 @@ def describe(p: AhrsParams) -> str:
     return (
         f"tau_mag={p.tau_mag:g} s, mag_gyr_ref={p.mag_gyr_ref:g} rad/s, "
         f"mag_head_th={p.mag_head_th / _DEG:g} deg, mag_hi_tau={p.mag_hi_tau:g} s, "
-        f"rest_kalman={p.rest_kalman:g}"
+        f"rest_clip={p.rest_clip:g}"
     )
 
 

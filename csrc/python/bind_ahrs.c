@@ -28,7 +28,7 @@ static const ahrs_field ahrs_fields[] = {
     AHRS_FIELD(mag_delay_auto),  AHRS_FIELD(mag_gyr_ref),       AHRS_FIELD(tau_mag_min),
     AHRS_FIELD(mag_head_th),     AHRS_FIELD(mag_head_tau),      AHRS_FIELD(mag_reject_max),
     AHRS_FIELD(rest_bias_th),    AHRS_FIELD(rest_kalman),       AHRS_FIELD(mag_hi_tau),
-    AHRS_FIELD(mag_hi_time),
+    AHRS_FIELD(mag_hi_time),     AHRS_FIELD(rest_clip),         AHRS_FIELD(mag_lin_ref),
 };
 #define AHRS_NFIELDS (sizeof(ahrs_fields) / sizeof(ahrs_fields[0]))
 

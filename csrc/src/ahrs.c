@@ -10,7 +10,7 @@
 const imu_ahrs_params imu_ahrs_params_default = {
     3.0,                     /* tau_acc s */
     0.5,                     /* tau_acc_rest s */
-    30.0,                    /* tau_mag s */
+    20.0,                    /* tau_mag s */
     0.005 * AHRS_PI / 180.0, /* gyr_noise rad/s/sqrt(Hz) (MPU-6050: 0.005 deg/s/sqrt(Hz)) */
     400e-6 * 9.80665,        /* acc_noise m/s^2/sqrt(Hz) (MPU-6050: 400 ug/sqrt(Hz)) */
     3.0,                     /* rest_k */
@@ -33,7 +33,7 @@ const imu_ahrs_params imu_ahrs_params_default = {
     20.0 * AHRS_PI / 180.0,  /* mag_new_min_gyr rad/s */
     0.0,                     /* mag_delay s */
     1.0,                     /* mag_delay_auto */
-    1.0,                     /* mag_gyr_ref rad/s */
+    2.0,                     /* mag_gyr_ref rad/s */
     1.0,                     /* tau_mag_min s */
     10.0 * AHRS_PI / 180.0,  /* mag_head_th rad */
     1.0,                     /* mag_head_tau s */
@@ -42,6 +42,8 @@ const imu_ahrs_params imu_ahrs_params_default = {
     1.0,                     /* rest_kalman */
     5.0,                     /* mag_hi_tau s */
     5.0,                     /* mag_hi_time s */
+    3.0,                     /* rest_clip */
+    0.0,                     /* mag_lin_ref m/s^2 (off) */
 };
 
 /* ---- quaternion helpers (w, x, y, z): imucore/quat.h, plus a normalize that falls back to
@@ -103,7 +105,9 @@ static imu_status check_params(const imu_ahrs_params *p) {
       !(p->mag_head_tau > 0.0) || !isfinite(p->mag_head_tau) || !(p->mag_reject_max > 0.0) ||
       !isfinite(p->mag_reject_max) || !(p->rest_bias_th >= 0.0) || !isfinite(p->rest_bias_th) ||
       !(p->rest_kalman == 0.0 || p->rest_kalman == 1.0) || !(p->mag_hi_tau >= 0.0) ||
-      !isfinite(p->mag_hi_tau) || !(p->mag_hi_time > 0.0) || !isfinite(p->mag_hi_time)) {
+      !isfinite(p->mag_hi_tau) || !(p->mag_hi_time > 0.0) || !isfinite(p->mag_hi_time) ||
+      !(p->rest_clip >= 0.0) || !isfinite(p->rest_clip) || !(p->mag_lin_ref >= 0.0) ||
+      !isfinite(p->mag_lin_ref)) {
     return IMU_ERR_VALUE;
   }
   if (!isfinite(p->tau_acc) || !isfinite(p->tau_mag) || !isfinite(p->gyr_noise) ||
@@ -217,6 +221,23 @@ static int rest_consistent_with_bias(const imu_ahrs_state *s) {
   return e0 * e0 + e1 * e1 + e2 * e2 < th * th;
 }
 
+/* Motion far above the rest thresholds (squared deviation dg or da beyond rest_clip^2 times the
+ * squared threshold) restarts that low-pass at the sample, and the squared deviations entering
+ * their low-passes are clipped at that level: after fast motion the detector then settles in
+ * about rest_tau ln(rest_clip^2) instead of rest_tau ln(deviation / threshold)^2. */
+static void rest_clip_deviations(imu_ahrs_state *s, const double acc[3], const double gyr[3],
+                                 double *dg, double *da) {
+  double c2 = s->p.rest_clip * s->p.rest_clip;
+  if (*dg > c2 * s->rest_th_gyr2) {
+    memcpy(s->rest_gyr_lp, gyr, sizeof(s->rest_gyr_lp));
+    *dg = c2 * s->rest_th_gyr2;
+  }
+  if (*da > c2 * s->rest_th_acc2) {
+    memcpy(s->rest_acc_lp, acc, sizeof(s->rest_acc_lp));
+    *da = c2 * s->rest_th_acc2;
+  }
+}
+
 /* Rest detection: low-passed squared deviations of gyr and acc from their low-passes, below the
  * thresholds for rest_min_time; at rest the bias is the running mean of the gyro. Returns
  * IMU_AHRS_FLAG_REST or 0. */
@@ -235,6 +256,9 @@ static unsigned rest_update(imu_ahrs_state *s, const double acc[3], const double
     ea = acc[i] - s->rest_acc_lp[i];
     dg += eg * eg;
     da += ea * ea;
+  }
+  if (s->p.rest_clip > 0.0) {
+    rest_clip_deviations(s, acc, gyr, &dg, &da);
   }
   s->rest_dev_gyr += s->k_rest * (dg - s->rest_dev_gyr);
   s->rest_dev_acc += s->k_rest * (da - s->rest_dev_acc);
@@ -488,7 +512,11 @@ static int heading_error(const imu_ahrs_state *s, const double m6[3], double *er
 static double heading_gain(imu_ahrs_state *s, int *startup) {
   double k = s->k_mag;
   if (s->p.mag_gyr_ref > 0.0) {
-    k = s->head_var / (s->head_var + 1.0);
+    /* measurement variance 1, more under linear acceleration (the inclination the heading is
+     * measured in is then less certain) */
+    double r =
+        s->p.mag_lin_ref > 0.0 ? 1.0 + s->lin_dev / (s->p.mag_lin_ref * s->p.mag_lin_ref) : 1.0;
+    k = s->head_var / (s->head_var + r);
     if (k > s->k_mag_max) {
       k = s->k_mag_max;
     }

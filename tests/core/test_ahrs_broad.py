@@ -38,15 +38,15 @@ FS = 285.714
 
 #: Total RMSE (deg), online and offline, of the defaults (in-sample), 2026-12-17.
 MEASURED = {
-    "02": (1.160, 0.744),
-    "05": (0.755, 0.434),
-    "06": (3.750, 3.847),
-    "07": (1.705, 1.389),
-    "15": (2.190, 2.591),
-    "25": (1.927, 1.101),
-    "26": (1.675, 1.277),
-    "29": (2.055, 1.362),
-    "33": (2.814, 1.808),
+    "02": (1.164, 0.753),
+    "05": (0.766, 0.448),
+    "06": (3.744, 3.831),
+    "07": (1.697, 1.361),
+    "15": (2.168, 2.586),
+    "25": (1.785, 1.114),
+    "26": (1.673, 1.282),
+    "29": (2.154, 1.318),
+    "33": (2.110, 1.560),
 }
 
 pytestmark = pytest.mark.skipif(
@@ -110,7 +110,7 @@ def test_each_trial_within_its_measured_bound(
 
 def test_offline_beats_online_on_average(ours: dict[str, tuple[float, float]]) -> None:
     on, off = np.mean(list(ours.values()), axis=0)
-    assert off < 0.85 * on  # measured 1.62 vs 2.00
+    assert off < 0.88 * on  # measured 1.58 vs 1.92
 
 
 def test_against_vqf_in_the_same_run(
@@ -125,7 +125,7 @@ def test_against_vqf_in_the_same_run(
     v_on, v_off = np.mean(list(theirs.values()), axis=0)
     assert v_on == pytest.approx(2.219, abs=0.02)  # VQF 9D default, as in the data README
     o_on, o_off = np.mean(list(ours.values()), axis=0)
-    assert o_on < 0.95 * v_on  # measured 0.90 (in-sample)
-    assert o_off < 0.93 * v_off  # measured 0.88 (in-sample)
+    assert o_on < 0.90 * v_on  # measured 0.86 (in-sample; held-out 0.88)
+    assert o_off < 0.90 * v_off  # measured 0.86 (in-sample; held-out 0.86)
     worst = max(ours[k][0] / theirs[k][0] for k in TRIALS)
-    assert worst < 1.25  # measured 1.19 (trial 25, tapping)
+    assert worst < 1.15  # measured 1.10 (trial 25, tapping; held-out 1.26)

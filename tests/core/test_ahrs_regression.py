@@ -59,6 +59,7 @@ RECORDED_PARAMS = AhrsParams(
     rest_bias_th=0.0,
     rest_kalman=0.0,
     mag_hi_tau=0.0,
+    rest_clip=0.0,
 )
 
 CASES = {

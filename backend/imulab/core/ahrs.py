@@ -12,6 +12,12 @@ The estimator runs in the C core (csrc/src/ahrs.c, design in csrc/include/imucor
   ``mag_new_time`` seconds of rotation;
 - the magnetometer's lag behind the gyroscope (``mag_delay``, its output filter) is compensated
   to first order with the gyro; :func:`estimate_mag_delay` measures it from the IMU alone;
+- magnetic disturbances: besides the norm and dip gates, the magnetometer is rejected while its
+  heading disagrees with the gyro-propagated heading (``mag_head_th``, with a time limit); the
+  heading gain is a Kalman gain that grows with the rotation rate and through rejections
+  (``mag_gyr_ref``), capped (``tau_mag_min``) so that re-acquisition does not jump; a magnet
+  attached to the sensor (a hard-iron offset that appears and stays) is found by a sphere fit of
+  the rejected field and becomes the new offset once it explains the field (``mag_hi_tau``);
 - the gyro bias is the running mean of the gyroscope at rest (rest thresholds derived from the
   white noise densities, e.g. an Allan fit) and, in motion without strong linear acceleration,
   follows the inclination and heading correction rates with time constant ``bias_tau_motion``
@@ -101,11 +107,41 @@ class AhrsParams:
             it instead of ``mag_delay`` once identified (10 s of data with enough rotation);
             causal, so the forward estimator stays real-time. The offline mode uses the whole
             first pass's estimate for its other two passes. ``AhrsResult.mag_delay`` reports it.
+        mag_gyr_ref: rad/s, 0 = a constant heading gain 1/``tau_mag``. Otherwise the heading gain
+            is the Kalman gain of a heading variance that grows at (1 + (|w| / mag_gyr_ref)^2)
+            times its at-rest rate (gyro scale errors act in rotation) and keeps growing while
+            the magnetometer is rejected, so the heading converges faster in fast rotation and
+            after a long rejection; 1/``tau_mag`` in the steady state at rest.
+        tau_mag_min: s, shortest heading time constant (gain cap): a re-acquisition after a long
+            rejection turns the heading smoothly instead of jumping.
+        mag_head_th: rad, 0 = off. Reject the magnetometer while its heading disagrees with the
+            gyro-propagated one by more than this (low-passed over ``mag_head_tau``, scaled by
+            the heading standard deviation relative to its steady state): catches disturbances
+            that leave the field norm and dip alone.
+        mag_head_tau: s, low-pass time constant of that disagreement.
+        mag_reject_max: s, longest rejection by disagreement; after it the magnetometer is
+            trusted again (the gyro may be the one that is wrong).
+        rest_bias_th: rad/s, 0 = off. A candidate rest whose gyro low-pass is further than this
+            plus 3 bias sigmas from the bias estimate is a slow steady rotation, not a rest.
+        rest_kalman: 0 or 1. 1: the at-rest bias update weighs each rest against the bias
+            already known (gain var / (var + N^2 fs)) instead of restarting a running mean at
+            every rest, so a short or spurious rest cannot replace a good estimate.
+        mag_hi_tau: s, 0 = off. Window of a sphere fit of the raw field that finds a hard-iron
+            offset carried with the sensor (a magnet attached to it). While the field is
+            rejected, an offset (the fit's centre, or none) whose corrected field has the
+            reference norm and dip for ``mag_hi_time`` seconds becomes the new offset.
+        mag_hi_time: s, how long that offset must explain the field before it is adopted.
+        rest_clip: 0 = off. A rest-detector deviation beyond ``rest_clip`` times its threshold
+            restarts that low-pass and is clipped there, so that short rests right after fast
+            motion are detected within about ``rest_tau`` ln(rest_clip^2) seconds.
+        mag_lin_ref: m/s^2, 0 = off (with ``mag_gyr_ref`` > 0). The heading measurement variance
+            grows by (RMS linear acceleration / mag_lin_ref)^2. Off by default: it did not
+            generalize across the BROAD trials in cross-validation.
     """
 
     tau_acc: float = 3.0
     tau_acc_rest: float = 0.5
-    tau_mag: float = 30.0
+    tau_mag: float = 20.0
     gyr_noise: float = 0.005 * _DEG
     acc_noise: float = 400e-6 * 9.80665
     rest_k: float = 3.0
@@ -128,7 +164,7 @@ class AhrsParams:
     mag_new_min_gyr: float = 20.0 * _DEG
     mag_delay: float = 0.0
     mag_delay_auto: float = 1.0
-    mag_gyr_ref: float = 1.0
+    mag_gyr_ref: float = 2.0
     tau_mag_min: float = 1.0
     mag_head_th: float = 10.0 * _DEG
     mag_head_tau: float = 1.0
@@ -137,6 +173,8 @@ class AhrsParams:
     rest_kalman: float = 1.0
     mag_hi_tau: float = 5.0
     mag_hi_time: float = 5.0
+    rest_clip: float = 3.0
+    mag_lin_ref: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """The fields as {name: float}, the form the C binding takes."""

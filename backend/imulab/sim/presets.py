@@ -235,7 +235,7 @@ MPU6050_MAG_CALIBRATED = replace(
 #: Disturbed scenario name -> what it exercises (see :func:`disturbed_scenario`).
 DISTURBED_SCENARIOS = {
     "room": "slow rotation past 4 room disturbances of 8 to 30 uT lasting 3 to 15 s",
-    "hard-iron": "slow rotation; a 32 uT magnet attached to the sensor from 40 s to 90 s",
+    "hard-iron": "slow rotation; a 32 uT magnet attached to the sensor from 40 s on",
     "vibration": "slow rotation with a 45 Hz buzz (0.3 rad/s, 3 m/s^2)",
     "tapping": "slow rotation with a 20 ms tap (40 m/s^2, 2 rad/s) every 2.5 s",
     "breaks": "fast rotation (up to 260 deg/s) with a 3 s rest every 10 s",
@@ -249,7 +249,7 @@ def disturbed_scenario(kind: str, seed: int = 0, duration: float = 120.0) -> dic
     ----------
     kind : one of ``DISTURBED_SCENARIOS``.
     seed : the noise (and, for "room", the disturbances') seed.
-    duration : s, >= 100 (the hard iron is attached from 40 s to 90 s).
+    duration : s, >= 100 (the hard iron is attached at 40 s).
 
     Raises
     ------
@@ -272,5 +272,5 @@ def disturbed_scenario(kind: str, seed: int = 0, duration: float = 120.0) -> dic
     if kind == "room":
         kw["disturbance"] = room_disturbances(duration, seed)
     elif kind == "hard-iron":
-        kw["disturbance"] = moving_hard_iron(40.0, (25.0, -15.0, 12.0), t_off=90.0)
+        kw["disturbance"] = moving_hard_iron(40.0, (25.0, -15.0, 12.0))
     return kw

@@ -11,15 +11,24 @@
  * - heading: a rotation about the earth vertical only (it can never tilt roll or pitch), driven
  *   by the horizontal magnetometer direction with time constant tau_mag, gated on the field norm
  *   and dip against running reference values; a new field is accepted after it has stayed
- *   consistent for mag_new_time seconds of rotation;
+ *   consistent for mag_new_time seconds of rotation; also rejected while the magnetometer heading
+ *   disagrees with the gyro-propagated heading (mag_head_th, for at most mag_reject_max s);
+ * - the heading gain (mag_gyr_ref > 0) is the Kalman gain of a heading variance that grows with
+ *   the rotation rate and through rejections, capped at 1/tau_mag_min so that re-acquisition
+ *   after a rejection turns smoothly;
+ * - a magnet carried with the sensor (a hard-iron offset that appears and stays): a sphere fit of
+ *   the raw field over mag_hi_tau; while the field is rejected, an offset (the fit's centre, or
+ *   none) whose corrected field has the reference norm and dip for mag_hi_time s is adopted;
  * - the magnetometer's lag behind the gyro is compensated to first order, m(t) = m(t - d) -
  *   d w x m, with d learnt online by least squares (the earth-frame field wobbles by
  *   d R (w x m) as the sensor turns; mag_delay_auto) or given (mag_delay);
- * - gyro bias: at rest (detected with thresholds derived from the white noise densities) a
- *   running mean of the gyroscope; in motion without strong linear acceleration, from the
- *   inclination and heading correction rates (which measure the bias error), with time
- *   constant bias_tau_motion while the bias is uncertain and more slowly once a rest has pinned
- *   it down (a scalar bias variance tracks that);
+ * - gyro bias: at rest (detected with thresholds derived from the white noise densities; with
+ *   rest_clip, deviations far above them restart the detector's low-passes so that short rests
+ *   after fast motion are seen) a running mean of the gyroscope, or (rest_kalman) a Kalman
+ *   update that weighs each rest against the bias already known; in motion without strong
+ *   linear acceleration, from the inclination and heading correction rates (which measure the
+ *   bias error), with time constant bias_tau_motion while the bias is uncertain and more slowly
+ *   once a rest has pinned it down (a scalar bias variance tracks that);
  * - offline: forward pass, backward pass on the time-reversed signals started from the forward
  *   end state, a second forward pass started from the backward end state, and the average of the
  *   last two (both fully converged; their errors are lags of opposite sign).
@@ -116,6 +125,12 @@ typedef struct imu_ahrs_params {
   double mag_hi_time;       /* s, > 0: a rejected field whose fitted offset explains it (the
                                corrected field has the reference norm and dip) for this long
                                becomes the new offset (flag MAG_NEW_FIELD) */
+  double rest_clip;         /* -, >= 0 (0 = off): a rest-detector deviation beyond rest_clip
+                               times its threshold restarts that low-pass and is clipped there,
+                               so that short rests right after fast motion are detected */
+  double mag_lin_ref;       /* m/s^2, >= 0 (0 = off; with mag_gyr_ref > 0): the heading
+                               measurement variance grows by (RMS linear acceleration /
+                               mag_lin_ref)^2, as the inclination it is measured in degrades */
 } imu_ahrs_params;
 
 /* Defaults. Noise densities: InvenSense MPU-6050 datasheet (gyro 0.005 deg/s/sqrt(Hz), acc 400
