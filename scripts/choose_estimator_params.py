@@ -45,12 +45,14 @@ _DEG = math.pi / 180.0
 
 #: The parameters before this search (the features it chooses among switched off).
 BASELINE = AhrsParams(
+    tau_mag=30.0,
     mag_gyr_ref=0.0,
     mag_head_th=0.0,
     mag_hi_tau=0.0,
     rest_kalman=0.0,
     rest_bias_th=0.0,
-    tau_mag=30.0,
+    rest_clip=0.0,
+    mag_lin_ref=0.0,
 )
 
 #: The grid: parameter -> candidate values (units as in AhrsParams). rest_kalman is fixed at 1:

@@ -586,10 +586,10 @@ static int heading_disagrees(imu_ahrs_state *s, double err) {
 static void hard_iron_accumulate(imu_ahrs_state *s, const double mag[3]) {
   double k = s->k_hi, q = mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2];
   int i, j, n = 0;
-  if (s->hi_n == 0.0) {
-    k = 1.0;
-  }
   s->hi_n += 1.0;
+  if (k < 1.0 / s->hi_n) {
+    k = 1.0 / s->hi_n; /* running mean until the window is full */
+  }
   for (i = 0; i < 3; ++i) {
     s->hi_m[i] += k * (mag[i] - s->hi_m[i]);
     s->hi_qm[i] += k * (q * mag[i] - s->hi_qm[i]);
@@ -680,6 +680,27 @@ static unsigned hard_iron_update(imu_ahrs_state *s, const double mag[3], const d
   return IMU_AHRS_FLAG_MAG_NEW_FIELD;
 }
 
+/* While an adopted offset explains the field: follow the sphere fit's centre (gain k_hi per
+ * sample) as its window fills with samples taken after the magnet arrived, as long as the fit
+ * implies the reference norm and stays within mag_norm_th |m| of the offset. */
+static void hard_iron_refine(imu_ahrs_state *s) {
+  double h[3], en, d0, d1, d2, lim = s->p.mag_norm_th * s->mag_norm_ref;
+  int i;
+  if ((s->hi_off[0] == 0.0 && s->hi_off[1] == 0.0 && s->hi_off[2] == 0.0) ||
+      !hard_iron_fit(s, h, &en) || fabs(en - s->mag_norm_ref) > lim) {
+    return;
+  }
+  d0 = h[0] - s->hi_off[0];
+  d1 = h[1] - s->hi_off[1];
+  d2 = h[2] - s->hi_off[2];
+  if (d0 * d0 + d1 * d1 + d2 * d2 > lim * lim) {
+    return;
+  }
+  for (i = 0; i < 3; ++i) {
+    s->hi_off[i] += s->k_hi * (h[i] - s->hi_off[i]);
+  }
+}
+
 /* The magnetometer step: lag compensation, disturbance checks (norm and dip, then the heading
  * disagreement), heading correction. */
 static unsigned heading_update(imu_ahrs_state *s, const double mag_raw[3], const double w[3],
@@ -688,6 +709,10 @@ static unsigned heading_update(imu_ahrs_state *s, const double mag_raw[3], const
   const double *mag = mag_raw;
   unsigned flags;
   if (s->k_hi > 0.0) {
+    if (s->mag_disturbed && !s->hi_was_disturbed) {
+      s->hi_n = 0.0; /* a disturbance starts: fit only the field since */
+    }
+    s->hi_was_disturbed = s->mag_disturbed;
     hard_iron_accumulate(s, mag_raw);
     mag_hi[0] = mag_raw[0] - s->hi_off[0];
     mag_hi[1] = mag_raw[1] - s->hi_off[1];
@@ -710,6 +735,8 @@ static unsigned heading_update(imu_ahrs_state *s, const double mag_raw[3], const
     if (!s->mag_disturbed) {
       return flags; /* the new offset applies from the next sample */
     }
+  } else if (s->k_hi > 0.0) {
+    hard_iron_refine(s);
   }
   if (s->mag_disturbed || !heading_error(s, m6, &err)) {
     return flags;

@@ -7,6 +7,7 @@
 #include <string.h>
 
 #include "imucore/ahrs.h"
+#include "imucore/quat.h"
 
 #define PI 3.14159265358979323846
 #define N_MAX 40000
@@ -57,6 +58,15 @@ static void test_params(void) {
   CHECK(imu_ahrs_init(NULL, NULL, 100.0) == IMU_ERR_NULL, "NULL state");
   CHECK(imu_ahrs_init(&s, NULL, 0.0) == IMU_ERR_VALUE, "fs 0");
   CHECK(imu_ahrs_init(&s, NULL, NAN) == IMU_ERR_VALUE, "fs NaN");
+  p.mag_gyr_ref = -1.0;
+  CHECK(imu_ahrs_init(&s, &p, 100.0) == IMU_ERR_VALUE, "mag_gyr_ref < 0");
+  p = imu_ahrs_params_default;
+  p.rest_kalman = 0.5;
+  CHECK(imu_ahrs_init(&s, &p, 100.0) == IMU_ERR_VALUE, "rest_kalman not 0 or 1");
+  p = imu_ahrs_params_default;
+  p.mag_hi_tau = NAN;
+  CHECK(imu_ahrs_init(&s, &p, 100.0) == IMU_ERR_VALUE, "mag_hi_tau NaN");
+  p = imu_ahrs_params_default;
   p.tau_acc = -1.0;
   CHECK(imu_ahrs_init(&s, &p, 100.0) == IMU_ERR_VALUE, "tau_acc < 0");
   p = imu_ahrs_params_default;
@@ -223,6 +233,58 @@ static void test_mag_delay(void) {
   CHECK(imu_ahrs_mag_delay(&s, &dnull) == IMU_OK && dnull == 0.0, "no data: no lag");
 }
 
+/* Moving hard iron. Oracle: the injected offset. A sensor turning (ideal
+ * gyro, no linear acceleration; the axis wanders so that the field spans the sphere) in a field
+ * of 44.7 uT; from 20 s on a magnet attached to it adds h = (15, -10, 8) uT in the sensor frame.
+ * The field is rejected, the sphere fit finds h, and the corrected field becomes the new reference:
+ * the state's offset equals h and the heading is right again at the end. */
+static void test_hard_iron(void) {
+  const double fs = 100.0, h[3] = {15.0, -10.0, 8.0}, m_e[3] = {0.0, 20.0, -40.0};
+  const double g_e[3] = {0.0, 0.0, 9.81};
+  const size_t n = 9000;
+  double q[4] = {1.0, 0.0, 0.0, 0.0}, dq[4], rv[3], qe[4], qc[4], w[3], err = 0.0;
+  imu_ahrs_state s;
+  size_t k;
+  int adopted_at = -1;
+  CHECK(imu_ahrs_init(&s, NULL, fs) == IMU_OK, "init");
+  for (k = 0; k < n; ++k) {
+    double acc[3], mag[3], out[4];
+    uint8_t f;
+    double t = (double)k / fs;
+    w[0] = 0.8 * sin(2.0 * PI * 0.05 * t);
+    w[1] = 0.8 * cos(2.0 * PI * 0.037 * t);
+    w[2] = 0.6;
+    if (k > 0) { /* sample k is the rate of the step that ends at k */
+      rv[0] = w[0] / fs;
+      rv[1] = w[1] / fs;
+      rv[2] = w[2] / fs;
+      imu_quat_from_rotvec(rv, dq);
+      imu_quat_mul(q, dq, q);
+    }
+    imu_quat_rotate_inv(q, g_e, acc);
+    imu_quat_rotate_inv(q, m_e, mag);
+    if (t >= 20.0) {
+      mag[0] += h[0];
+      mag[1] += h[1];
+      mag[2] += h[2];
+    }
+    CHECK(imu_ahrs_update(&s, acc, w, mag, out, NULL, &f) == IMU_OK, "update %zu", k);
+    if ((f & IMU_AHRS_FLAG_MAG_NEW_FIELD) && adopted_at < 0) {
+      adopted_at = (int)k;
+    }
+    memcpy(qe, out, sizeof(qe));
+  }
+  CHECK(adopted_at > 2000 && adopted_at < 6000, "offset adopted at sample %d", adopted_at);
+  CHECK(fabs(s.hi_off[0] - h[0]) < 0.05 && fabs(s.hi_off[1] - h[1]) < 0.05 &&
+            fabs(s.hi_off[2] - h[2]) < 0.05,
+        "offset (%g, %g, %g)", s.hi_off[0], s.hi_off[1], s.hi_off[2]);
+  CHECK(!s.mag_disturbed, "field accepted at the end");
+  imu_quat_conj(q, qc);
+  imu_quat_mul(qe, qc, qc);
+  err = 2.0 * acos(fmin(1.0, fabs(qc[0])));
+  CHECK(err < 0.5 * PI / 180.0, "final error %g deg", err * 180.0 / PI);
+}
+
 int main(void) {
   test_params();
   test_nonfinite();
@@ -230,6 +292,7 @@ int main(void) {
   test_static_bias(1);
   test_rotation();
   test_mag_delay();
+  test_hard_iron();
   printf("%d passed, %d failed\n", passed, failed);
   return failed != 0;
 }

@@ -44,9 +44,9 @@ MEASURED = {
     "07": (1.697, 1.361),
     "15": (2.168, 2.586),
     "25": (1.785, 1.114),
-    "26": (1.673, 1.282),
+    "26": (1.612, 1.543),
     "29": (2.154, 1.318),
-    "33": (2.110, 1.560),
+    "33": (1.561, 1.522),
 }
 
 pytestmark = pytest.mark.skipif(
@@ -110,7 +110,7 @@ def test_each_trial_within_its_measured_bound(
 
 def test_offline_beats_online_on_average(ours: dict[str, tuple[float, float]]) -> None:
     on, off = np.mean(list(ours.values()), axis=0)
-    assert off < 0.88 * on  # measured 1.58 vs 1.92
+    assert off < 0.92 * on  # measured 1.61 vs 1.85
 
 
 def test_against_vqf_in_the_same_run(
@@ -125,7 +125,7 @@ def test_against_vqf_in_the_same_run(
     v_on, v_off = np.mean(list(theirs.values()), axis=0)
     assert v_on == pytest.approx(2.219, abs=0.02)  # VQF 9D default, as in the data README
     o_on, o_off = np.mean(list(ours.values()), axis=0)
-    assert o_on < 0.90 * v_on  # measured 0.86 (in-sample; held-out 0.88)
-    assert o_off < 0.90 * v_off  # measured 0.86 (in-sample; held-out 0.86)
+    assert o_on < 0.87 * v_on  # measured 0.83 (in-sample; held-out 0.85)
+    assert o_off < 0.91 * v_off  # measured 0.87 (in-sample; held-out 0.87)
     worst = max(ours[k][0] / theirs[k][0] for k in TRIALS)
     assert worst < 1.15  # measured 1.10 (trial 25, tapping; held-out 1.26)

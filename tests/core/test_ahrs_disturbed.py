@@ -58,13 +58,13 @@ def test_moving_hard_iron() -> None:
     # a 32 uT magnet attached to the sensor at 40 s: rejected, then the sphere fit finds the
     # offset and the corrected field is accepted as the new reference
     sim, r, err = _run("hard-iron", AhrsParams())
-    assert err < 2.1  # measured 1.83
+    assert err < 2.1  # measured 1.84
     t_new = np.nonzero(r.mag_new_field)[0] / sim.log.rate
-    assert t_new.size >= 1 and 40.0 < t_new[0] < 80.0  # measured 72.2 s
+    assert t_new.size >= 1 and 40.0 < t_new[0] < 80.0  # measured 69.1 s
     assert not r.mag_disturbed[int(90 * sim.log.rate) :].any()  # heading on the mag again
     _, _, err_nohi = _run("hard-iron", replace(AhrsParams(), mag_hi_tau=0.0), offline=True)
     _, _, err_offline = _run("hard-iron", AhrsParams(), offline=True)
-    assert err_offline < 1.7  # measured 1.43
+    assert err_offline < 1.7  # measured 1.45
     assert err_nohi > 1.3 * err_offline  # measured 2.85 without the fit
 
 

@@ -184,6 +184,7 @@ typedef struct imu_ahrs_state {
   double hi_m[3], hi_mm[6], hi_qm[3], hi_q; /* E[m], E[m m'] (xx xy xz yy yz zz), E[|m|^2 m],
                                                E[|m|^2] */
   double hi_off[3];                         /* hard-iron offset subtracted from the field */
+  int hi_was_disturbed;                     /* mag_disturbed at the previous sample (fit restart) */
   double hi_time;                           /* s the fitted offset has explained the field */
   double n_samples;
   int rest;          /* 1 while at rest */
