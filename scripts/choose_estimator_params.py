@@ -152,6 +152,53 @@ def describe(p: AhrsParams) -> str:
     )
 
 
+def print_broad_table(
+    logs: list[Log], vq: np.ndarray, res: np.ndarray, ratios: np.ndarray, cands: list[AhrsParams]
+) -> None:
+    """The per-trial markdown table: VQF, in-sample and held-out (leave-one-trial-out) RMSE.
+
+    vq: (n_logs, 2) VQF RMSE; res: (n_cand, n_logs, 2) ours; ratios: res over the anchors.
+    """
+    kinds = np.array([lg.kind for lg in logs])
+    everything = np.ones(len(logs), bool)
+    best_all = int(np.argmin([score(r, kinds, everything) for r in ratios]))
+    print(f"in-sample choice: {describe(cands[best_all])}")
+    print()
+    print(
+        "| trial | VQF | offlineVQF | in-sample online | in-sample offline | "
+        "held-out online | held-out offline | held-out choice |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    rows = []
+    for i, lg in enumerate(logs):
+        if lg.kind != "broad":
+            continue
+        mask = everything.copy()
+        mask[i] = False
+        best = int(np.argmin([score(r, kinds, mask) for r in ratios]))
+        rows.append((*vq[i], *res[best_all, i], *res[best, i]))
+        cells = " | ".join(f"{v:.2f}" for v in rows[-1])
+        print(f"| {lg.name} | {cells} | {describe(cands[best])} |")
+    m = np.mean(rows, axis=0)
+    print("| mean | " + " | ".join(f"{v:.2f}" for v in m) + " | |")
+    print(
+        f"| ratio to VQF | | | {m[2] / m[0]:.2f} | {m[3] / m[1]:.2f} | {m[4] / m[0]:.2f} | "
+        f"{m[5] / m[1]:.2f} | |"
+    )
+
+
+def print_sim_rows(logs: list[Log], vq: np.ndarray, base: np.ndarray, chosen: np.ndarray) -> None:
+    """One line per simulated log: VQF, baseline and chosen (online / offline) RMSE, deg."""
+    print("simulated logs (deg; VQF default, baseline, in-sample choice, online / offline):")
+    for i, lg in enumerate(logs):
+        if lg.kind == "sim":
+            print(
+                f"  {lg.name:22s} VQF {vq[i, 0]:6.2f} / {vq[i, 1]:6.2f}   baseline "
+                f"{base[i, 0]:5.2f} / {base[i, 1]:5.2f}   chosen {chosen[i, 0]:5.2f} / "
+                f"{chosen[i, 1]:5.2f}"
+            )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     root = shared_data_dir()
@@ -172,47 +219,11 @@ def main(argv: list[str] | None = None) -> int:
     cands = grid()
     res = np.array([[ours_rmse(p, lg) for lg in logs] for p in cands])  # (n_cand, n_logs, 2)
     ratios = res / base[None]
-    everything = np.ones(len(logs), bool)
-    best_all = int(np.argmin([score(r, kinds, everything) for r in ratios]))
+    best_all = int(np.argmin([score(r, kinds, np.ones(len(logs), bool)) for r in ratios]))
     print(f"# {len(cands)} parameter sets x {len(logs)} logs, {time.perf_counter() - t0:.0f} s")
-    print(f"in-sample choice: {describe(cands[best_all])}")
+    print_broad_table(logs, vq, res, ratios, cands)
     print()
-    print(
-        "| trial | VQF | offlineVQF | in-sample online | in-sample offline | "
-        "held-out online | held-out offline | held-out choice |"
-    )
-    print("|---|---|---|---|---|---|---|---|")
-    sums = np.zeros(6)
-    nb = 0
-    for i, lg in enumerate(logs):
-        if lg.kind != "broad":
-            continue
-        mask = everything.copy()
-        mask[i] = False
-        best = int(np.argmin([score(r, kinds, mask) for r in ratios]))
-        row = (*vq[i], *res[best_all, i], *res[best, i])
-        sums += row
-        nb += 1
-        print(
-            f"| {lg.name} | "
-            + " | ".join(f"{v:.2f}" for v in row)
-            + f" | {describe(cands[best])} |"
-        )
-    m = sums / nb
-    print("| mean | " + " | ".join(f"{v:.2f}" for v in m) + " | |")
-    print(
-        f"| ratio to VQF | | | {m[2] / m[0]:.2f} | {m[3] / m[1]:.2f} | {m[4] / m[0]:.2f} | "
-        f"{m[5] / m[1]:.2f} | |"
-    )
-    print()
-    print("simulated logs (deg; VQF default, baseline, in-sample choice, online / offline):")
-    for i, lg in enumerate(logs):
-        if lg.kind == "sim":
-            print(
-                f"  {lg.name:22s} VQF {vq[i, 0]:6.2f} / {vq[i, 1]:6.2f}   baseline "
-                f"{base[i, 0]:5.2f} / {base[i, 1]:5.2f}   chosen {res[best_all, i, 0]:5.2f} / "
-                f"{res[best_all, i, 1]:5.2f}"
-            )
+    print_sim_rows(logs, vq, base, res[best_all])
     print(f"# total {time.perf_counter() - t0:.0f} s")
     return 0
 
