@@ -659,7 +659,7 @@ static int field_matches_ref(const imu_ahrs_state *s, const double mag[3], const
  * implied earth field norm must match the reference). Returns IMU_AHRS_FLAG_MAG_NEW_FIELD when
  * adopted. */
 static unsigned hard_iron_update(imu_ahrs_state *s, const double mag[3], const double q6[4]) {
-  static const double zero[3] = {0.0, 0.0, 0.0};
+  const double zero[3] = {0.0, 0.0, 0.0};
   double h[3], en;
   int has_off = s->hi_off[0] != 0.0 || s->hi_off[1] != 0.0 || s->hi_off[2] != 0.0;
   if (has_off && field_matches_ref(s, mag, zero, q6)) {
