@@ -4,7 +4,7 @@
  * estimate is finite. */
 #include "fuzz_common.h"
 #include "imucore/ahrs.h"
-#include "imucore/attitude.h"
+#include "imucore/ekf_thesis.h"
 
 #define N_ATT 256
 

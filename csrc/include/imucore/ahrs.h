@@ -11,15 +11,24 @@
  * - heading: a rotation about the earth vertical only (it can never tilt roll or pitch), driven
  *   by the horizontal magnetometer direction with time constant tau_mag, gated on the field norm
  *   and dip against running reference values; a new field is accepted after it has stayed
- *   consistent for mag_new_time seconds of rotation;
+ *   consistent for mag_new_time seconds of rotation; also rejected while the magnetometer heading
+ *   disagrees with the gyro-propagated heading (mag_head_th, for at most mag_reject_max s);
+ * - the heading gain (mag_gyr_ref > 0) is the Kalman gain of a heading variance that grows with
+ *   the rotation rate and through rejections, capped at 1/tau_mag_min so that re-acquisition
+ *   after a rejection turns smoothly;
+ * - a magnet carried with the sensor (a hard-iron offset that appears and stays): a sphere fit of
+ *   the raw field over mag_hi_tau; while the field is rejected, an offset (the fit's centre, or
+ *   none) whose corrected field has the reference norm and dip for mag_hi_time s is adopted;
  * - the magnetometer's lag behind the gyro is compensated to first order, m(t) = m(t - d) -
  *   d w x m, with d learnt online by least squares (the earth-frame field wobbles by
  *   d R (w x m) as the sensor turns; mag_delay_auto) or given (mag_delay);
- * - gyro bias: at rest (detected with thresholds derived from the white noise densities) a
- *   running mean of the gyroscope; in motion without strong linear acceleration, from the
- *   inclination and heading correction rates (which measure the bias error), with time
- *   constant bias_tau_motion while the bias is uncertain and more slowly once a rest has pinned
- *   it down (a scalar bias variance tracks that);
+ * - gyro bias: at rest (detected with thresholds derived from the white noise densities; with
+ *   rest_clip, deviations far above them restart the detector's low-passes so that short rests
+ *   after fast motion are seen) a running mean of the gyroscope, or (rest_kalman) a Kalman
+ *   update that weighs each rest against the bias already known; in motion without strong
+ *   linear acceleration, from the inclination and heading correction rates (which measure the
+ *   bias error), with time constant bias_tau_motion while the bias is uncertain and more slowly
+ *   once a rest has pinned it down (a scalar bias variance tracks that);
  * - offline: forward pass, backward pass on the time-reversed signals started from the forward
  *   end state, a second forward pass started from the backward end state, and the average of the
  *   last two (both fully converged; their errors are lags of opposite sign).
@@ -51,6 +60,7 @@ extern "C" {
 #define IMU_AHRS_FLAG_REST 1u          /* rest detected (bias estimated from the gyro mean) */
 #define IMU_AHRS_FLAG_MAG_DISTURBED 2u /* magnetometer rejected (norm or dip off its reference) */
 #define IMU_AHRS_FLAG_MAG_NEW_FIELD 4u /* a new magnetic field was accepted at this sample */
+#define IMU_AHRS_FLAG_MAG_HEADING 8u   /* magnetometer rejected: heading disagrees with the gyro */
 
 typedef struct imu_ahrs_params {
   double tau_acc;           /* s, > 0: time constant of the inclination correction (acc low-pass
@@ -90,6 +100,37 @@ typedef struct imu_ahrs_params {
                                undisturbed samples) and use it once identified (10 s of data
                                and enough rotation) instead of mag_delay; the offline mode uses
                                the whole first pass's estimate for its other passes */
+  double mag_gyr_ref;       /* rad/s, >= 0 (0 = off: constant gain 1/tau_mag): the heading
+                               uncertainty grows by (1 + (|w| / mag_gyr_ref)^2) times its at-rest
+                               rate (gyro scale errors act in rotation), and while the
+                               magnetometer is rejected; the heading gain is its Kalman gain,
+                               1/tau_mag in the steady state at rest */
+  double tau_mag_min;       /* s, > 0: shortest heading time constant (the gain cap, so that a
+                               re-acquisition after a long rejection turns smoothly) */
+  double mag_head_th;       /* rad, >= 0 (0 = off): reject the magnetometer while its heading
+                               disagrees with the gyro-propagated heading by more than this
+                               (low-passed over mag_head_tau), scaled by the heading standard
+                               deviation relative to its steady state */
+  double mag_head_tau;      /* s, > 0: low-pass of that disagreement */
+  double mag_reject_max;    /* s, > 0: longest rejection by disagreement; after it the
+                               magnetometer is trusted again (the gyro may be the one wrong) */
+  double rest_bias_th;      /* rad/s, >= 0 (0 = off): a candidate rest whose gyro low-pass is
+                               further than this plus 3 bias sigmas from the bias estimate is
+                               motion (a slow steady turn is not a rest) */
+  double rest_kalman;       /* 0 or 1: the at-rest bias update weighs the new mean against the
+                               bias already known (Kalman gain var / (var + N^2 fs)), instead of
+                               restarting a running mean at every rest */
+  double mag_hi_tau;        /* s, >= 0 (0 = off): window of the sphere fit that finds a hard-iron
+                               offset carried with the sensor (a magnet attached to it) */
+  double mag_hi_time;       /* s, > 0: a rejected field whose fitted offset explains it (the
+                               corrected field has the reference norm and dip) for this long
+                               becomes the new offset (flag MAG_NEW_FIELD) */
+  double rest_clip;         /* -, >= 0 (0 = off): a rest-detector deviation beyond rest_clip
+                               times its threshold restarts that low-pass and is clipped there,
+                               so that short rests right after fast motion are detected */
+  double mag_lin_ref;       /* m/s^2, >= 0 (0 = off; with mag_gyr_ref > 0): the heading
+                               measurement variance grows by (RMS linear acceleration /
+                               mag_lin_ref)^2, as the inclination it is measured in degrades */
 } imu_ahrs_params;
 
 /* Defaults. Noise densities: InvenSense MPU-6050 datasheet (gyro 0.005 deg/s/sqrt(Hz), acc 400
@@ -132,6 +173,19 @@ typedef struct imu_ahrs_state {
   double mag_n;                      /* accepted magnetometer samples (start-up averaging) */
   double mag_norm_ref, mag_dip_ref;  /* reference norm (input unit) and dip (rad) */
   double mag_cand_norm, mag_cand_dip, mag_cand_time;
+  double k_mag_max;                         /* heading gain cap per sample */
+  double k_head;                            /* disagreement low-pass gain per sample */
+  double head_var;                          /* heading variance, in units of the per-sample heading
+                                               measurement variance */
+  double head_err_lp;                       /* low-passed heading disagreement (rad) */
+  double head_reject_time;                  /* s rejected by disagreement */
+  double k_hi;                              /* sphere-fit moment gain per sample (0 = off) */
+  double hi_n;                              /* samples in the moments */
+  double hi_m[3], hi_mm[6], hi_qm[3], hi_q; /* E[m], E[m m'] (xx xy xz yy yz zz), E[|m|^2 m],
+                                               E[|m|^2] */
+  double hi_off[3];                         /* hard-iron offset subtracted from the field */
+  int hi_was_disturbed;                     /* mag_disturbed at the previous sample (fit restart) */
+  double hi_time;                           /* s the fitted offset has explained the field */
   double n_samples;
   int rest;          /* 1 while at rest */
   int mag_disturbed; /* 1 while the magnetometer is rejected */
