@@ -22,22 +22,30 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from imulab import __version__
 from imulab.api import datasets, runs, system
-from imulab.api.deps import Services, check_token
+from imulab.api.deps import Services, StreamSlots, check_token
+from imulab.api.docs import docs_router
+from imulab.api.guard import GuardMiddleware
 from imulab.errors import InputError
 from imulab.resources import frontend_dir
 from imulab.service.analysis import TuningCache, attitude_tracks
 from imulab.service.jobs import JobManager
 from imulab.service.settings import Settings
 from imulab.service.store import Store
+from imulab.service.tracks import TrackCache
 
 log = logging.getLogger("imulab.app")
 
 API_PREFIX = "/api/v1"
 DEMO_ID = "demo"
 DEMO_STATIC_ID = "demo-static"
+MAX_DETAIL = 1000
+"""Longest error message an answer carries (characters)."""
+SWEEP_S = 60.0
+"""Seconds between two sweeps of expired dry-run uploads."""
 
 
 def _store_demo(store: Store) -> None:
@@ -84,6 +92,22 @@ def _validation_detail(exc: RequestValidationError) -> str:
     return "; ".join(parts) or "invalid request"
 
 
+def _detail(text: object) -> str:
+    """An error message for an answer: one line, at most ``MAX_DETAIL`` characters."""
+    line = " ".join(str(text).split())
+    return line if len(line) <= MAX_DETAIL else line[: MAX_DETAIL - 20] + " ... (truncated)"
+
+
+async def _sweep_uploads(store: Store, ttl_s: float) -> None:
+    """Delete expired dry-run uploads every ``SWEEP_S`` s while the server runs."""
+    while True:
+        await asyncio.sleep(SWEEP_S)
+        try:
+            await asyncio.to_thread(store.expire_uploads, ttl_s)
+        except OSError as exc:  # a full or read-only disk: say so, try again later
+            log.warning("could not sweep expired uploads: %s", exc)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The FastAPI application for ``settings`` (defaults: ``Settings.from_env()``)."""
     settings = settings or Settings.from_env()
@@ -98,13 +122,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         jobs = JobManager(store, settings.max_concurrent_jobs)
         services = Services(settings, store, jobs, pool, TuningCache(), {})
+        services.streams = StreamSlots(settings.max_event_streams)
+        services.tracks = TrackCache(store, jobs, attitude_tracks)
         pool.submit(_warm_imports)
+        await asyncio.to_thread(store.expire_uploads, settings.upload_ttl_s)
         if settings.demo and store.is_empty():
             await services.run(_store_demo, store)
         app.state.services = services
+        sweeper = asyncio.create_task(_sweep_uploads(store, settings.upload_ttl_s))
         try:
             yield
         finally:
+            sweeper.cancel()
             app.state.services = None
             jobs.shutdown()
             pool.shutdown(wait=True, cancel_futures=True)
@@ -114,7 +143,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="imulab",
         version=__version__,
         summary="Allan deviation, Kalman filtering and attitude evaluation for IMU logs",
-        docs_url="/docs",
+        docs_url=None,  # served from the installed Swagger UI below, or not at all
+        redoc_url=None,
         openapi_url="/openapi.json",
         lifespan=lifespan,
     )
@@ -129,29 +159,47 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_methods=["GET", "POST", "DELETE"],
             allow_headers=["Authorization", "Content-Type"],
         )
+    # outermost: the Host check and the cross-origin write refusal run before anything else
+    app.add_middleware(
+        GuardMiddleware,
+        bind_host=settings.bind_host,
+        extra_hosts=settings.allowed_hosts,
+        cors_origins=settings.cors_origins,
+    )
 
     @app.exception_handler(InputError)
     async def input_error(request: Request, exc: InputError) -> JSONResponse:
         # 413: the rest of the body is never read; closing the connection stops the client
         # from sending it (the server would otherwise drain it to keep the connection alive)
-        headers = {"Connection": "close"} if exc.status_code == 413 else None
-        return JSONResponse({"detail": str(exc)}, status_code=exc.status_code, headers=headers)
+        closing = exc.status_code in (408, 413)
+        headers = {"Connection": "close"} if closing else None
+        return JSONResponse({"detail": _detail(exc)}, status_code=exc.status_code, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-        return JSONResponse({"detail": _validation_detail(exc)}, status_code=422)
+        return JSONResponse({"detail": _detail(_validation_detail(exc))}, status_code=422)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         return JSONResponse(
-            {"detail": str(exc.detail)}, status_code=exc.status_code, headers=exc.headers
+            {"detail": _detail(exc.detail)}, status_code=exc.status_code, headers=exc.headers
         )
+
+    @app.exception_handler(ClientDisconnect)
+    async def client_gone(request: Request, exc: ClientDisconnect) -> JSONResponse:
+        # the client closed the connection mid-request: nobody reads an answer; one line
+        log.info("client disconnected during %s %s", request.method, request.url.path)
+        return JSONResponse({"detail": "client disconnected"}, status_code=400)
+
+    @app.exception_handler(RecursionError)
+    async def too_deep(request: Request, exc: RecursionError) -> JSONResponse:
+        return JSONResponse({"detail": "the request body is nested too deeply"}, status_code=400)
 
     @app.exception_handler(Exception)
     async def internal_error(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return JSONResponse(
-            {"detail": f"internal error: {type(exc).__name__}: {exc}"}, status_code=500
+            {"detail": _detail(f"internal error: {type(exc).__name__}: {exc}")}, status_code=500
         )
 
     guard = [Depends(check_token)]
@@ -168,10 +216,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             services: Services | None = app.state.services
             if services is None:
                 raise InputError("the service is not running", 404)
-            return attitude_tracks(services.store, dataset_id)
+            return services.tracks.get(dataset_id)  # type: ignore[no-any-return]
 
-        app.include_router(viser_routes.create_router(settings, get_attitude))
+        viser_router = viser_routes.create_router(
+            settings, get_attitude, max_streams=settings.max_event_streams
+        )
+        app.include_router(viser_router)
+        app.state.viser_hub = viser_router.hub  # type: ignore[attr-defined]
         app.state.viser_enabled = True
+    docs = docs_router(app.title, app.openapi_url or "/openapi.json")
+    if docs is not None:
+        app.include_router(docs)
     app.include_router(system.static_router)
     static = app.state.frontend_dir
     if static.is_dir():

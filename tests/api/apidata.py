@@ -53,7 +53,9 @@ def imu_csv(
 
 def make_client(data_dir: Path, **kw: object) -> TestClient:
     settings = Settings(data_dir=data_dir, demo=bool(kw.pop("demo", False)), **kw)  # type: ignore[arg-type]
-    return TestClient(create_app(settings), raise_server_exceptions=False)
+    return TestClient(
+        create_app(settings), raise_server_exceptions=False, base_url="http://127.0.0.1"
+    )
 
 
 def upload(client: TestClient, data: bytes, filename: str = "log.csv", **params: str) -> dict:

@@ -51,7 +51,9 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     settings = Settings(
         data_dir=data_dir, demo=False, max_upload_bytes=UPLOAD_LIMIT, max_samples=SAMPLE_LIMIT
     )
-    with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+    with TestClient(
+        create_app(settings), raise_server_exceptions=False, base_url="http://127.0.0.1"
+    ) as client:
         srv = Server(client, data_dir)
         r = client.post(
             "/api/v1/datasets", files={"file": ("before.csv", kit.log_csv(), "text/csv")}

@@ -242,7 +242,9 @@ def audited(tmp_path: Path) -> Iterator[tuple[TestClient, Path, list[str]]]:
 
     sys.addaudithook(hook)  # audit hooks cannot be removed: gated by the event
     settings = Settings(data_dir=tmp_path / "data", demo=False)
-    with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+    with TestClient(
+        create_app(settings), raise_server_exceptions=False, base_url="http://127.0.0.1"
+    ) as client:
         recording.set()
         try:
             yield client, tmp_path / "data", opened
@@ -291,7 +293,9 @@ def test_upload_and_sample_limits(tmp_path: Path) -> None:
     settings = Settings(
         data_dir=tmp_path / "d", demo=False, max_upload_bytes=50_000, max_samples=500
     )
-    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+    with TestClient(
+        create_app(settings), raise_server_exceptions=False, base_url="http://127.0.0.1"
+    ) as c:
         big = kit.log_csv(1200)  # ~ 80 kB
         assert len(big) > 50_000
         r = c.post("/api/v1/datasets", files={"file": ("big.csv", big, "text/csv")})
@@ -312,7 +316,9 @@ def test_concurrent_job_limit(tmp_path: Path) -> None:
     settings = Settings(
         data_dir=tmp_path / "d", demo=False, max_concurrent_jobs=1, job_threshold_samples=1000
     )
-    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+    with TestClient(
+        create_app(settings), raise_server_exceptions=False, base_url="http://127.0.0.1"
+    ) as c:
         r = c.post("/api/v1/datasets", files={"file": ("l.csv", kit.log_csv(60_000), "t/csv")})
         dataset_id = r.json()["dataset"]["id"]
         jobs = []
@@ -349,7 +355,9 @@ def test_concurrent_job_limit(tmp_path: Path) -> None:
 def test_cors_closed_to_foreign_origins(tmp_path: Path, origins: tuple[str, ...]) -> None:
     settings = Settings(data_dir=tmp_path / "d", demo=False, cors_origins=origins)
     evil = {"Origin": "http://evil.example"}
-    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+    with TestClient(
+        create_app(settings), raise_server_exceptions=False, base_url="http://127.0.0.1"
+    ) as c:
         r = c.get("/api/v1/datasets", headers=evil)
         assert "access-control-allow-origin" not in r.headers
         pre = c.options(
@@ -424,5 +432,7 @@ def test_formula_detector_can_fail() -> None:
 @pytest.fixture()
 def client_plain(tmp_path: Path) -> Iterator[TestClient]:
     settings = Settings(data_dir=tmp_path / "d", demo=False)
-    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+    with TestClient(
+        create_app(settings), raise_server_exceptions=False, base_url="http://127.0.0.1"
+    ) as c:
         yield c

@@ -3,22 +3,33 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import logging
+import math
 import time
+import unicodedata
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, Body, Query, Request, Response
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from imulab.api.deps import Services, ServicesDep
-from imulab.api.schemas import ConfirmRequest, FilterRequest, PreviewRequest, RunCreated
-from imulab.api.upload import clean_filename, receive_to_file, sniff_columns
+from imulab.api.schemas import (
+    ConfirmRequest,
+    FilterRequest,
+    PendingUploads,
+    PreviewRequest,
+    RunCreated,
+    StoredUpload,
+)
+from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sniff_columns
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.service import analysis
-from imulab.service.store import channel_names, check_id
+from imulab.service.store import capped_warnings, channel_names, check_id
 
 router = APIRouter(tags=["datasets"])
 logger = logging.getLogger("imulab.api")
@@ -31,37 +42,115 @@ UNIT_CHOICES = {
 }
 
 
-def _parse_mapping(text: str | None) -> dict[str, str] | None:
+MIN_RATE_HZ = 1e-3
+MAX_RATE_HZ = 1e6
+"""The sample rates accepted (Hz): a time base outside them is a wrong unit or a broken clock."""
+MAX_MAPPING_KEYS = 64
+
+# Cyrillic and Greek letters that look like the Latin ones of channel names (acc_x, gyr_y, ...)
+_LOOKALIKES = str.maketrans("асеорхуіјѕԁɡαορτυνκх", "aceopxyijsdgaoptuvkx")
+
+
+def _parse_mapping(text: str | None) -> dict[str, Any] | None:
     if text is None or not text.strip():
         return None
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"mapping is not valid JSON: {exc.msg} at character {exc.pos}") from None
-    if not isinstance(value, dict) or not all(
-        isinstance(k, str) and (v is None or isinstance(v, (str, int, float, dict)))
-        for k, v in value.items()
-    ):
+    except RecursionError:
+        raise InputError("mapping is nested too deeply: it is one flat JSON object") from None
+    return check_mapping(value)
+
+
+def check_mapping(value: Any) -> dict[str, Any] | None:
+    """``value`` if it is a mapping the loader can use, else InputError naming the problem.
+
+    An object of channel -> column name (or index, or null), with ``"units"`` an object of
+    group -> unit and ``"rate"`` a finite sample rate in [MIN_RATE_HZ, MAX_RATE_HZ] Hz.
+    """
+    if value is None:
+        return None
+    example = '{"acc_x": "AccX", "units": {"acc": "g"}}'
+    if not isinstance(value, dict) or len(value) > MAX_MAPPING_KEYS:
         raise InputError(
-            'mapping must be a JSON object, e.g. {"acc_x": "AccX", "units": {"acc": "g"}}'
+            f"mapping must be a JSON object of at most {MAX_MAPPING_KEYS} keys, e.g. {example}"
         )
+    for key, v in value.items():
+        if key == "units":
+            if not isinstance(v, dict) or not all(isinstance(u, str) for u in v.values()):
+                raise InputError('mapping "units" must be an object of unit names: {"acc": "g"}')
+        elif key == "rate":
+            _check_rate(v, "mapping rate")
+        elif not (v is None or isinstance(v, (str, int))) or isinstance(v, bool):
+            raise InputError(f"mapping {key!r} must be a column name, a column index or null")
     return value
 
 
-def _load(services: Services, path: Path, filename: str, mapping: dict[str, str] | None) -> ImuLog:
+def _check_rate(rate: Any, what: str) -> None:
+    ok = isinstance(rate, (int, float)) and not isinstance(rate, bool)
+    if not ok or not math.isfinite(rate) or not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        raise InputError(
+            f"{what} must be a number of Hz in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], got {rate!r}"
+        )
+
+
+def check_time_base(log: ImuLog, name: str) -> None:
+    """InputError 400 unless the log's time is finite and its rate a plausible number of Hz."""
+    if not (math.isfinite(log.duration) and bool(np.all(np.isfinite(log.t)))):
+        raise InputError(f"{name}: the time column is not finite everywhere")
+    _check_rate(log.rate, f"{name}: the sample rate (1 / median time step)")
+
+
+def _skeleton(name: str) -> str:
+    """``name`` as plain ASCII would read it: NFKC (fullwidth -> ASCII), look-alikes replaced."""
+    return unicodedata.normalize("NFKC", name).lower().translate(_LOOKALIKES)
+
+
+def lookalike_warnings(columns: list[str], used: set[str]) -> list[str]:
+    """A warning for each unused column whose name is not plain ASCII but reads as ASCII
+    (``ａｃｃ_x`` in fullwidth letters, ``аcc_x`` with a Cyrillic a): the reader did not take
+    it for a channel, so a sensor may be missing."""
+    out = []
+    for col in columns:
+        if col in used or col.isascii():
+            continue
+        plain = _skeleton(col)
+        if plain.isascii() and any(ch.isalpha() for ch in plain):
+            scripts = sorted({unicodedata.name(ch, "?").split()[0] for ch in col if ch.isalpha()})
+            out.append(
+                f"column {col[:60]!r} is not plain ASCII ({', '.join(scripts)} letters) but reads "
+                f"as {plain[:60]!r}: not used as a channel; rename it or pass a mapping"
+            )
+    return out
+
+
+def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any] | None) -> ImuLog:
     from imulab.io.loader import load
 
-    limit = services.settings.max_samples
+    settings = services.settings
+    limit = settings.max_samples
     try:
-        log = load(path, mapping=mapping, filename=filename, max_rows=limit)
+        log = load(
+            path,
+            mapping=mapping,
+            filename=filename,
+            max_rows=limit,
+            max_bytes=settings.max_text_bytes,
+        )
     except InputError:
         raise
+    except RecursionError:
+        raise InputError(f"{filename}: nested too deeply to be read as a log") from None
     except Exception as exc:  # whatever a user's bytes trip in the reader is a 400, not a 500
-        logger.warning("loader failed on %s", filename, exc_info=True)
+        logger.warning("loader failed on %s: %s: %s", filename, type(exc).__name__, exc)
         raise InputError(f"{filename}: cannot be read as a CSV log ({exc})") from None
     if log.n > limit:
         raise InputError(f"log has {log.n} samples, more than the limit of {limit}", 413)
-    return log
+    check_time_base(log, filename)
+    used = {v for v in log.mapping.values() if isinstance(v, str)}
+    extra = lookalike_warnings(sniff_columns(path), used)
+    return dataclasses.replace(log, warnings=tuple(capped_warnings([*extra, *log.warnings])))
 
 
 PARSED_KEEP = 2
@@ -158,9 +247,13 @@ async def upload_dataset(
     mapping if needed). Otherwise the log is stored at once and its metadata returned.
     """
     store = services.store
+    settings = services.settings
+    if dry_run:
+        _check_quota(services, 0)
     upload_id, part = store.new_upload_path()
+    deadline = BodyDeadline(settings.body_idle_s, settings.min_body_rate, settings.body_grace_s)
     try:
-        got = await receive_to_file(request, part, services.settings.max_upload_bytes)
+        got = await receive_to_file(request, part, settings.max_upload_bytes, deadline)
         fname = (
             clean_filename(got.fields.get("filename") or got.filename or filename) or "upload.csv"
         )
@@ -168,6 +261,7 @@ async def upload_dataset(
         log = await services.run(_load, services, part, fname, chosen)
         preview = _preview(log, part)
         if dry_run:
+            _check_quota(services, got.size)
             store.keep_upload(upload_id, part, fname)
             _remember_parsed(services, upload_id, chosen, log)
             response.status_code = 200
@@ -179,20 +273,87 @@ async def upload_dataset(
         part.unlink(missing_ok=True)
 
 
+def _check_quota(services: Services, size: int) -> None:
+    """429 when one more dry run of ``size`` bytes would pass the quota of waiting uploads."""
+    settings = services.settings
+    pending = services.store.pending_uploads()
+    held = sum(int(p.get("size", 0)) for p in pending)
+    if len(pending) >= settings.max_pending_uploads or held + size > settings.max_pending_bytes:
+        raise InputError(
+            f"{len(pending)} uploads ({held} bytes) already wait for confirmation, the most this "
+            f"server keeps is {settings.max_pending_uploads} ({settings.max_pending_bytes} "
+            "bytes): confirm or discard one (DELETE /uploads/{id}), or wait for them to expire",
+            429,
+        )
+
+
+@router.get(
+    "/uploads",
+    response_model=PendingUploads,
+    summary="Dry-run uploads waiting for confirmation, oldest first",
+)
+async def list_uploads(services: ServicesDep) -> PendingUploads:
+    settings = services.settings
+    pending = [
+        p
+        for p in await services.run(services.store.pending_uploads)
+        if time.time() - p["created"] <= settings.upload_ttl_s
+    ]
+    for p in pending:
+        p["expires"] = p["created"] + settings.upload_ttl_s
+    return PendingUploads.model_validate(
+        {
+            "uploads": pending,
+            "max_uploads": settings.max_pending_uploads,
+            "max_bytes": settings.max_pending_bytes,
+        }
+    )
+
+
 @router.get("/uploads/{upload_id}", summary="The preview of an upload waiting for confirmation")
 async def get_upload(upload_id: str, services: ServicesDep) -> dict[str, Any]:
-    path, meta = services.store.upload(upload_id)
+    path, meta = services.store.upload(upload_id, services.settings.upload_ttl_s)
     log = await services.run(_load, services, path, meta["filename"], None)
     return {"upload_id": upload_id, "filename": meta["filename"], "preview": _preview(log, path)}
 
 
-@router.post("/uploads/{upload_id}/confirm", status_code=201, summary="Store a previewed upload")
+@router.post(
+    "/uploads/{upload_id}/confirm",
+    status_code=201,
+    response_model=StoredUpload,
+    summary="Store a previewed upload (once: a repeated confirm returns the same dataset)",
+)
 async def confirm_upload(
-    upload_id: str, services: ServicesDep, body: Annotated[ConfirmRequest, Body()]
+    upload_id: str,
+    services: ServicesDep,
+    response: Response,
+    body: Annotated[ConfirmRequest, Body()],
 ) -> dict[str, Any]:
-    """Load the kept file again with ``mapping`` (or the detected one) and store it."""
+    """Load the kept file again with ``mapping`` (or the detected one) and store it.
+
+    Confirming is idempotent: a second confirm of the same upload (a double click, a retried
+    request) answers 200 with the dataset the first one stored, and stores nothing."""
+    check_id(upload_id, "upload")
+    lock = services.confirm_locks.setdefault(upload_id, asyncio.Lock())
+    try:
+        async with lock:
+            return await _confirm_once(upload_id, services, response, body)
+    finally:
+        if not lock.locked():
+            services.confirm_locks.pop(upload_id, None)
+
+
+async def _confirm_once(
+    upload_id: str, services: ServicesDep, response: Response, body: ConfirmRequest
+) -> dict[str, Any]:
     store = services.store
-    path, meta = store.upload(upload_id)
+    earlier = store.confirmed(upload_id)
+    if earlier is not None:
+        stored = store.dataset(earlier)
+        response.status_code = 200
+        return {"dataset": stored, "preview": None, "already_confirmed": True}
+    path, meta = store.upload(upload_id, services.settings.upload_ttl_s)
+    check_mapping(body.mapping)
     hit = _parsed(services, upload_id, body.mapping)
     if hit is None:
         log = await services.run(_load, services, path, meta["filename"], body.mapping)
@@ -201,14 +362,18 @@ async def confirm_upload(
     preview = _preview(log, path)
     label = body.name or meta["filename"]
     stored = await services.run(store.add_dataset, log, label, None, body.mapping is not None)
+    await services.run(store.mark_confirmed, upload_id, stored["id"])
+    services.parsed.pop(upload_id, None)
     if hit is not None:
         services.allan_pending[stored["id"]] = allan
-    return {"dataset": stored, "preview": preview}
+    return {"dataset": stored, "preview": preview, "already_confirmed": False}
 
 
 @router.delete("/uploads/{upload_id}", status_code=204, summary="Discard a previewed upload")
 async def discard_upload(upload_id: str, services: ServicesDep) -> Response:
-    services.store.upload(upload_id)
+    """Drop the kept file (or, once confirmed, the record of that confirmation)."""
+    if services.store.confirmed(upload_id) is None:
+        services.store.upload(upload_id, services.settings.upload_ttl_s)
     services.store.drop_upload(upload_id)
     services.parsed.pop(upload_id, None)
     return Response(status_code=204)
@@ -231,10 +396,15 @@ async def get_dataset(dataset_id: str, services: ServicesDep) -> dict[str, Any]:
 
 
 @router.delete("/datasets/{dataset_id}", status_code=204, summary="Delete a dataset and its runs")
-async def delete_dataset(dataset_id: str, services: ServicesDep) -> Response:
+async def delete_dataset(dataset_id: str, services: ServicesDep, request: Request) -> Response:
     await services.run(services.store.delete_dataset, dataset_id)
     services.allan_locks.pop(dataset_id, None)
     services.allan_pending.pop(dataset_id, None)
+    if services.tracks is not None:
+        services.tracks.invalidate(dataset_id)
+    hub = getattr(request.app.state, "viser_hub", None)
+    if hub is not None:  # its 3D view stops: the relay's websockets close, cursors answer 404
+        await services.run(hub.invalidate, dataset_id)
     return Response(status_code=204)
 
 
@@ -343,6 +513,9 @@ async def create_run(
     def immediate() -> None:
         try:
             analysis.run_filter(store, dataset_id, run_id, req, lambda f, m: None)
+        except (InputError, ValueError) as exc:  # refused parameters: no run is kept
+            store.delete_run(run_id)
+            raise InputError(f"filter refused: {exc}", getattr(exc, "status_code", 400)) from None
         except Exception as exc:
             store.set_run_status(run_id, "failed", str(exc))
             raise

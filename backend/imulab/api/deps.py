@@ -19,6 +19,28 @@ from imulab.service.store import Store
 T = TypeVar("T")
 
 
+class StreamSlots:
+    """A count of the open Server-Sent-Event streams, to refuse one past ``limit`` (503).
+
+    Used on the event loop only (no lock). ``check`` runs in the route, ``opened`` / ``closed``
+    in the stream itself, so a stream that never starts holds no slot.
+    """
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.active = 0
+
+    def check(self) -> None:
+        if self.active >= self.limit:
+            raise HTTPException(503, f"too many event streams open (the limit is {self.limit})")
+
+    def opened(self) -> None:
+        self.active += 1
+
+    def closed(self) -> None:
+        self.active -= 1
+
+
 @dataclass
 class Services:
     """What the lifespan creates and closes: reached by routes through ``get_services``."""
@@ -31,6 +53,9 @@ class Services:
     allan_locks: dict[str, asyncio.Lock]
     parsed: dict[str, tuple[str, Any, Any]] = field(default_factory=dict)
     allan_pending: dict[str, asyncio.Future[dict[str, Any]]] = field(default_factory=dict)
+    streams: StreamSlots = field(default_factory=lambda: StreamSlots(256))
+    tracks: Any = None  # imulab.service.tracks.TrackCache, when the 3D view is installed
+    confirm_locks: dict[str, asyncio.Lock] = field(default_factory=dict)
 
     async def run(self, fn: Callable[..., T], *args: Any) -> T:
         """Run CPU work on the pool (the C core releases the GIL), never on the event loop."""
@@ -48,14 +73,43 @@ def get_services(request: Request) -> Services:
 ServicesDep = Annotated[Services, Depends(get_services)]
 
 
+TOKEN_COOKIE = "imulab_token"
+"""The cookie the dashboard page (and the 3D view's page) keeps the token in."""
+
+
+def token_ok(
+    expected: str | None, authorization: str | None, query: str | None, cookie: str | None
+) -> bool:
+    """The one token check of every route and websocket.
+
+    The first credential present decides, in this order: an ``Authorization`` header (which
+    must be ``Bearer <token>``), ``?token=`` (for what a browser cannot give a header: a link, an
+    EventSource, a websocket), the ``imulab_token`` cookie. A wrong header is refused even beside
+    a valid ``?token=``. Compared as UTF-8 bytes in constant time, so a non-ASCII token is
+    simply wrong (401), never an error.
+    """
+    if not expected:
+        return True
+    if authorization is not None:
+        scheme, _, value = authorization.partition(" ")
+        given = value.strip() if scheme.lower() == "bearer" else ""
+    elif query is not None:
+        given = query
+    else:
+        given = cookie or ""
+    return secrets.compare_digest(_utf8(given), _utf8(expected))
+
+
+def _utf8(text: str) -> bytes:
+    return text.encode("utf-8", "surrogatepass")
+
+
 def check_token(request: Request) -> None:
-    """When a token is configured, require it as ``Authorization: Bearer`` or ``?token=``."""
-    token = request.app.state.settings.token
-    if not token:
-        return
-    given = request.query_params.get("token", "")
-    auth = request.headers.get("authorization", "")
-    if auth.lower().startswith("bearer "):
-        given = auth[7:].strip()
-    if not secrets.compare_digest(given.encode(), token.encode()):
+    """When a token is configured, require it (see :func:`token_ok`); 401 otherwise."""
+    if not token_ok(
+        request.app.state.settings.token,
+        request.headers.get("authorization"),
+        request.query_params.get("token"),
+        request.cookies.get(TOKEN_COOKIE),
+    ):
         raise HTTPException(401, "missing or wrong token", headers={"WWW-Authenticate": "Bearer"})

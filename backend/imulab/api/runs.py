@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
-import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Query
 from fastapi.responses import FileResponse, StreamingResponse
 from starlette.background import BackgroundTask
 
-from imulab.api.deps import ServicesDep
+from imulab.api.deps import Services, ServicesDep
 from imulab.api.schemas import JobState
 from imulab.errors import InputError
 from imulab.service import analysis
@@ -21,6 +21,7 @@ from imulab.service.jobs import TERMINAL
 from imulab.service.store import check_id, new_id
 
 router = APIRouter(tags=["runs"])
+SSE_KEEPALIVE = 15.0  # s between keep-alive comments on an idle event stream
 
 
 @router.get("/runs/{run_id}", summary="Run parameters, status/progress, summary and verdict")
@@ -94,32 +95,45 @@ async def cancel_job(job_id: str, services: ServicesDep) -> dict[str, Any]:
     response_class=StreamingResponse,
     summary="Server-sent events: the job's state on every change until it ends",
 )
-async def job_events(job_id: str, services: ServicesDep, request: Request) -> StreamingResponse:
+async def job_events(job_id: str, services: ServicesDep) -> StreamingResponse:
     check_id(job_id, "job")
     services.jobs.get(job_id)
+    services.streams.check()
+    return StreamingResponse(
+        _job_events(services, job_id),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"},
+    )
 
-    async def events() -> AsyncIterator[str]:
+
+async def _job_events(services: Services, job_id: str) -> AsyncIterator[str]:
+    """The job's state on every change (woken by the job manager, no polling), a keep-alive
+    comment every ``SSE_KEEPALIVE`` s, until the job ends."""
+    loop = asyncio.get_running_loop()
+    changed = asyncio.Event()
+
+    def notify() -> None:
+        with contextlib.suppress(RuntimeError):  # the loop is closed: the stream is gone
+            loop.call_soon_threadsafe(changed.set)
+
+    unwatch = services.jobs.watch(job_id, notify)
+    services.streams.opened()
+    try:
         last: tuple[Any, ...] | None = None
-        beat = time.monotonic()
         while True:
+            changed.clear()
             state = services.jobs.get(job_id)
             key = (state["status"], state["progress"], state["message"])
             if key != last:
                 last = key
-                beat = time.monotonic()
                 yield f"event: {'end' if state['status'] in TERMINAL else 'progress'}\n"
                 yield f"data: {json.dumps(state)}\n\n"
                 if state["status"] in TERMINAL:
                     return
-            elif time.monotonic() - beat > 15.0:
-                beat = time.monotonic()
+            try:
+                await asyncio.wait_for(changed.wait(), SSE_KEEPALIVE)
+            except asyncio.TimeoutError:
                 yield ": keep-alive\n\n"
-            if await request.is_disconnected():
-                return
-            await asyncio.sleep(0.1)
-
-    return StreamingResponse(
-        events(),
-        media_type="text/event-stream",
-        headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"},
-    )
+    finally:
+        unwatch()
+        services.streams.closed()

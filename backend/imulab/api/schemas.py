@@ -11,6 +11,9 @@ Preset = Literal["thesis", "noise-model", "none", "best-for-attitude"]
 
 Triple = list[float] | float
 
+MAX_NOISE = 1e12
+"""Largest q or r accepted (signal unit^2): past it the filter's arithmetic loses every digit."""
+
 
 def _check_triple(value: Triple | None, name: str, positive: bool) -> Triple | None:
     if value is None:
@@ -21,6 +24,8 @@ def _check_triple(value: Triple | None, name: str, positive: bool) -> Triple | N
     for v in values:
         if not math.isfinite(v):
             raise ValueError(f"{name} must be finite")
+        if v > MAX_NOISE:
+            raise ValueError(f"{name} must be at most {MAX_NOISE:g}")
         if positive and v <= 0:
             raise ValueError(f"{name} must be > 0")
         if not positive and v < 0:
@@ -98,6 +103,30 @@ class ConfirmRequest(BaseModel):
         '{"acc": "g"}}; see imulab.io.loader.load',
     )
     name: str | None = Field(None, max_length=200)
+
+
+class PendingUpload(BaseModel):
+    upload_id: str
+    filename: str
+    created: float = Field(description="Unix time the dry run was received, s")
+    expires: float = Field(description="Unix time it is deleted unless confirmed, s")
+    size: int = Field(description="bytes kept")
+
+
+class PendingUploads(BaseModel):
+    uploads: list[PendingUpload]
+    max_uploads: int = Field(description="most dry runs kept at once (429 beyond)")
+    max_bytes: int = Field(description="most bytes of dry runs kept at once (429 beyond)")
+
+
+class StoredUpload(BaseModel):
+    dataset: dict[str, Any]
+    preview: dict[str, Any] | None = Field(
+        None, description="the preview (null when the upload had been confirmed before)"
+    )
+    already_confirmed: bool = Field(
+        False, description="true when an earlier confirm stored it: nothing new was stored"
+    )
 
 
 class RunCreated(BaseModel):

@@ -9,8 +9,11 @@ streaming parser): the part named ``file`` goes to the file, small text fields (
 
 from __future__ import annotations
 
+import asyncio
 import gzip
 import re
+import time
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +24,43 @@ from imulab.errors import InputError
 
 MAX_FIELD_BYTES = 64 * 1024
 SAFE_NAME = re.compile(r"[^A-Za-z0-9._ ()+-]")
+MAX_COLUMNS_LISTED = 200
+MAX_COLUMN_CHARS = 100
+
+
+@dataclass(frozen=True)
+class BodyDeadline:
+    """How slowly a body may arrive: ``idle_s`` without a byte, or an average below
+    ``min_rate`` bytes/s once ``grace_s`` seconds have passed, ends it with 408."""
+
+    idle_s: float = 30.0
+    min_rate: float = 16 * 1024
+    grace_s: float = 20.0
+
+
+async def _chunks(request: Request, deadline: BodyDeadline) -> AsyncIterator[bytes]:
+    """The body's chunks as they arrive, with ``deadline`` enforced (InputError 408)."""
+    stream = request.stream().__aiter__()
+    start = time.monotonic()
+    total = 0
+    while True:
+        try:
+            chunk = await asyncio.wait_for(stream.__anext__(), deadline.idle_s)
+        except StopAsyncIteration:
+            return
+        except asyncio.TimeoutError:
+            raise InputError(
+                f"upload stalled: no data for {deadline.idle_s:g} s", status_code=408
+            ) from None
+        total += len(chunk)
+        elapsed = time.monotonic() - start
+        if elapsed > deadline.grace_s and total < deadline.min_rate * elapsed:
+            raise InputError(
+                f"upload too slow: {total} bytes in {elapsed:.0f} s, below the "
+                f"{deadline.min_rate:g} bytes/s this server needs",
+                status_code=408,
+            )
+        yield chunk
 
 
 @dataclass
@@ -55,8 +95,15 @@ def _too_large(limit: int) -> InputError:
     )
 
 
-async def receive_to_file(request: Request, target: Path, limit: int) -> Received:
-    """Stream the request body (raw or multipart) into ``target``; InputError 413/400 on misuse."""
+async def receive_to_file(
+    request: Request, target: Path, limit: int, deadline: BodyDeadline | None = None
+) -> Received:
+    """Stream the request body (raw or multipart) into ``target``; InputError 413/400 on misuse,
+    408 when it arrives slower than ``deadline`` allows.
+
+    A multipart body must hold exactly one ``file`` part and end with its closing boundary (a
+    truncated upload is refused, not stored)."""
+    deadline = deadline or BodyDeadline()
     declared = request.headers.get("content-length")
     if declared and declared.isdigit() and int(declared) > limit + MAX_FIELD_BYTES * 4:
         raise _too_large(limit)
@@ -72,6 +119,7 @@ async def receive_to_file(request: Request, target: Path, limit: int) -> Receive
             headers: dict[bytes, bytes] = {}
             cur: dict[str, bytes] = {"field": b"", "value": b""}
             seen_file = False
+            finished = False
 
             def on_header_field(data: bytes, start: int, end: int) -> None:
                 cur["field"] += data[start:end]
@@ -89,6 +137,8 @@ async def receive_to_file(request: Request, target: Path, limit: int) -> Receive
                 name = opts.get(b"name", b"").decode("utf-8", "replace")
                 state.name = name
                 if name == "file":
+                    if seen_file:
+                        raise InputError('multipart upload with more than one "file" part')
                     seen_file = True
                     fname = opts.get(b"filename")
                     out.filename = fname.decode("utf-8", "replace") if fname else None
@@ -108,6 +158,10 @@ async def receive_to_file(request: Request, target: Path, limit: int) -> Receive
                 if state.name is not None and state.name != "file":
                     out.fields[state.name] = bytes(state.buf).decode("utf-8", "replace")
 
+            def on_end() -> None:
+                nonlocal finished
+                finished = True
+
             parser = MultipartParser(
                 boundary,
                 {
@@ -117,9 +171,10 @@ async def receive_to_file(request: Request, target: Path, limit: int) -> Receive
                     "on_headers_finished": on_headers_finished,
                     "on_part_data": on_part_data,
                     "on_part_end": on_part_end,
+                    "on_end": on_end,
                 },
             )
-            async for chunk in request.stream():
+            async for chunk in _chunks(request, deadline):
                 total += len(chunk)
                 if total > limit + MAX_FIELD_BYTES * 4 or out.size > limit:
                     raise _too_large(limit)
@@ -133,8 +188,12 @@ async def receive_to_file(request: Request, target: Path, limit: int) -> Receive
                 raise _too_large(limit)
             if not seen_file:
                 raise InputError('multipart upload without a "file" field')
+            if not finished:
+                raise InputError(
+                    "multipart upload without its closing boundary: the body was cut short"
+                )
         else:
-            async for chunk in request.stream():
+            async for chunk in _chunks(request, deadline):
                 total += len(chunk)
                 if total > limit:
                     raise _too_large(limit)
@@ -183,5 +242,5 @@ def sniff_columns(path: Path, limit: int = 65536) -> list[str]:
         if len(cells) == width and not all(numeric(c) for c in cells if c):
             if cells and cells[0].startswith("#"):
                 cells[0] = cells[0].lstrip("#").strip()
-            return cells
+            return [c[:MAX_COLUMN_CHARS] for c in cells[:MAX_COLUMNS_LISTED]]
     return []

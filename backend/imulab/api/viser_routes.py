@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import hmac
 import json
 import re
 from collections.abc import AsyncIterator
@@ -43,15 +42,22 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 
+from imulab.api.deps import TOKEN_COOKIE, StreamSlots, token_ok
 from imulab.errors import InputError
 from imulab.viz import scene as sc
-from imulab.viz.server import AttitudeSource, AttitudeView, CursorFeed, ViserHub
+from imulab.viz.server import (
+    VIEW_SECRET_HEADER,
+    AttitudeSource,
+    AttitudeView,
+    CursorFeed,
+    ViserHub,
+)
 
 CLIENT_HTML = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
-TOKEN_COOKIE = "imulab_token"
-DATASET_ID = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$"
+DATASET_ID = r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}"
 _DATASET_RE = re.compile(DATASET_ID)
 SSE_KEEPALIVE = 15.0  # s between keep-alive comments on an idle event stream
+SSE_MAX_RATE = 20.0  # most cursor events a second per stream (the newest position is sent)
 
 
 class _HasToken(Protocol):
@@ -77,7 +83,10 @@ class CursorResponse(BaseModel):
 
 
 def create_router(
-    settings: _HasToken, get_attitude: AttitudeSource, max_views: int = 4
+    settings: _HasToken,
+    get_attitude: AttitudeSource,
+    max_views: int = 4,
+    max_streams: int = 256,
 ) -> APIRouter:
     """The router of the 3D view; its lifespan stops the viser servers on shutdown.
 
@@ -92,9 +101,12 @@ def create_router(
         Called from a worker thread, never on the event loop.
     max_views:
         How many datasets keep a live viser server at once (least recently used stopped).
+    max_streams:
+        Most cursor event streams open at once (503 beyond).
     """
     hub = ViserHub(get_attitude, max_views=max_views)
     token = settings.token or None
+    streams = StreamSlots(max_streams)
 
     @contextlib.asynccontextmanager
     async def lifespan(_app: Any) -> AsyncIterator[None]:
@@ -106,19 +118,11 @@ def create_router(
     router = APIRouter(lifespan=lifespan)
     router.hub = hub  # type: ignore[attr-defined]
 
-    def _authorized(query: str | None, header: str | None, cookie: str | None) -> bool:
-        if token is None:
-            return True
-        offered = [query, cookie]
-        if header and header.lower().startswith("bearer "):
-            offered.append(header[7:].strip())
-        return any(o is not None and hmac.compare_digest(o, token) for o in offered)
-
     def require_token(
         request: Request, token_q: Annotated[str | None, Query(alias="token")] = None
     ) -> None:
         cookie = request.cookies.get(TOKEN_COOKIE)
-        if not _authorized(token_q, request.headers.get("authorization"), cookie):
+        if not token_ok(token, request.headers.get("authorization"), token_q, cookie):
             raise HTTPException(status_code=401, detail="missing or wrong access token")
 
     async def get_view(dataset_id: str, refresh: bool = False) -> AttitudeView:
@@ -152,7 +156,7 @@ def create_router(
         await get_view(dataset_id, refresh=True)
         html = await run_in_threadpool(_client_html)
         response = HTMLResponse(html, headers={"Cache-Control": "no-cache"})
-        if token is not None and token_q is not None:
+        if token is not None and token_q is not None and token_ok(token, None, token_q, None):
             # The websocket handshake cannot carry a header or this page's query: a cookie
             # scoped to this view's path can.
             response.set_cookie(
@@ -165,16 +169,17 @@ def create_router(
         return response
 
     async def relay(websocket: WebSocket, dataset_id: str) -> None:
-        if not _DATASET_RE.match(dataset_id):
+        if not _DATASET_RE.fullmatch(dataset_id):
             await websocket.close(code=1008, reason="bad dataset id")
             return
         headers = websocket.headers
         if not _same_origin(headers.get("origin"), headers.get("host")):
             await websocket.close(code=1008, reason="cross-origin websocket refused")
             return
-        if not _authorized(
-            websocket.query_params.get("token"),
+        if not token_ok(
+            token,
             headers.get("authorization"),
+            websocket.query_params.get("token"),
             websocket.cookies.get(TOKEN_COOKIE),
         ):
             await websocket.close(code=1008, reason="missing or wrong access token")
@@ -188,6 +193,7 @@ def create_router(
         try:
             upstream = await websockets.asyncio.client.connect(
                 f"ws://{view.server.get_host()}:{view.port}/",
+                additional_headers={VIEW_SECRET_HEADER: view.secret},
                 subprotocols=[websockets.Subprotocol(p) for p in offered] or None,
                 max_size=None,
                 compression=None,
@@ -245,6 +251,7 @@ def create_router(
     )
     async def cursor_events(dataset_id: str, request: Request) -> StreamingResponse:
         view = await get_view(dataset_id)
+        streams.check()
         feed = CursorFeed(asyncio.get_running_loop())
 
         def forward(event: Any) -> None:
@@ -253,13 +260,18 @@ def create_router(
 
         async def stream() -> AsyncIterator[str]:
             unsubscribe = view.subscribe(forward)
+            streams.opened()
             try:
                 yield _sse(view.state().as_dict())
                 while not await request.is_disconnected():
                     event = await feed.next(timeout=SSE_KEEPALIVE)
                     yield ": keep-alive\n\n" if event is None else _sse(event.as_dict())
+                    # at most SSE_MAX_RATE events a second: during playback the feed keeps
+                    # only the newest position, so a stream costs the same at any frame rate
+                    await asyncio.sleep(1.0 / SSE_MAX_RATE)
             finally:
                 unsubscribe()
+                streams.closed()
 
         return StreamingResponse(
             stream(),
@@ -299,7 +311,7 @@ def _client_html() -> str:
 
 
 def _check_id(dataset_id: str) -> None:
-    if not _DATASET_RE.match(dataset_id):
+    if not _DATASET_RE.fullmatch(dataset_id):
         raise HTTPException(404, detail=f"unknown dataset {dataset_id!r}")
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from imulab.errors import InputError
@@ -38,6 +39,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from imulab.api.serving import exposure_warning, raise_open_files_limit, uvicorn_options
     from imulab.app import create_app
     from imulab.service.settings import MIB, Settings
 
@@ -45,7 +47,20 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--port must be in 1..65535, got {args.port}")
     data_dir = args.data_dir or Path(os.environ.get("IMULAB_DATA_DIR") or "imulab-data")
     upload = None if args.max_upload_mb is None else int(args.max_upload_mb * MIB)
-    settings = Settings.from_env(data_dir=data_dir, demo=args.demo, max_upload_bytes=upload)
+    settings = Settings.from_env(
+        data_dir=data_dir, demo=args.demo, max_upload_bytes=upload, bind_host=args.host
+    )
+    warning = exposure_warning(args.host, settings.token)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
+    raise_open_files_limit()
     app = create_app(settings)
-    uvicorn.run(app, host=args.host, port=args.port, workers=1, log_level=args.log_level)
+    uvicorn.run(
+        app,
+        host=args.host,
+        port=args.port,
+        workers=1,
+        log_level=args.log_level,
+        **uvicorn_options(settings),
+    )
     return 0

@@ -23,7 +23,14 @@ import numpy as np
 
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
-from imulab.io.loader import MIN_SAMPLES, _decompress, load_text
+from imulab.io.loader import (
+    DECOMPRESS_STEP,
+    MIN_SAMPLES,
+    Budget,
+    _decompress,
+    _LineGuard,
+    load_text,
+)
 
 #: Sensor Logger file per channel group, in the order that picks the time base.
 SENSOR_LOGGER_FILES = (
@@ -32,6 +39,10 @@ SENSOR_LOGGER_FILES = (
     ("mag", "magnetometer.csv"),
 )
 _LOG_SUFFIXES = (".csv", ".csv.gz", ".txt", ".tsv")
+#: Most members a zip may list (a Sensor Logger export has about 15).
+MAX_MEMBERS = 1000
+#: File names listed in a message at most.
+_LISTED = 10
 
 
 def load_zip(
@@ -39,7 +50,7 @@ def load_zip(
     name: str,
     mapping: Mapping[str, Any] | None,
     max_rows: int | None,
-    limit: int,
+    limit: int | Budget,
 ) -> ImuLog:
     """Read a zip holding one log, or a Sensor Logger export (see the module docstring).
 
@@ -52,14 +63,22 @@ def load_zip(
     mapping, max_rows:
         As for :func:`imulab.io.loader.load` (a mapping applies to a single zipped log only).
     limit:
-        Largest decompressed size of one member in bytes (InputError 413 beyond it).
+        Largest decompressed size of all members together in bytes, or the budget left by the
+        outer layers (InputError 413 beyond it).
     """
+    budget = limit if isinstance(limit, Budget) else Budget(limit)
     try:
         archive = zipfile.ZipFile(io.BytesIO(data))
     except zipfile.BadZipFile:
         raise InputError(f"{name}: not a valid zip archive") from None
+    infos = archive.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise InputError(
+            f"{name}: the zip lists {len(infos)} members, more than {MAX_MEMBERS}; "
+            "a zip must hold one log or a Sensor Logger export"
+        )
     members = {}
-    for info in archive.infolist():
+    for info in infos:
         path = PurePosixPath(info.filename)
         if info.is_dir() or "__MACOSX" in path.parts or path.name.startswith("."):
             continue
@@ -68,29 +87,49 @@ def load_zip(
     if any(key in members for _, key in SENSOR_LOGGER_FILES):
         if mapping:
             raise InputError(f"{name}: a mapping cannot be applied to a Sensor Logger archive")
-        return _sensor_logger(archive, members, name, max_rows, limit)
+        return _sensor_logger(archive, members, name, max_rows, budget)
     if len(members) != 1:
-        found = ", ".join(sorted(i.filename for i in members.values())) or "none"
+        names = sorted(i.filename[:80] for i in members.values())
+        found = ", ".join(names[:_LISTED]) or "none"
+        if len(names) > _LISTED:
+            found += f", ... ({len(names)} files)"
         raise InputError(
             f"{name}: a zip must hold one log or a Sensor Logger export; CSV files found: {found}"
         )
     (info,) = members.values()
-    text = _read_member(archive, info, name, limit)
+    text = _read_member(archive, info, name, budget)
     return load_text(text, f"{name}/{PurePosixPath(info.filename).name}", mapping, max_rows)[0]
 
 
-def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, limit: int) -> bytes:
-    member = f"{name}/{info.filename}"
-    if info.file_size > limit:
-        raise InputError(f"{member}: {info.file_size} bytes, more than the limit", status_code=413)
+def _read_member(
+    archive: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, budget: Budget
+) -> bytes:
+    """One member's text, read in steps charged to ``budget`` (a gzip member is unpacked on
+    the same budget), with the line-length limit checked while it is read."""
+    member = f"{name}/{info.filename[:120]}"
+    if info.file_size > budget.left:
+        raise InputError(
+            f"{member}: {info.file_size} bytes, more than the limit of {budget.limit}",
+            status_code=413,
+        )
+    parts: list[bytes] = []
+    guard = _LineGuard(member)
+    gzipped = False
     try:
         with archive.open(info) as fh:
-            raw = fh.read(limit + 1)
+            while chunk := fh.read(DECOMPRESS_STEP):
+                budget.charge(len(chunk), member)
+                gzipped = gzipped or (not parts and chunk[:2] == b"\x1f\x8b")
+                if not gzipped:
+                    guard.feed(chunk)
+                parts.append(chunk)
     except (zipfile.BadZipFile, EOFError, OSError, NotImplementedError) as exc:
         raise InputError(f"{member}: cannot be extracted ({exc})") from None
-    if len(raw) > limit:
-        raise InputError(f"{member}: decompresses to more than {limit} bytes", status_code=413)
-    return _decompress(raw, member, limit)
+    raw = b"".join(parts)
+    if not gzipped:
+        return raw
+    budget.charge(-len(raw), member)  # the compressed bytes are not text: charge the output
+    return _decompress(raw, member, budget)
 
 
 def _sensor_logger(
@@ -98,7 +137,7 @@ def _sensor_logger(
     members: dict[str, zipfile.ZipInfo],
     name: str,
     max_rows: int | None,
-    limit: int,
+    limit: Budget,
 ) -> ImuLog:
     warnings: list[str] = []
     if "accelerometer.csv" in members and "totalacceleration.csv" not in members:

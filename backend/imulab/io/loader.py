@@ -37,6 +37,10 @@ QUAT_NORM_TOL = 1e-2
 #: Largest decompressed text accepted (bytes); with ``max_rows``, 2 KiB a row at most (this
 #: bounds a gzip or zip bomb).
 MAX_TEXT_BYTES = 4 << 30
+#: Longest line accepted (bytes): a header of 200 000 columns fits, a one-line bomb does not.
+MAX_LINE_BYTES = 16 << 20
+#: Most bytes one decompression step produces (the bomb check runs between steps).
+DECOMPRESS_STEP = 1 << 20
 #: Jitter (std of dt / median dt) above which the loader says so in the warnings.
 JITTER_NOTE = 1e-3
 
@@ -80,6 +84,7 @@ def load(
     mapping: Mapping[str, Any] | None = None,
     filename: str | None = None,
     max_rows: int | None = None,
+    max_bytes: int | None = None,
 ) -> ImuLog:
     """Read a CSV, gzip-compressed CSV or zipped IMU log.
 
@@ -101,6 +106,9 @@ def load(
         Name used in messages and for hints (``Accelerometer.csv``) when a buffer is given.
     max_rows:
         Largest number of data rows accepted (InputError with status 413 beyond it).
+    max_bytes:
+        Largest decompressed size in bytes, over every layer of a gzip / zip (default
+        :func:`text_limit` of ``max_rows``; InputError 413 beyond it).
 
     Returns
     -------
@@ -118,12 +126,15 @@ def load(
         column, fewer than ``MIN_SAMPLES`` samples, non-increasing time, a non-unit quaternion.
     """
     raw, name = _read_bytes(path_or_buffer, filename)
-    limit = text_limit(max_rows)
-    data = _decompress(raw, name, limit)
+    budget = Budget(text_limit(max_rows) if max_bytes is None else max_bytes)
+    data = _decompress(raw, name, budget)
     if data[:4] == b"PK\x03\x04":
         from imulab.io.archive import load_zip
 
-        return load_zip(data, name, mapping, max_rows, limit)
+        return load_zip(data, name, mapping, max_rows, budget)
+    if data is raw:  # plain text: the same budget and line limit as decompressed text
+        budget.charge(len(data), name)
+        check_line_lengths(data, name)
     return load_text(data, name, mapping, max_rows)[0]
 
 
@@ -143,7 +154,7 @@ def load_text(
     The first timestamp (``nan`` when the time was synthesized from a rate) lets per-sensor files
     be put on one time base (:mod:`imulab.io.archive`).
     """
-    text = _locate(data, name)
+    text = _locate(cr_to_lf(data), name)
     warnings: list[str] = []
     if text.decimal_comma:
         warnings.append("decimal commas read as decimal points")
@@ -178,37 +189,112 @@ def _read_bytes(source: Source, filename: str | None) -> tuple[bytes, str]:
     return bytes(content), Path(name).name if name and not name.startswith("<") else name
 
 
-def _decompress(raw: bytes, name: str, limit: int) -> bytes:
-    """Gunzip ``raw`` (every member) when it starts with the gzip magic, refusing > limit bytes."""
-    if raw[:2] == b"\x1f\x8b":
-        out: list[bytes] = []
-        size = 0
-        data = raw
-        try:
-            while data[:2] == b"\x1f\x8b":
-                d = zlib.decompressobj(wbits=31)
-                while True:
-                    chunk = d.decompress(data, max(1, limit + 1 - size))
-                    out.append(chunk)
-                    size += len(chunk)
-                    if size > limit:
-                        raise InputError(
-                            f"{name}: decompresses to more than {limit} bytes (the limit)",
-                            status_code=413,
-                        )
-                    if d.eof or not d.unconsumed_tail:
-                        break
-                    data = d.unconsumed_tail
-                if not d.eof:
-                    raise EOFError
-                data = d.unused_data
-        except (EOFError, zlib.error) as exc:
-            reason = "truncated" if isinstance(exc, EOFError) else f"corrupt ({exc})"
-            raise InputError(f"{name}: gzip data is {reason}") from None
-        return b"".join(out)
-    if name.lower().endswith(".gz"):
-        raise InputError(f"{name}: the name ends in .gz but the content is not gzip")
-    return raw
+class Budget:
+    """How many decompressed bytes are left for one upload, over every layer of it.
+
+    A gzip inside a zip inside a gzip draws on one budget: each layer's output is charged, so
+    the whole file can never expand past the limit it started with (bytes).
+    """
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.left = limit
+
+    def charge(self, n: int, name: str) -> None:
+        """Take ``n`` bytes; InputError 413 once more than ``limit`` bytes were taken."""
+        self.left -= n
+        if self.left < 0:
+            raise InputError(
+                f"{name}: decompresses to more than {self.limit} bytes (the limit)",
+                status_code=413,
+            )
+
+
+class _LineGuard:
+    """Refuses a line longer than ``MAX_LINE_BYTES`` while the text is produced chunk by chunk
+    (a one-line file would otherwise be decompressed in full and then scanned for a header)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.run = 0  # bytes since the last line break
+
+    def feed(self, chunk: bytes | memoryview) -> None:
+        chunk = bytes(chunk) if isinstance(chunk, memoryview) else chunk
+        first = _first_break(chunk)
+        if first < 0:
+            self.run += len(chunk)
+        else:
+            self.run += first
+            self._check()
+            self.run = len(chunk) - 1 - max(chunk.rfind(b"\n"), chunk.rfind(b"\r"))
+        self._check()
+
+    def _check(self) -> None:
+        if self.run > MAX_LINE_BYTES:
+            raise InputError(
+                f"{self.name}: a line longer than {MAX_LINE_BYTES >> 20} MiB; "
+                "no IMU log has lines this long (is it one line without line breaks?)",
+                status_code=413,
+            )
+
+
+def _first_break(chunk: bytes) -> int:
+    hits = [i for i in (chunk.find(b"\n"), chunk.find(b"\r")) if i >= 0]
+    return min(hits) if hits else -1
+
+
+def cr_to_lf(data: bytes) -> bytes:
+    """Old Mac line ends (CR only, no LF anywhere in the first 64 KiB) turned into LF."""
+    head = data[:65536]
+    if b"\n" in head or b"\r" not in head:
+        return data
+    return data.replace(b"\r", b"\n")
+
+
+def check_line_lengths(data: bytes, name: str) -> None:
+    """InputError 413 when ``data`` holds a line longer than ``MAX_LINE_BYTES`` (checked in
+    steps of ``DECOMPRESS_STEP`` bytes: memchr-fast, no copy of the whole text)."""
+    guard = _LineGuard(name)
+    view = memoryview(data)
+    for start in range(0, len(data), DECOMPRESS_STEP):
+        guard.feed(view[start : start + DECOMPRESS_STEP])
+
+
+def _decompress(raw: bytes, name: str, limit: int | Budget) -> bytes:
+    """Gunzip ``raw`` (every member) when it starts with the gzip magic, refusing > limit bytes.
+
+    The output is produced in steps of at most ``DECOMPRESS_STEP`` bytes
+    (``zlib.decompressobj().decompress(data, max_length)``), each charged to the budget and
+    scanned for line breaks, so a bomb stops at the limit, and a one-line file at
+    ``MAX_LINE_BYTES``, without ever holding more than the limit. ``limit`` is a byte count or
+    the :class:`Budget` shared with the outer layers of the file.
+    """
+    budget = limit if isinstance(limit, Budget) else Budget(limit)
+    if raw[:2] != b"\x1f\x8b":
+        if name.lower().endswith(".gz"):
+            raise InputError(f"{name}: the name ends in .gz but the content is not gzip")
+        return raw
+    out: list[bytes] = []
+    guard = _LineGuard(name)
+    data = raw
+    try:
+        while data[:2] == b"\x1f\x8b":
+            d = zlib.decompressobj(wbits=31)
+            while True:
+                chunk = d.decompress(data, DECOMPRESS_STEP)
+                budget.charge(len(chunk), name)
+                guard.feed(chunk)
+                out.append(chunk)
+                if d.eof or not d.unconsumed_tail:
+                    break
+                data = d.unconsumed_tail
+            if not d.eof:
+                raise EOFError
+            data = d.unused_data
+    except (EOFError, zlib.error) as exc:
+        reason = "truncated" if isinstance(exc, EOFError) else f"corrupt ({exc})"
+        raise InputError(f"{name}: gzip data is {reason}") from None
+    return b"".join(out)
 
 
 # -- header, delimiter ------------------------------------------------------------------------

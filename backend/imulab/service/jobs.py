@@ -24,6 +24,8 @@ from imulab.service.store import Store, new_id
 log = logging.getLogger("imulab.jobs")
 
 TERMINAL = ("done", "failed", "cancelled")
+MAX_ERROR_CHARS = 1000
+"""Longest error message a job keeps (the catalog and every GET /jobs carry it)."""
 
 
 class JobCancelled(Exception):
@@ -64,6 +66,7 @@ class JobManager:
         self._contexts: dict[str, JobContext] = {}
         self._futures: dict[str, Future[None]] = {}
         self._on_cancel: dict[str, Callable[[], None]] = {}
+        self._watchers: dict[str, list[Callable[[], None]]] = {}
         self._version = 0
 
     def shutdown(self) -> None:
@@ -123,12 +126,13 @@ class JobManager:
                 on_cancel()
             self._set(job_id, status="cancelled", message="cancelled", persist=True)
         except InputError as exc:
+            msg = str(exc)[:MAX_ERROR_CHARS]
             if on_error:
-                on_error(str(exc))
-            self._set(job_id, status="failed", message="failed", error=str(exc), persist=True)
+                on_error(msg)
+            self._set(job_id, status="failed", message="failed", error=msg, persist=True)
         except Exception as exc:  # a bug, not the user's fault: keep the server alive, say so
             log.exception("job %s failed", job_id)
-            msg = f"internal error: {type(exc).__name__}: {exc}"
+            msg = f"internal error: {type(exc).__name__}: {exc}"[:MAX_ERROR_CHARS]
             if on_error:
                 on_error(msg)
             self._set(job_id, status="failed", message="failed", error=msg, persist=True)
@@ -148,6 +152,9 @@ class JobManager:
             state.update(changes)
             self._version += 1
             self._changed.notify_all()
+            watchers = list(self._watchers.get(job_id, ()))
+        for notify in watchers:
+            notify()
         if persist or "progress" in changes:
             self._store.update_job(
                 job_id,
@@ -156,6 +163,23 @@ class JobManager:
                 message=changes.get("message"),
                 error=changes.get("error"),
             )
+
+    def watch(self, job_id: str, notify: Callable[[], None]) -> Callable[[], None]:
+        """Call ``notify()`` (from the thread that changed it) on every change of the job's state;
+        returns the function that stops it. Lets an event stream sleep until something happens
+        instead of polling."""
+        with self._lock:
+            self._watchers.setdefault(job_id, []).append(notify)
+
+        def unwatch() -> None:
+            with self._lock:
+                watchers = self._watchers.get(job_id, [])
+                if notify in watchers:
+                    watchers.remove(notify)
+                if not watchers:
+                    self._watchers.pop(job_id, None)
+
+        return unwatch
 
     def cancel(self, job_id: str) -> dict[str, Any]:
         """Ask a job to stop; returns its state. Finished jobs are left as they are."""

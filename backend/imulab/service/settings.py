@@ -9,6 +9,11 @@ from pathlib import Path
 from imulab.errors import InputError
 
 MIB = 1024 * 1024
+#: Decompressed bytes allowed per byte of the upload limit (see ``Settings.max_text_bytes``).
+TEXT_PER_UPLOAD = 2
+#: Decompressed bytes allowed per sample of the sample limit (a row of 14 numbers of 20
+#: characters is 300 bytes).
+TEXT_BYTES_PER_ROW = 512
 
 
 @dataclass(frozen=True)
@@ -30,6 +35,21 @@ class Settings:
         cache_datasets: how many datasets' arrays stay decoded in memory (LRU).
         cache_bytes: the most bytes of decoded arrays the LRU keeps (the newest always stays).
         frontend_dir: folder with index.html and the ES modules; None finds the bundled one.
+        allowed_hosts: host names (no port) the ``Host`` header may name besides localhost,
+            127.0.0.1, [::1] and ``bind_host`` (a request naming any other host gets 400, which
+            stops DNS rebinding); ``"*"`` allows any. IMULAB_ALLOWED_HOSTS, comma separated.
+        bind_host: the interface ``imulab serve`` binds (set by the CLI; allowed as a host).
+        upload_ttl_s: seconds a dry-run upload waits for its confirmation (swept while
+            running, not only at startup).
+        max_pending_uploads: most dry-run uploads waiting at once (429 beyond).
+        max_pending_bytes: most bytes of dry-run uploads waiting at once (429 beyond).
+        header_timeout_s: seconds a connection may take to send its request headers.
+        body_idle_s: longest pause, s, between two chunks of a request body (408 beyond).
+        min_body_rate: slowest accepted average upload rate, bytes/s, once ``body_grace_s``
+            seconds have passed (408 below it).
+        body_grace_s: seconds an upload may start slowly before ``min_body_rate`` applies.
+        max_connections: most connections and requests uvicorn serves at once (503 beyond).
+        max_event_streams: most Server-Sent-Event streams open at once (503 beyond).
     """
 
     data_dir: Path = field(default_factory=lambda: Path("imulab-data"))
@@ -43,6 +63,30 @@ class Settings:
     cache_datasets: int = 4
     cache_bytes: int = 4 * 1024 * MIB
     frontend_dir: Path | None = None
+    allowed_hosts: tuple[str, ...] = ()
+    bind_host: str | None = None
+    upload_ttl_s: float = 3600.0
+    max_pending_uploads: int = 16
+    max_pending_bytes: int = 2048 * MIB
+    header_timeout_s: float = 10.0
+    body_idle_s: float = 30.0
+    min_body_rate: float = 16 * 1024
+    body_grace_s: float = 20.0
+    max_connections: int = 512
+    max_event_streams: int = 256
+
+    @property
+    def max_text_bytes(self) -> int:
+        """Largest decompressed size of one upload in bytes, over every gzip / zip layer.
+
+        Derived from the limits: at most ``TEXT_PER_UPLOAD`` times the upload limit (a
+        compressed upload may expand to what twice the largest plain one holds) and at most
+        ``TEXT_BYTES_PER_ROW`` bytes per accepted sample.
+        """
+        return min(
+            TEXT_PER_UPLOAD * self.max_upload_bytes,
+            TEXT_BYTES_PER_ROW * self.max_samples + 65536,
+        )
 
     def __post_init__(self) -> None:
         if self.max_upload_bytes <= 0:
@@ -53,6 +97,8 @@ class Settings:
             raise InputError(f"max_concurrent_jobs must be >= 1, got {self.max_concurrent_jobs}")
         if self.cache_datasets < 1:
             raise InputError(f"cache_datasets must be >= 1, got {self.cache_datasets}")
+        if self.upload_ttl_s <= 0 or self.max_pending_uploads < 1:
+            raise InputError("upload_ttl_s and max_pending_uploads must be positive")
         object.__setattr__(self, "data_dir", Path(self.data_dir))
 
     @classmethod
@@ -60,8 +106,8 @@ class Settings:
         """Settings from ``IMULAB_*`` environment variables, then explicit ``overrides``.
 
         Reads IMULAB_DATA_DIR, IMULAB_MAX_UPLOAD_MB, IMULAB_MAX_SAMPLES, IMULAB_MAX_JOBS,
-        IMULAB_TOKEN and IMULAB_CORS_ORIGINS (comma separated). Overrides that are None are
-        ignored, so command-line defaults do not mask the environment.
+        IMULAB_TOKEN, IMULAB_CORS_ORIGINS and IMULAB_ALLOWED_HOSTS (comma separated). Overrides
+        that are None are ignored, so command-line defaults do not mask the environment.
         """
         env = os.environ if environ is None else environ
         values: dict[str, object] = {}
@@ -78,5 +124,8 @@ class Settings:
         if env.get("IMULAB_CORS_ORIGINS"):
             origins = (o.strip() for o in env["IMULAB_CORS_ORIGINS"].split(","))
             values["cors_origins"] = tuple(o for o in origins if o)
+        if env.get("IMULAB_ALLOWED_HOSTS"):
+            hosts = (h.strip().lower() for h in env["IMULAB_ALLOWED_HOSTS"].split(","))
+            values["allowed_hosts"] = tuple(h for h in hosts if h)
         values.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**values)  # type: ignore[arg-type]

@@ -38,13 +38,18 @@ import pyarrow.parquet as pq
 from imulab.core.log import SENSORS, ImuLog
 from imulab.errors import InputError
 
-ID_RE = re.compile(r"^(?:[0-9a-f]{16}|demo|demo-static)$")
+ID_RE = re.compile(r"[0-9a-f]{16}|demo|demo-static")
 """Dataset, run, job and upload ids: 16 lowercase hex digits (``demo`` and ``demo-static`` for
-the demo datasets)."""
+the demo datasets). Matched with ``fullmatch`` (``$`` would let ``demo\n`` pass)."""
 
 AXES = ("x", "y", "z")
 QUAT = ("qw", "qx", "qy", "qz")
 UPLOAD_TTL_S = 3600.0
+MAX_NAME_CHARS = 200
+MAX_WARNINGS = 20
+MAX_WARNING_CHARS = 300
+MAX_MAPPING_CHARS = 200
+"""Limits on the strings a dataset's catalog row keeps (and every listing returns)."""
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS datasets (
@@ -102,9 +107,30 @@ def new_id() -> str:
 
 def check_id(value: str, what: str = "id") -> str:
     """``value`` if it is a well-formed id, else InputError (404: no such thing can exist)."""
-    if not isinstance(value, str) or not ID_RE.match(value):
+    if not isinstance(value, str) or not ID_RE.fullmatch(value):
         raise InputError(f"no {what} {value[:40]!r}", status_code=404)
     return value
+
+
+def clip(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, saying how many were cut."""
+    if len(text) <= limit:
+        return text
+    return f"{text[: limit - 30]} ... ({len(text) - limit + 30} more characters)"
+
+
+def capped_warnings(warnings: tuple[str, ...] | list[str]) -> list[str]:
+    """At most ``MAX_WARNINGS`` warnings of at most ``MAX_WARNING_CHARS`` characters each, the
+    last one summarizing those left out."""
+    kept = [clip(w, MAX_WARNING_CHARS) for w in warnings[:MAX_WARNINGS]]
+    if len(warnings) > MAX_WARNINGS:
+        kept[-1] = f"... and {len(warnings) - MAX_WARNINGS + 1} more warnings"
+    return kept
+
+
+def capped_mapping(mapping: dict[str, Any]) -> dict[str, Any]:
+    """The column mapping with every source column name cut to ``MAX_MAPPING_CHARS``."""
+    return {k: clip(v, MAX_MAPPING_CHARS) if isinstance(v, str) else v for k, v in mapping.items()}
 
 
 def channel_names(log: ImuLog) -> list[str]:
@@ -322,25 +348,65 @@ class Store:
         tmp.write_text(json.dumps(meta))
         os.replace(tmp, self.uploads_dir / f"{upload_id}.json")
 
-    def upload(self, upload_id: str) -> tuple[Path, dict[str, Any]]:
-        """The kept file of ``upload_id`` and its metadata (404 when unknown or expired)."""
+    def upload(self, upload_id: str, ttl_s: float = UPLOAD_TTL_S) -> tuple[Path, dict[str, Any]]:
+        """The kept file of ``upload_id`` and its metadata (404 when unknown, expired after
+        ``ttl_s`` seconds, or already stored)."""
         check_id(upload_id, "upload")
         path = self.uploads_dir / upload_id
         meta_path = self.uploads_dir / f"{upload_id}.json"
-        if not path.exists() or not meta_path.exists():
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (OSError, ValueError):
+            meta = None
+        if meta is None or not path.exists() or time.time() - meta["created"] > ttl_s:
             raise InputError(f"no upload {upload_id!r} (expired or already stored)", 404)
-        return path, json.loads(meta_path.read_text())
+        return path, meta
+
+    def pending_uploads(self) -> list[dict[str, Any]]:
+        """Every dry-run upload waiting for its confirmation: id, filename, created, size."""
+        out = []
+        for meta_path in self.uploads_dir.glob("*.json"):
+            upload_id = meta_path.name.removesuffix(".json")
+            try:
+                meta = json.loads(meta_path.read_text())
+            except (OSError, ValueError):
+                continue
+            if (self.uploads_dir / upload_id).exists():
+                out.append({"upload_id": upload_id, **meta})
+        return sorted(out, key=lambda m: m["created"])
 
     def drop_upload(self, upload_id: str) -> None:
         check_id(upload_id, "upload")
         (self.uploads_dir / upload_id).unlink(missing_ok=True)
         (self.uploads_dir / f"{upload_id}.json").unlink(missing_ok=True)
+        (self.uploads_dir / f"{upload_id}.done").unlink(missing_ok=True)
+
+    def confirmed(self, upload_id: str) -> str | None:
+        """The dataset an upload was stored as (a repeated confirm returns it), or None."""
+        check_id(upload_id, "upload")
+        try:
+            return str(json.loads((self.uploads_dir / f"{upload_id}.done").read_text())["id"])
+        except (OSError, ValueError, KeyError):
+            return None
+
+    def mark_confirmed(self, upload_id: str, dataset_id: str) -> None:
+        """Record that ``upload_id`` was stored as ``dataset_id`` and drop its kept file."""
+        check_id(upload_id, "upload")
+        tmp = self.tmp_dir / f"{upload_id}.done.tmp"
+        tmp.write_text(json.dumps({"id": dataset_id, "created": time.time()}))
+        os.replace(tmp, self.uploads_dir / f"{upload_id}.done")
+        (self.uploads_dir / upload_id).unlink(missing_ok=True)
+        (self.uploads_dir / f"{upload_id}.json").unlink(missing_ok=True)
 
     def expire_uploads(self, ttl_s: float = UPLOAD_TTL_S) -> None:
+        """Delete kept uploads (and confirmation records) older than ``ttl_s`` seconds."""
         cutoff = time.time() - ttl_s
         for f in self.uploads_dir.iterdir():
-            if f.stat().st_mtime < cutoff:
-                f.unlink(missing_ok=True)
+            try:
+                if f.stat().st_mtime < cutoff:
+                    f.unlink(missing_ok=True)
+            except FileNotFoundError:  # removed meanwhile (a confirm, a discard)
+                continue
 
     # ------------------------------------------------------------------ datasets
     def add_dataset(
@@ -360,14 +426,14 @@ class Store:
                     " VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
                     (
                         dataset_id,
-                        name,
+                        clip(name, MAX_NAME_CHARS),
                         time.time(),
                         log.n,
                         float(log.rate),
                         log.duration,
                         json.dumps(channels),
                         json.dumps(dict(log.units)),
-                        json.dumps(list(log.warnings)),
+                        json.dumps(capped_warnings(log.warnings)),
                         int(log.q_ref is not None),
                         int(log.movement is not None),
                         rel,
@@ -375,11 +441,17 @@ class Store:
                 )
                 db.execute(
                     "INSERT INTO mappings (dataset_id, mapping, explicit) VALUES (?,?,?)",
-                    (dataset_id, json.dumps(dict(log.mapping)), int(explicit_mapping)),
+                    (
+                        dataset_id,
+                        json.dumps(capped_mapping(dict(log.mapping))),
+                        int(explicit_mapping),
+                    ),
                 )
-        except sqlite3.IntegrityError:
+        except sqlite3.IntegrityError as exc:
             (self.data_dir / rel).unlink(missing_ok=True)
-            raise InputError(f"dataset {dataset_id!r} already exists", 400) from None
+            if "UNIQUE" in str(exc):
+                raise InputError(f"dataset {dataset_id!r} already exists", 400) from None
+            raise InputError(f"the log cannot be stored: {exc}", 400) from None
         meta = self.dataset(dataset_id)
         # the log as a read-back gives it (same values; the loader's arrays, no copies)
         same = dataclasses.replace(
@@ -523,12 +595,20 @@ class Store:
                 "UPDATE runs SET status='done', params=?, summary=?, file=? WHERE id=?",
                 (json.dumps(params), json.dumps(summary), rel, run_id),
             )
-            if cur.rowcount == 0:  # the dataset was deleted meanwhile
-                (self.data_dir / rel).unlink(missing_ok=True)
+            deleted = cur.rowcount == 0
+        if deleted:  # the dataset (and this run's row) was deleted while it was computed
+            (self.data_dir / rel).unlink(missing_ok=True)
+            raise InputError(f"run {run_id!r}: its dataset was deleted while it ran", 410)
 
     def set_run_status(self, run_id: str, status: str, error: str | None = None) -> None:
+        error = None if error is None else clip(error, 1000)
         with self._tx() as db:
             db.execute("UPDATE runs SET status=?, error=? WHERE id=?", (status, error, run_id))
+
+    def delete_run(self, run_id: str) -> None:
+        """Remove a run that never produced anything (its request was refused)."""
+        with self._tx() as db:
+            db.execute("DELETE FROM runs WHERE id = ?", (run_id,))
 
     def run(self, run_id: str) -> dict[str, Any]:
         check_id(run_id, "run")

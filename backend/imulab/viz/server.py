@@ -18,7 +18,9 @@ used evicted and stopped) and stops them all on shutdown.
 from __future__ import annotations
 
 import asyncio
+import hmac
 import math
+import secrets
 import threading
 import time
 from collections import OrderedDict
@@ -40,6 +42,9 @@ SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x", "8x")
 LAYOUTS = ("side by side", "overlaid")
 FRAME_PERIOD = 1.0 / 30.0  # s between playback frames (wall clock)
 LOOPBACK = "127.0.0.1"
+VIEW_SECRET_HEADER = "X-Imulab-View"
+"""The header the relay sends with each view's secret; a websocket to a viser server without it
+(any local process, or a web page scanning loopback ports) is closed before any scene data."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,8 @@ class AttitudeView:
         self._stopped = threading.Event()
         self._listeners: list[Listener] = []
         self.server = viser.ViserServer(host=LOOPBACK, port=0, label=None, verbose=False)
+        self.secret = secrets.token_urlsafe(32)
+        _require_secret(self.server, self.secret)
         # The share button and its handler reach an outside service: hide it and make the
         # handler (looked up on the instance at call time) a no-op.
         self.server.request_share_url = sc._no_share_url  # type: ignore[method-assign]
@@ -262,6 +269,35 @@ class AttitudeView:
                 event = CursorEvent(t, "viser", self._playing.is_set(), self._speed)
             last = now
             self._notify(event)
+
+
+def _require_secret(server: viser.ViserServer, secret: str) -> None:
+    """Make ``server`` close every websocket whose handshake lacks ``secret`` in the
+    ``VIEW_SECRET_HEADER`` header, before it is sent anything.
+
+    viser's websocket server accepts any connection; its connect callbacks run after the
+    handshake and before the scene is streamed (viser.infra.WebsockServer), so the first one
+    closes a connection without the secret. Connections made before the gate was installed
+    (the port was open a few milliseconds earlier) cannot be the relay's: they are closed too.
+    """
+    ws = server._websock_server
+    live = ws._live_connections
+    expected = secret.encode()
+
+    async def gate(client: viser.infra.WebsockClientConnection) -> None:
+        conn = live.get(client.client_id)
+        if conn is None:
+            return
+        request = conn.request
+        given = request.headers.get(VIEW_SECRET_HEADER, "") if request is not None else ""
+        if not hmac.compare_digest(given.encode("utf-8", "surrogatepass"), expected):
+            await conn.close(code=1008, reason="connect through the dashboard")
+
+    ws._client_connect_cb.insert(0, gate)
+    loop = ws._background_event_loop
+    if loop is not None:
+        for conn in list(live.values()):
+            asyncio.run_coroutine_threadsafe(conn.close(code=1008), loop)
 
 
 def _slider_step(span: float) -> float:
