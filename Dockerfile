@@ -1,6 +1,10 @@
 # imulab: the dashboard on its built-in demo, as a container.
 #   docker build -t imulab .
-#   docker run -p 8000:8000 -v imulab-data:/data imulab
+#   docker run -p 127.0.0.1:8000:8000 -v imulab-data:/data imulab
+#   docker run -p 8000:8000 -e IMULAB_TOKEN=<secret> -e IMULAB_ALLOWED_HOSTS=imu.lan imulab
+# Inside the container the server binds 0.0.0.0: without IMULAB_TOKEN, `imulab serve` prints a
+# warning at start that anyone reaching the port can read, upload and delete datasets. Requests
+# naming a host other than localhost / 127.0.0.1 / [::1] / IMULAB_ALLOWED_HOSTS get 400.
 # Stage 1 builds the wheel with the C core; stage 2 is a slim runtime running as a non-root user.
 # scripts/test runs the same wheel build and the same `imulab serve` smoke test in CI.
 

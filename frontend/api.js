@@ -1,12 +1,34 @@
 // @ts-check
 /** HTTP client of the imulab API: JSON in and out, errors as Error(detail). */
 
-const params = new URLSearchParams(location.search);
-/** Access token from ?token= (only needed when the server sets IMULAB_TOKEN). */
-export const token = params.get("token") || "";
+const TOKEN_KEY = "imulab_token";
 
 /**
- * An API URL with the token appended when one is set (for links and EventSource).
+ * Access token (only needed when the server sets IMULAB_TOKEN): taken from ?token= once, then
+ * kept in this tab's sessionStorage and in a SameSite=Strict cookie, and removed from the address
+ * bar, so it never appears in a request URL (access logs, history, Referer). fetch sends it as
+ * an Authorization header; links, EventSource and the 3D view's page and websocket carry the
+ * cookie.
+ * @returns {string}
+ */
+function takeToken() {
+  const params = new URLSearchParams(location.search);
+  const fromUrl = params.get("token");
+  if (fromUrl) {
+    sessionStorage.setItem(TOKEN_KEY, fromUrl);
+    params.delete("token");
+    const query = params.toString();
+    history.replaceState(null, "", location.pathname + (query ? `?${query}` : "") + location.hash);
+  }
+  const value = fromUrl || sessionStorage.getItem(TOKEN_KEY) || "";
+  if (value) document.cookie = `${TOKEN_KEY}=${encodeURIComponent(value)}; path=/; SameSite=Strict`;
+  return value;
+}
+
+export const token = takeToken();
+
+/**
+ * An API URL (for fetch, links and EventSource; the token travels in a header or the cookie).
  * @param {string} path path under /api/v1, e.g. "/datasets"
  * @param {Record<string, string | number | undefined | null>} [query]
  * @returns {string}
@@ -16,7 +38,6 @@ export function apiUrl(path, query = {}) {
   for (const [k, v] of Object.entries(query)) {
     if (v !== undefined && v !== null && v !== "") u.searchParams.set(k, String(v));
   }
-  if (token) u.searchParams.set("token", token);
   return u.pathname + u.search;
 }
 
@@ -29,6 +50,7 @@ export function apiUrl(path, query = {}) {
 export async function api(path, opts = {}) {
   /** @type {Record<string, string>} */
   const headers = {};
+  if (token) headers.Authorization = `Bearer ${token}`;
   let body = opts.body;
   if (opts.json !== undefined) {
     headers["Content-Type"] = "application/json";

@@ -1,7 +1,7 @@
 // @ts-check
 /** The dashboard: wires the upload, dataset list, plots, tuning panel and 3D view together. */
 import { renderAllan, renderNoiseTable } from "./allan.js";
-import { api, apiUrl, token } from "./api.js";
+import { api, apiUrl } from "./api.js";
 import { AXIS_COLORS, SENSOR_LABEL, esc, fmt } from "./format.js";
 import * as status from "./status.js";
 import { TuningPanel } from "./tuning.js";
@@ -266,7 +266,7 @@ function setup3d(meta, attach = false) {
     }
     if (host.dataset.dataset === meta.id && host.querySelector("iframe")) return;
     host.dataset.dataset = meta.id;
-    const src = `/viser/${encodeURIComponent(meta.id)}/${token ? `?token=${encodeURIComponent(token)}` : ""}`;
+    const src = `/viser/${encodeURIComponent(meta.id)}/`; // the token rides in the cookie
     host.innerHTML = `<iframe title="3D attitude of ${esc(meta.name)}" src="${src}" loading="lazy"></iframe>`;
   } else {
     host.innerHTML = `<p class="note">The 3D attitude view is not part of this installation

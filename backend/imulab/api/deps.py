@@ -8,6 +8,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Annotated, Any, TypeVar
+from urllib.parse import unquote
 
 from fastapi import Depends, HTTPException, Request
 
@@ -74,7 +75,7 @@ ServicesDep = Annotated[Services, Depends(get_services)]
 
 
 TOKEN_COOKIE = "imulab_token"
-"""The cookie the dashboard page (and the 3D view's page) keeps the token in."""
+"""The cookie the dashboard page (and the 3D view's page) keeps the token in, percent-encoded."""
 
 
 def token_ok(
@@ -96,7 +97,7 @@ def token_ok(
     elif query is not None:
         given = query
     else:
-        given = cookie or ""
+        given = unquote(cookie or "")  # the page stores it percent-encoded
     return secrets.compare_digest(_utf8(given), _utf8(expected))
 
 

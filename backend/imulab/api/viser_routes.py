@@ -31,7 +31,7 @@ import re
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Annotated, Any, Protocol
-from urllib.parse import urlsplit
+from urllib.parse import quote, urlsplit
 
 import viser
 import websockets
@@ -161,7 +161,7 @@ def create_router(
             # scoped to this view's path can.
             response.set_cookie(
                 TOKEN_COOKIE,
-                token_q,
+                quote(token_q, safe=""),
                 path=f"/viser/{dataset_id}",
                 httponly=True,
                 samesite="strict",

@@ -109,7 +109,8 @@ def _read_member(
     member = f"{name}/{info.filename[:120]}"
     if info.file_size > budget.left:
         raise InputError(
-            f"{member}: {info.file_size} bytes, more than the limit of {budget.limit}",
+            f"{member}: decompresses to more than {budget.limit} bytes (the limit, over the "
+            f"file's every layer): {info.file_size} bytes",
             status_code=413,
         )
     parts: list[bytes] = []
