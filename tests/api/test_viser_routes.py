@@ -74,7 +74,7 @@ MUTABLE: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
 
 
 def get_attitude(dataset_id: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    if dataset_id == "sim":
+    if dataset_id == "5151515151515151":
         return ATTITUDE
     return MUTABLE[dataset_id]  # KeyError: unknown dataset
 
@@ -240,20 +240,22 @@ def test_make_tracks_checks_shapes_and_fixes_signs() -> None:
 
 
 def test_page_is_served_same_origin(http: httpx.Client) -> None:
-    page = http.get("/viser/sim/")
+    page = http.get("/viser/5151515151515151/")
     assert page.status_code == 200
     assert page.headers["content-type"].startswith("text/html")
     assert '<div id="root"></div>' in page.text
     assert page.text == (Path(viser.__file__).parent / "client/build/index.html").read_text()
-    redirect = http.get("/viser/sim", follow_redirects=False)
-    assert redirect.status_code == 307 and redirect.headers["location"] == "/viser/sim/"
+    redirect = http.get("/viser/5151515151515151", follow_redirects=False)
+    assert (
+        redirect.status_code == 307 and redirect.headers["location"] == "/viser/5151515151515151/"
+    )
     missing = http.get("/viser/nope/")
     assert missing.status_code == 404 and missing.json() == {"detail": "unknown dataset 'nope'"}
 
 
-@pytest.mark.parametrize("path", ["/viser/sim", "/viser/sim/ws"])
+@pytest.mark.parametrize("path", ["/viser/5151515151515151", "/viser/5151515151515151/ws"])
 def test_relay_passes_the_subprotocol_and_viser_scene(base: str, http: httpx.Client, path: str):
-    http.post("/api/v1/datasets/sim/cursor", json={"t": 4.0, "playing": False})
+    http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 4.0, "playing": False})
     with ws_client.connect(f"ws://{base}{path}", subprotocols=[SUBPROTOCOL]) as ws:
         assert ws.subprotocol == SUBPROTOCOL
         first = receive_until(ws, is_orientation(REF_NODE))
@@ -268,14 +270,14 @@ def test_relay_passes_the_subprotocol_and_viser_scene(base: str, http: httpx.Cli
             pass
         expected = quat_axis_angle((0, 0, 1), 45.0)[0]
         assert angle_between_deg(np.array(latest["wxyz"]), expected) < 1e-6
-        http.post("/api/v1/datasets/sim/cursor", json={"t": 7.0})
+        http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 7.0})
         moved = receive_until(ws, is_orientation(REF_NODE))
         expected = quat_axis_angle((0, 0, 1), 90.0)[0]
         assert angle_between_deg(np.array(moved["wxyz"]), expected) < 1e-6
 
 
 def test_relay_without_the_subprotocol_is_rejected_by_viser(base: str) -> None:
-    with ws_client.connect(f"ws://{base}/viser/sim") as ws:
+    with ws_client.connect(f"ws://{base}/viser/5151515151515151") as ws:
         with pytest.raises(websockets.exceptions.ConnectionClosed) as closed:
             ws.recv(timeout=5)
     assert closed.value.rcvd is not None and closed.value.rcvd.code == 1002
@@ -284,7 +286,7 @@ def test_relay_without_the_subprotocol_is_rejected_by_viser(base: str) -> None:
 def test_relay_refuses_cross_origin_and_unknown_datasets(base: str) -> None:
     with pytest.raises(websockets.exceptions.InvalidStatus) as cross:
         ws_client.connect(
-            f"ws://{base}/viser/sim",
+            f"ws://{base}/viser/5151515151515151",
             subprotocols=[SUBPROTOCOL],
             origin="http://evil.example",
         )
@@ -293,15 +295,15 @@ def test_relay_refuses_cross_origin_and_unknown_datasets(base: str) -> None:
         ws_client.connect(f"ws://{base}/viser/nope", subprotocols=[SUBPROTOCOL])
     assert unknown.value.response.status_code == 403
     same = ws_client.connect(
-        f"ws://{base}/viser/sim", subprotocols=[SUBPROTOCOL], origin=f"http://{base}"
+        f"ws://{base}/viser/5151515151515151", subprotocols=[SUBPROTOCOL], origin=f"http://{base}"
     )
     same.close()
 
 
 def test_share_url_requests_from_a_client_are_ignored(live: tuple[str, object]) -> None:
     base, hub = live
-    view = hub.view("sim")  # type: ignore[attr-defined]
-    with ws_client.connect(f"ws://{base}/viser/sim", subprotocols=[SUBPROTOCOL]) as ws:
+    view = hub.view("5151515151515151")  # type: ignore[attr-defined]
+    with ws_client.connect(f"ws://{base}/viser/5151515151515151", subprotocols=[SUBPROTOCOL]) as ws:
         receive_until(ws, lambda m: m["type"] == "FrameMessage" and m["name"] == REF_NODE)
         ws.send(CAMERA)
         ws.send(client_message("ShareUrlRequest"))
@@ -311,7 +313,7 @@ def test_share_url_requests_from_a_client_are_ignored(live: tuple[str, object]) 
 
 def test_viser_listens_on_loopback_only(live: tuple[str, object]) -> None:
     _, hub = live
-    view = hub.view("sim")  # type: ignore[attr-defined]
+    view = hub.view("5151515151515151")  # type: ignore[attr-defined]
     port = view.port
     assert view.server.get_host() == "127.0.0.1"
     listening = []
@@ -343,24 +345,24 @@ def test_page_load_rebuilds_the_view_when_the_tracks_changed(
     live: tuple[str, object], http: httpx.Client
 ) -> None:
     _, hub = live
-    MUTABLE["runs"] = {"reference": ATTITUDE["reference"]}
-    assert http.get("/viser/runs/").status_code == 200
-    first = hub.view("runs")  # type: ignore[attr-defined]
-    http.post("/api/v1/datasets/runs/cursor", json={"t": 4.0})
-    assert http.get("/viser/runs/").status_code == 200
-    assert hub.view("runs") is first  # same tracks: same view
-    MUTABLE["runs"] = dict(ATTITUDE)  # a finished run adds the estimates
-    assert http.get("/viser/runs/").status_code == 200
-    second = hub.view("runs")  # type: ignore[attr-defined]
+    MUTABLE["7272727272727272"] = {"reference": ATTITUDE["reference"]}
+    assert http.get("/viser/7272727272727272/").status_code == 200
+    first = hub.view("7272727272727272")  # type: ignore[attr-defined]
+    http.post("/api/v1/datasets/7272727272727272/cursor", json={"t": 4.0})
+    assert http.get("/viser/7272727272727272/").status_code == 200
+    assert hub.view("7272727272727272") is first  # same tracks: same view
+    MUTABLE["7272727272727272"] = dict(ATTITUDE)  # a finished run adds the estimates
+    assert http.get("/viser/7272727272727272/").status_code == 200
+    second = hub.view("7272727272727272")  # type: ignore[attr-defined]
     assert second is not first and [tr.name for tr in second.tracks] == [
         "reference",
         "raw",
         "filtered",
     ]
     assert second.state().t == 4.0  # the cursor survives the rebuild
-    del MUTABLE["runs"]  # the dataset is deleted
-    assert http.get("/viser/runs/").status_code == 404
-    assert http.get("/api/v1/datasets/runs/cursor").status_code == 404
+    del MUTABLE["7272727272727272"]  # the dataset is deleted
+    assert http.get("/viser/7272727272727272/").status_code == 404
+    assert http.get("/api/v1/datasets/7272727272727272/cursor").status_code == 404
 
 
 # -- the access token --------------------------------------------------------------------------
@@ -369,26 +371,31 @@ def test_page_load_rebuilds_the_view_when_the_tracks_changed(
 def test_token_is_enforced_on_page_relay_cursor_and_export() -> None:
     with live_server(Settings(token="s3cret")) as (base, _hub):
         with httpx.Client(base_url=f"http://{base}", timeout=10.0) as http:
-            assert http.get("/viser/sim/").status_code == 401
-            assert http.get("/viser/sim/?token=wrong").status_code == 401
-            page = http.get("/viser/sim/?token=s3cret")
+            assert http.get("/viser/5151515151515151/").status_code == 401
+            assert http.get("/viser/5151515151515151/?token=wrong").status_code == 401
+            page = http.get("/viser/5151515151515151/?token=s3cret")
             assert page.status_code == 200
             cookie = page.headers["set-cookie"]
-            assert "imulab_token=s3cret" in cookie and "Path=/viser/sim" in cookie
+            assert "imulab_token=s3cret" in cookie and "Path=/viser/5151515151515151" in cookie
             assert "HttpOnly" in cookie and "SameSite=strict" in cookie
-            assert http.post("/api/v1/datasets/sim/cursor", json={"t": 1.0}).status_code == 401
+            assert (
+                http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 1.0}).status_code
+                == 401
+            )
             bearer = {"Authorization": "Bearer s3cret"}
-            ok = http.post("/api/v1/datasets/sim/cursor", json={"t": 1.0}, headers=bearer)
+            ok = http.post(
+                "/api/v1/datasets/5151515151515151/cursor", json={"t": 1.0}, headers=bearer
+            )
             assert ok.status_code == 200
-            assert http.get("/api/v1/datasets/sim/attitude3d.html").status_code == 401
-            assert http.get("/api/v1/datasets/sim/cursor/events").status_code == 401
+            assert http.get("/api/v1/datasets/5151515151515151/attitude3d.html").status_code == 401
+            assert http.get("/api/v1/datasets/5151515151515151/cursor/events").status_code == 401
         with pytest.raises(websockets.exceptions.InvalidStatus) as denied:
-            ws_client.connect(f"ws://{base}/viser/sim", subprotocols=[SUBPROTOCOL])
+            ws_client.connect(f"ws://{base}/viser/5151515151515151", subprotocols=[SUBPROTOCOL])
         assert denied.value.response.status_code == 403
         for kwargs in (
-            {"uri": f"ws://{base}/viser/sim?token=s3cret"},
+            {"uri": f"ws://{base}/viser/5151515151515151?token=s3cret"},
             {
-                "uri": f"ws://{base}/viser/sim",
+                "uri": f"ws://{base}/viser/5151515151515151",
                 "additional_headers": {"Cookie": "imulab_token=s3cret"},
             },
         ):
@@ -400,24 +407,24 @@ def test_token_is_enforced_on_page_relay_cursor_and_export() -> None:
 
 
 def test_cursor_post_get_clamp_and_validation(http: httpx.Client) -> None:
-    moved = http.post("/api/v1/datasets/sim/cursor", json={"t": 4.0, "playing": False})
+    moved = http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 4.0, "playing": False})
     assert moved.status_code == 200
     body = moved.json()
     assert body["t"] == 4.0 and body["source"] == "api" and body["playing"] is False
     assert body["t_min"] == 0.0 and body["t_max"] == pytest.approx(DURATION - 1.0 / RATE)
-    assert http.get("/api/v1/datasets/sim/cursor").json()["t"] == 4.0
-    clamped = http.post("/api/v1/datasets/sim/cursor", json={"t": 1e9}).json()
+    assert http.get("/api/v1/datasets/5151515151515151/cursor").json()["t"] == 4.0
+    clamped = http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 1e9}).json()
     assert clamped["t"] == pytest.approx(DURATION - 1.0 / RATE)
     for bad in ({"t": "nan"}, {"t": 1.0, "speed": 0}, {"t": 1.0, "colour": 1}, {}):
-        response = http.post("/api/v1/datasets/sim/cursor", json=bad)
+        response = http.post("/api/v1/datasets/5151515151515151/cursor", json=bad)
         assert response.status_code == 422, bad
     assert http.post("/api/v1/datasets/nope/cursor", json={"t": 1.0}).status_code == 404
 
 
 def test_error_readout_at_the_cursor(live: tuple[str, object], http: httpx.Client) -> None:
     _, hub = live
-    http.post("/api/v1/datasets/sim/cursor", json={"t": 4.0})
-    readout = hub.view("sim").readout.content  # type: ignore[attr-defined]
+    http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 4.0})
+    readout = hub.view("5151515151515151").readout.content  # type: ignore[attr-defined]
     rows = dict(re.findall(r"\| (raw|filtered) \| ([^\n]*) \|", readout))
     assert [float(v) for v in rows["raw"].split(" | ")] == pytest.approx([5.0, 5.0, 0.0], abs=0.01)
     assert [float(v) for v in rows["filtered"].split(" | ")] == pytest.approx(
@@ -441,19 +448,19 @@ def _sse_reader(url: str, out: queue.Queue, stop: threading.Event) -> None:
 
 
 def test_viser_slider_moves_the_plot_cursor_over_sse(base: str, http: httpx.Client) -> None:
-    http.post("/api/v1/datasets/sim/cursor", json={"t": 1.0, "playing": False})
+    http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 1.0, "playing": False})
     events: queue.Queue = queue.Queue()
     stop = threading.Event()
     reader = threading.Thread(
         target=_sse_reader,
-        args=(f"http://{base}/api/v1/datasets/sim/cursor/events", events, stop),
+        args=(f"http://{base}/api/v1/datasets/5151515151515151/cursor/events", events, stop),
         daemon=True,
     )
     reader.start()
     assert events.get(timeout=5) == ("status", 200)
     kind, state = events.get(timeout=5)
     assert state["source"] == "state" and state["t"] == 1.0
-    with ws_client.connect(f"ws://{base}/viser/sim", subprotocols=[SUBPROTOCOL]) as ws:
+    with ws_client.connect(f"ws://{base}/viser/5151515151515151", subprotocols=[SUBPROTOCOL]) as ws:
         slider = receive_until(
             ws, lambda m: m["type"] == "GuiSliderMessage" and m["props"]["label"] == "Time (s)"
         )
@@ -465,7 +472,7 @@ def test_viser_slider_moves_the_plot_cursor_over_sse(base: str, http: httpx.Clie
         expected = quat_axis_angle((0, 0, 1), yaw_deg_at(3.5))[0]
         assert angle_between_deg(np.array(moved["wxyz"]), expected) < 1e-6
     # a cursor move from the plots is not echoed back to them
-    http.post("/api/v1/datasets/sim/cursor", json={"t": 2.0})
+    http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 2.0})
     with pytest.raises(queue.Empty):
         events.get(timeout=0.5)
     stop.set()
@@ -482,7 +489,9 @@ def _health_latencies(http: httpx.Client, n: int = 40) -> list[float]:
 
 
 def test_play_speed_and_layout_controls_work_from_a_client(base: str, http: httpx.Client) -> None:
-    http.post("/api/v1/datasets/sim/cursor", json={"t": 0.0, "playing": False, "speed": 1.0})
+    http.post(
+        "/api/v1/datasets/5151515151515151/cursor", json={"t": 0.0, "playing": False, "speed": 1.0}
+    )
     gui: dict[str, dict] = {}
 
     def collect(m: dict) -> bool:
@@ -490,7 +499,7 @@ def test_play_speed_and_layout_controls_work_from_a_client(base: str, http: http
             gui[m["props"]["label"]] = m
         return {"Play", "Speed", "Layout"} <= set(gui)
 
-    with ws_client.connect(f"ws://{base}/viser/sim", subprotocols=[SUBPROTOCOL]) as ws:
+    with ws_client.connect(f"ws://{base}/viser/5151515151515151", subprotocols=[SUBPROTOCOL]) as ws:
         receive_until(ws, collect)
         ws.send(CAMERA)
         ws.send(
@@ -500,14 +509,14 @@ def test_play_speed_and_layout_controls_work_from_a_client(base: str, http: http
             client_message("GuiUpdateMessage", uuid=gui["Play"]["uuid"], updates={"value": True})
         )
         time.sleep(0.5)
-        state = http.get("/api/v1/datasets/sim/cursor").json()
+        state = http.get("/api/v1/datasets/5151515151515151/cursor").json()
         assert state["playing"] is True and state["speed"] == 4.0
         assert 0.5 < state["t"] < 4.0  # about 2 s of log per 0.5 s of wall clock
         ws.send(
             client_message("GuiUpdateMessage", uuid=gui["Play"]["uuid"], updates={"value": True})
         )
         time.sleep(0.2)
-        paused = http.get("/api/v1/datasets/sim/cursor").json()
+        paused = http.get("/api/v1/datasets/5151515151515151/cursor").json()
         assert paused["playing"] is False
         ws.send(
             client_message(
@@ -530,17 +539,17 @@ def test_play_speed_and_layout_controls_work_from_a_client(base: str, http: http
 
 
 def test_playback_does_not_stall_the_event_loop(base: str, http: httpx.Client) -> None:
-    http.post("/api/v1/datasets/sim/cursor", json={"t": 0.0, "playing": False})
+    http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 0.0, "playing": False})
     idle = _health_latencies(http)
     started = http.post(
-        "/api/v1/datasets/sim/cursor", json={"t": 0.0, "playing": True, "speed": 2.0}
+        "/api/v1/datasets/5151515151515151/cursor", json={"t": 0.0, "playing": True, "speed": 2.0}
     ).json()
     assert started["playing"] is True
     try:
         playing = _health_latencies(http)
-        state = http.get("/api/v1/datasets/sim/cursor").json()
+        state = http.get("/api/v1/datasets/5151515151515151/cursor").json()
     finally:
-        http.post("/api/v1/datasets/sim/cursor", json={"t": 0.0, "playing": False})
+        http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 0.0, "playing": False})
     assert state["playing"] is True and state["t"] > 1.0  # playback ran during the requests
     # a loop stalled by playback frames (30 per second) would add tens of ms to most requests
     assert statistics.median(playing) < statistics.median(idle) + 0.01, (idle, playing)
@@ -549,9 +558,12 @@ def test_playback_does_not_stall_the_event_loop(base: str, http: httpx.Client) -
 
 def test_playback_stops_at_the_end(http: httpx.Client) -> None:
     t_end = DURATION - 1.0 / RATE
-    http.post("/api/v1/datasets/sim/cursor", json={"t": t_end - 0.2, "playing": True, "speed": 4})
+    http.post(
+        "/api/v1/datasets/5151515151515151/cursor",
+        json={"t": t_end - 0.2, "playing": True, "speed": 4},
+    )
     time.sleep(0.5)
-    state = http.get("/api/v1/datasets/sim/cursor").json()
+    state = http.get("/api/v1/datasets/5151515151515151/cursor").json()
     assert state["playing"] is False and state["t"] == pytest.approx(t_end)
 
 
@@ -569,9 +581,12 @@ def decode_export(html: str) -> dict:
 
 
 def test_export_is_a_standalone_playback_of_the_attitude(http: httpx.Client) -> None:
-    response = http.get("/api/v1/datasets/sim/attitude3d.html", params={"fps": 10})
+    response = http.get("/api/v1/datasets/5151515151515151/attitude3d.html", params={"fps": 10})
     assert response.status_code == 200
-    assert response.headers["content-disposition"] == 'attachment; filename="sim-attitude3d.html"'
+    assert (
+        response.headers["content-disposition"]
+        == 'attachment; filename="5151515151515151-attitude3d.html"'
+    )
     html = response.text
     assert "<script" in html and "http://" not in html.split("</head>")[0].split("<script")[-1]
     recording = decode_export(html)
@@ -586,4 +601,4 @@ def test_export_is_a_standalone_playback_of_the_attitude(http: httpx.Client) -> 
         expected = quat_axis_angle((0, 0, 1), yaw_deg_at(t))[0]
         assert angle_between_deg(np.array(wxyz), expected) < 1e-6, t
     assert http.get("/api/v1/datasets/nope/attitude3d.html").status_code == 404
-    assert http.get("/api/v1/datasets/sim/attitude3d.html?fps=0").status_code == 422
+    assert http.get("/api/v1/datasets/5151515151515151/attitude3d.html?fps=0").status_code == 422

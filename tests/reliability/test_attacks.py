@@ -673,8 +673,15 @@ def test_filter_job_of_a_deleted_dataset_is_not_done(tmp_path: Path) -> None:
 
         def submit_and_delete_on_start(kind: str, fn: Any, **kw: Any) -> str:
             def wrapped(ctx: Any) -> None:
-                services.store.delete_dataset(ds)  # mid-run: after the job began
-                started.set()
+                real_progress = ctx.progress
+
+                def progress(fraction: float, message: str) -> None:
+                    if not started.is_set():  # mid-run: the samples are read, filtering starts
+                        services.store.delete_dataset(ds)
+                        started.set()
+                    real_progress(fraction, message)
+
+                ctx.progress = progress
                 fn(ctx)
 
             return str(original(kind, wrapped, **kw))
@@ -686,7 +693,7 @@ def test_filter_job_of_a_deleted_dataset_is_not_done(tmp_path: Path) -> None:
         state = services.jobs.wait(r.json()["job_id"], timeout=60)
         assert started.is_set()
         assert state["status"] in ("failed", "cancelled"), state
-        assert "deleted" in (state["error"] or "") or "no dataset" in (state["error"] or "")
+        assert "deleted while it ran" in (state["error"] or ""), state
 
 
 # ---------------------------------------------------------------- the attack corpus

@@ -27,7 +27,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import re
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Annotated, Any, Protocol
@@ -44,6 +43,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from imulab.api.deps import TOKEN_COOKIE, StreamSlots, token_ok
 from imulab.errors import InputError
+from imulab.service.store import ID_RE
 from imulab.viz import scene as sc
 from imulab.viz.server import (
     VIEW_SECRET_HEADER,
@@ -54,8 +54,6 @@ from imulab.viz.server import (
 )
 
 CLIENT_HTML = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
-DATASET_ID = r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}"
-_DATASET_RE = re.compile(DATASET_ID)
 SSE_KEEPALIVE = 15.0  # s between keep-alive comments on an idle event stream
 SSE_MAX_RATE = 20.0  # most cursor events a second per stream (the newest position is sent)
 
@@ -169,7 +167,7 @@ def create_router(
         return response
 
     async def relay(websocket: WebSocket, dataset_id: str) -> None:
-        if not _DATASET_RE.fullmatch(dataset_id):
+        if not ID_RE.fullmatch(dataset_id):
             await websocket.close(code=1008, reason="bad dataset id")
             return
         headers = websocket.headers
@@ -311,7 +309,7 @@ def _client_html() -> str:
 
 
 def _check_id(dataset_id: str) -> None:
-    if not _DATASET_RE.fullmatch(dataset_id):
+    if not ID_RE.fullmatch(dataset_id):
         raise HTTPException(404, detail=f"unknown dataset {dataset_id!r}")
 
 
