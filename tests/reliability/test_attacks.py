@@ -247,6 +247,8 @@ def test_foreign_host_header_is_refused(tmp_path: Path) -> None:
             assert c.get("/api/v1/health", headers={"Host": host}).status_code == 200, host
     with client(tmp_path, allowed_hosts=("*",)) as c:
         assert c.get("/api/v1/health", headers=rebinding).status_code == 200
+    env = Settings.from_env({"IMULAB_ALLOWED_HOSTS": " imu.lan, Lab.Example ,"})
+    assert env.allowed_hosts == ("imu.lan", "lab.example")
 
 
 def test_exposed_bind_without_a_token_warns() -> None:
