@@ -345,6 +345,55 @@ def test_unfinished_headers_are_cut(tmp_path: Path) -> None:
         assert httpx.get(f"{base}/api/v1/health").status_code == 200
 
 
+def test_websockets_outlive_the_header_timeout(tmp_path: Path) -> None:
+    with live(tmp_path, header_timeout_s=1.0) as (base, _app):
+        with httpx.Client(base_url=base, timeout=30) as c:
+            ds = upload(c, kit.log_csv(500)).json()["dataset"]["id"]
+
+        async def hold() -> str:
+            url = base.replace("http://", "ws://") + f"/viser/{ds}"
+            async with websockets.asyncio.client.connect(
+                url, subprotocols=[websockets.Subprotocol(SUBPROTOCOL)], max_size=None
+            ) as ws:
+                await asyncio.wait_for(ws.recv(), 10)
+                await asyncio.sleep(2.5)  # past the header deadline
+                await asyncio.wait_for(ws.ping(), 5)
+                return "open"
+
+        assert asyncio.run(hold()) == "open"
+
+
+def test_connection_limit_answers_503(tmp_path: Path) -> None:
+    """Slow uploads past ``max_connections`` are answered 503 at once (and closed) instead of
+    holding a file descriptor each until the process runs out (500 "Too many open files")."""
+    with live(tmp_path, max_connections=4, body_idle_s=20.0) as (base, _app):
+        port = int(base.rsplit(":", 1)[1])
+        held = []
+        for _ in range(10):
+            s = socket.create_connection(("127.0.0.1", port), timeout=10)
+            s.sendall(
+                b"POST /api/v1/datasets?filename=a.csv HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                b"Content-Length: 100000\r\n\r\nt,acc_x"
+            )
+            held.append(s)
+        time.sleep(0.5)
+        answers = []
+        for s in held:
+            s.settimeout(0.3)
+            try:
+                answers.append(s.recv(100)[:12])
+            except TimeoutError:
+                answers.append(b"")  # still being received
+        refused = [a for a in answers if a]
+        assert len(refused) >= 6 and set(refused) == {b"HTTP/1.1 503"}, answers
+        for s in held:
+            s.close()
+        deadline = time.monotonic() + 10
+        while httpx.get(f"{base}/api/v1/health", timeout=10).status_code != 200:
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+
+
 def test_slow_body_gets_408(tmp_path: Path) -> None:
     with live(tmp_path, body_idle_s=5.0, min_body_rate=1000.0, body_grace_s=1.0) as (base, _a):
         port = int(base.rsplit(":", 1)[1])

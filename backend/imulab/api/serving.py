@@ -38,9 +38,17 @@ def header_timeout_protocol(timeout_s: float) -> type[H11Protocol]:
             self._arm()
 
         def connection_lost(self, exc: Exception | None) -> None:
+            self._disarm()
+            super().connection_lost(exc)
+
+        def handle_websocket_upgrade(self, event: Any) -> None:
+            self._disarm()  # the websocket protocol owns the connection from here on
+            super().handle_websocket_upgrade(event)
+
+        def _disarm(self) -> None:
             if self._header_timer is not None:
                 self._header_timer.cancel()
-            super().connection_lost(exc)
+                self._header_timer = None
 
         def _arm(self) -> None:
             if self._header_timer is not None:
@@ -50,7 +58,8 @@ def header_timeout_protocol(timeout_s: float) -> type[H11Protocol]:
         def _expire(self) -> None:
             # a request in progress (headers complete) is the body deadline's business
             waiting = self.cycle is None or self.cycle.response_complete
-            if waiting and not self.transport.is_closing():
+            mine = self.transport.get_protocol() is self  # not upgraded to a websocket
+            if waiting and mine and not self.transport.is_closing():
                 self.transport.close()
 
     return HeaderTimeoutProtocol
