@@ -28,7 +28,7 @@ from imulab import __version__
 from imulab.api import datasets, runs, system
 from imulab.api.deps import Services, StreamSlots, check_token
 from imulab.api.docs import docs_router
-from imulab.api.guard import GuardMiddleware
+from imulab.api.guard import BodyTooLarge, GuardMiddleware
 from imulab.errors import InputError
 from imulab.resources import frontend_dir
 from imulab.service.analysis import TuningCache, attitude_tracks
@@ -179,8 +179,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
         return JSONResponse({"detail": _detail(_validation_detail(exc))}, status_code=422)
 
+    @app.exception_handler(BodyTooLarge)
+    async def body_too_large(request: Request, exc: BodyTooLarge) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=413, headers={"Connection": "close"})
+
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if isinstance(exc.__cause__, BodyTooLarge):  # FastAPI wraps it as "error parsing"
+            return await body_too_large(request, exc.__cause__)
         return JSONResponse(
             {"detail": _detail(exc.detail)}, status_code=exc.status_code, headers=exc.headers
         )

@@ -452,6 +452,29 @@ def test_client_disconnect_is_one_log_line(
     assert not [r for r in caplog.records if r.exc_info], "a traceback was logged"
 
 
+def test_endless_json_body_is_cut_at_1_mib(tmp_path: Path) -> None:
+    """FastAPI reads a JSON body whole: an endless chunked POST /filter is stopped (413)."""
+    with live(tmp_path) as (base, _app), httpx.Client(base_url=base, timeout=30) as c:
+        ds = upload(c, kit.log_csv(300)).json()["dataset"]["id"]
+        sent = 0
+
+        def endless() -> Iterator[bytes]:
+            nonlocal sent
+            yield b'{"preset": "thesis", "x": "'
+            while sent < 512 << 20:  # bounded: 512 MiB at most
+                sent += 1 << 16
+                yield b"a" * (1 << 16)
+            yield b'"}'
+
+        head = {"Content-Type": "application/json"}
+        r = c.post(f"/api/v1/datasets/{ds}/filter", content=endless(), headers=head)
+        assert r.status_code == 413 and "over 1048576 bytes" in one_line(r)
+        assert sent < 64 << 20, sent  # stopped near the limit, not drained
+        declared = c.post(f"/api/v1/datasets/{ds}/filter", content=b" " * (2 << 20), headers=head)
+        assert declared.status_code == 413
+        assert c.get(f"/api/v1/datasets/{ds}/runs").json()["runs"] == []
+
+
 # ---------------------------------------------------------------- 6. a deleted dataset's view
 
 

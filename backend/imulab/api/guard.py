@@ -9,6 +9,9 @@ from, and the headers every response carries.
   same-origin / none, gets 403, with or without a token. A form or ``text/plain`` POST needs no
   CORS preflight, so without this any page the user opens could store or delete datasets.
   A client that is not a browser (curl, scripts) sends neither header and is not affected.
+- **Body size**: a request other than an upload (POST /api/v1/datasets, which streams to disk
+  under ``max_upload_bytes``) may carry at most ``MAX_BODY_BYTES``: FastAPI reads a JSON body
+  into memory whole, so an endless chunked POST /filter would otherwise fill it (413).
 - **Response headers**: ``X-Frame-Options: SAMEORIGIN`` and a Content-Security-Policy with
   ``frame-ancestors 'self'`` (only this server may frame its pages: the dashboard frames the 3D
   view), ``X-Content-Type-Options: nosniff`` and ``Referrer-Policy: no-referrer``.
@@ -30,6 +33,9 @@ Send = Callable[[Message], Awaitable[None]]
 ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
 
 LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "[::1]")
+UPLOAD_PATH = "/api/v1/datasets"
+MAX_BODY_BYTES = 1 << 20
+"""Largest body of any request but an upload (JSON parameters are a few kB)."""
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 _WILDCARD_BINDS = ("0.0.0.0", "::", "[::]", "")
 
@@ -42,11 +48,13 @@ DOCS_CSP = (
 
 
 def host_name(host_header: str) -> str:
-    """The host part of a ``Host`` header, lowercase, without the port (``[::1]`` kept)."""
+    """The host part of a ``Host`` header, lowercase, without the port (``[::1]`` kept) and
+    without a trailing dot (``localhost.`` is localhost)."""
     host = host_header.strip().lower()
     if host.startswith("["):
         return host[: host.find("]") + 1] if "]" in host else host
-    return host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+    host = host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+    return host.removesuffix(".")
 
 
 def allowed_hosts(bind_host: str | None, extra: tuple[str, ...]) -> frozenset[str] | None:
@@ -103,7 +111,8 @@ class GuardMiddleware:
             return
         headers = _headers(scope)
         host = headers.get("host", "")
-        if self.hosts is not None and host_name(host) not in self.hosts:
+        # no Host at all (an HTTP/1.0 probe) cannot be a rebinding browser: served
+        if self.hosts is not None and host and host_name(host) not in self.hosts:
             await _refuse(scope, send, 400, f"host {host[:80]!r} is not served here")
             return
         method = scope.get("method", "GET")
@@ -115,6 +124,12 @@ class GuardMiddleware:
         if scope["type"] == "websocket":
             await self.app(scope, receive, send)
             return
+        if scope.get("path") != UPLOAD_PATH:  # the upload streams to disk under its own limit
+            declared = headers.get("content-length", "")
+            if declared.isdigit() and int(declared) > MAX_BODY_BYTES:
+                await _refuse(scope, send, 413, f"request body over {MAX_BODY_BYTES} bytes")
+                return
+            receive = _capped(receive, MAX_BODY_BYTES)
         csp = DOCS_CSP if scope.get("path", "") == "/docs" else BASE_CSP
 
         async def send_with_headers(message: Message) -> None:
@@ -123,6 +138,27 @@ class GuardMiddleware:
             await send(message)
 
         await self.app(scope, receive, send_with_headers)
+
+
+class BodyTooLarge(Exception):
+    """A request body (other than an upload's) grew past ``MAX_BODY_BYTES``."""
+
+
+def _capped(receive: Receive, limit: int) -> Receive:
+    """``receive`` that raises BodyTooLarge once more than ``limit`` body bytes arrived (a
+    chunked body declares no length)."""
+    seen = 0
+
+    async def capped() -> Message:
+        nonlocal seen
+        message = await receive()
+        if message["type"] == "http.request":
+            seen += len(message.get("body", b""))
+            if seen > limit:
+                raise BodyTooLarge(f"request body over {limit} bytes")
+        return message
+
+    return capped
 
 
 def _headers(scope: Scope) -> dict[str, str]:
