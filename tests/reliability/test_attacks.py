@@ -793,6 +793,23 @@ def test_attack_corpus(tmp_path: Path, case: Any) -> None:
         assert not any((tmp_path / "data" / "tmp").iterdir())
 
 
+@pytest.mark.parametrize("case", corpus_attacks.cases(), ids=lambda k: k.name)
+def test_attack_corpus_through_the_loader(case: Any) -> None:
+    """The same cases as the CLI reads them (no upload limit, ``load`` defaults): refused ones
+    raise InputError with a short message, accepted ones load. The time base of
+    ``subnormal-time`` is checked by the service (``check_time_base``): the loader returns its
+    rate as inf, left to the loader's owners."""
+    if case.name == "subnormal-time":
+        assert not np.isfinite(load(case.data, filename=case.filename).rate)
+        return
+    if case.expected == "reject":
+        with pytest.raises(InputError) as info:
+            load(case.data, filename=case.filename)
+        assert len(str(info.value)) <= 1000 and "\n" not in str(info.value)
+    else:
+        assert load(case.data, filename=case.filename).n >= 10
+
+
 def test_zip_helper_writes_members() -> None:  # the generator itself, so the cases mean it
     with zipfile.ZipFile(io.BytesIO(corpus_attacks.many_members(5))) as z:
         assert len(z.infolist()) == 5

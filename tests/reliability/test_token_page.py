@@ -43,6 +43,8 @@ def test_page_keeps_the_token_out_of_urls(browser: object, tmp_path: Path) -> No
         statuses: dict[str, int] = {}
         page.on("request", lambda req: urls.append(req.url))
         page.on("response", lambda res: statuses.__setitem__(res.url, res.status))
+        console: list[str] = []
+        page.on("console", lambda msg: console.append(msg.text))
         page.goto(f"{base}/?token={quote(TOKEN, safe='')}")
         page.wait_for_function(
             "document.querySelector('[data-testid=\"dataset-list\"]')"
@@ -50,7 +52,11 @@ def test_page_keeps_the_token_out_of_urls(browser: object, tmp_path: Path) -> No
             ".includes('demo')",
             timeout=60_000,
         )
+        # the Allan plot drawn: plotly runs under the page's Content-Security-Policy
+        page.wait_for_selector('[data-testid="allan-plot"] .main-svg', timeout=60_000)
         page.wait_for_timeout(1500)  # let the first dataset's requests go out
+        blocked = [m for m in console if "Content Security Policy" in m]
+        assert not blocked, blocked
         assert "token" not in page.url, page.url  # removed from the address bar
         later = [u for u in urls[1:] if "token" in u]
         assert not later, later

@@ -45,6 +45,14 @@ DOCS_CSP = (
     "img-src 'self' data:; " + BASE_CSP
 )
 """The Swagger UI page (its assets are served from this server, its start script is inline)."""
+PAGE_CSP = (
+    "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+    "img-src 'self' data: blob:; connect-src 'self'; worker-src 'self' blob:; "
+    "frame-src 'self'; " + BASE_CSP
+)
+"""The dashboard page: its scripts and data from this server only (no inline script), so a
+name or a warning that slipped into the page unescaped could not run."""
+PAGE_CSPS = {"/": PAGE_CSP, "/docs": DOCS_CSP}
 
 
 def host_name(host_header: str) -> str:
@@ -130,7 +138,7 @@ class GuardMiddleware:
                 await _refuse(scope, send, 413, f"request body over {MAX_BODY_BYTES} bytes")
                 return
             receive = _capped(receive, MAX_BODY_BYTES)
-        csp = DOCS_CSP if scope.get("path", "") == "/docs" else BASE_CSP
+        csp = PAGE_CSPS.get(scope.get("path", ""), BASE_CSP)
 
         async def send_with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
