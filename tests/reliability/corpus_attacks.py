@@ -97,7 +97,7 @@ def cases() -> list[Case]:
             "fullwidth.csv",
             lookalike_header("\uff41\uff43\uff43"),
             "accept",
-            ("\uff41\uff43\uff43_x", "FULLWIDTH", "acc_x"),
+            ("\uff41\uff43\uff43_x", "fullwidth", "read as 'acc_x'"),
         ),
         Case(
             "subnormal-time",

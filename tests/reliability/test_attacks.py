@@ -639,18 +639,25 @@ def test_every_warning_list_is_capped(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("spelling", "script"), [("\u0430cc", "CYRILLIC"), ("\uff41\uff43\uff43", "FULLWIDTH")]
+    ("spelling", "words", "sensors"),
+    [
+        ("\u0430cc", ("CYRILLIC", "not used"), ["gyr"]),  # mixed script: flagged, not guessed
+        ("\uff41\uff43\uff43", ("fullwidth", "read as"), ["acc", "gyr"]),  # NFKC: acc_x
+    ],
 )
 def test_lookalike_headers_are_named_in_a_warning(
-    tmp_path: Path, spelling: str, script: str
+    tmp_path: Path, spelling: str, words: tuple[str, ...], sensors: list[str]
 ) -> None:
     with client(tmp_path) as c:
         r = upload(c, corpus_attacks.lookalike_header(spelling), "look.csv")
         assert r.status_code == 201, r.text
         warnings = r.json()["dataset"]["warnings"]
         hit = [w for w in warnings if f"{spelling}_x" in w]
-        assert hit and script in hit[0] and "'acc_x'" in hit[0], warnings
-        assert r.json()["dataset"]["sensors"] == ["gyr"]
+        assert hit and "'acc_x'" in hit[0], warnings
+        assert all(word in hit[0] for word in words), hit
+        assert r.json()["dataset"]["sensors"] == sensors
+        if sensors == ["acc", "gyr"]:
+            assert r.json()["dataset"]["mapping"]["acc_x"] == f"{spelling}_x"
 
 
 def test_cr_only_line_ends_are_read() -> None:
