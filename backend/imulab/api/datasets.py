@@ -24,6 +24,7 @@ from imulab.api.schemas import (
     PreviewRequest,
     RunCreated,
     StoredUpload,
+    UploadAnswer,
 )
 from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sniff_columns
 from imulab.core.log import ImuLog
@@ -242,6 +243,8 @@ def _preview(log: ImuLog, path: Path) -> dict[str, Any]:
 @router.post(
     "/datasets",
     status_code=201,
+    response_model=UploadAnswer,
+    response_model_exclude_unset=True,
     summary="Upload a log (multipart field 'file', or the raw body with ?filename=)",
     openapi_extra={
         "requestBody": {
@@ -341,7 +344,12 @@ async def list_uploads(services: ServicesDep) -> PendingUploads:
     )
 
 
-@router.get("/uploads/{upload_id}", summary="The preview of an upload waiting for confirmation")
+@router.get(
+    "/uploads/{upload_id}",
+    response_model=UploadAnswer,
+    response_model_exclude_unset=True,
+    summary="The preview of an upload waiting for confirmation",
+)
 async def get_upload(upload_id: str, services: ServicesDep) -> dict[str, Any]:
     path, meta = services.store.upload(upload_id, services.settings.upload_ttl_s)
     log = await services.run(_load, services, path, meta["filename"], None)

@@ -119,6 +119,15 @@ class PendingUploads(BaseModel):
     max_bytes: int = Field(description="most bytes of dry runs kept at once (429 beyond)")
 
 
+class UploadAnswer(BaseModel):
+    """POST /datasets: the stored dataset, or (dry run) the upload waiting for confirmation."""
+
+    dataset: dict[str, Any] | None = Field(None, description="the stored dataset's metadata")
+    upload_id: str | None = Field(None, description="dry run: the id to confirm or discard")
+    filename: str | None = Field(None, description="dry run: the cleaned file name")
+    preview: dict[str, Any] = Field(description="n, rate, channels, mapping, units, warnings")
+
+
 class StoredUpload(BaseModel):
     dataset: dict[str, Any]
     preview: dict[str, Any] | None = Field(
