@@ -251,6 +251,31 @@ def test_foreign_host_header_is_refused(tmp_path: Path) -> None:
     assert env.allowed_hosts == ("imu.lan", "lab.example")
 
 
+def _ws_handshake(port: int, path: str, host: bytes) -> bytes:
+    """The status line the server answers a websocket handshake naming ``host`` (and an
+    Origin on that host, as a rebinding page's would be) with."""
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+        s.sendall(
+            b"GET " + path.encode() + b" HTTP/1.1\r\nHost: " + host + b"\r\n"
+            b"Upgrade: websocket\r\nConnection: Upgrade\r\n"
+            b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+            b"Origin: http://" + host + b"\r\n"
+            b"Sec-WebSocket-Protocol: " + SUBPROTOCOL.encode() + b"\r\n\r\n"
+        )
+        return s.recv(200).split(b"\r\n")[0]
+
+
+def test_rebinding_websocket_is_refused(tmp_path: Path) -> None:
+    """A rebinding page's websocket is same-origin by its own Host: only the Host check stops
+    it from streaming the scene."""
+    with live(tmp_path) as (base, _app), httpx.Client(base_url=base) as c:
+        port = int(base.rsplit(":", 1)[1])
+        ds = upload(c, kit.log_csv(300)).json()["dataset"]["id"]
+        assert _ws_handshake(port, f"/viser/{ds}", b"evil.example:8801").startswith(b"HTTP/1.1 403")
+        ok = _ws_handshake(port, f"/viser/{ds}", f"127.0.0.1:{port}".encode())
+        assert ok.startswith(b"HTTP/1.1 101"), ok
+
+
 def test_exposed_bind_without_a_token_warns() -> None:
     assert exposure_warning("0.0.0.0", None) is not None
     assert "IMULAB_TOKEN" in (exposure_warning("192.168.1.5", None) or "")
