@@ -274,7 +274,8 @@ def test_token_guards_every_api_route(tmp_path: Path, small_csv: bytes) -> None:
         )
         ok = c.get("/api/v1/datasets", headers={"Authorization": "Bearer s3cret"})
         assert ok.status_code == 200
-        assert c.get("/api/v1/datasets", params={"token": "s3cret"}).status_code == 200
+        # ?token= counts only where a browser cannot send a header (links, event streams)
+        assert c.get("/api/v1/datasets", params={"token": "s3cret"}).status_code == 401
         assert c.get("/api/v1/datasets", params={"token": "wrong"}).status_code == 401
         assert c.get("/").status_code == 200  # the page itself carries no data
 

@@ -534,9 +534,15 @@ def test_deleted_dataset_view_is_stopped(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    "path", ["/viser/{ds}/", "/api/v1/datasets/{ds}/cursor", "/api/v1/datasets/{ds}"]
+    ("path", "query_counts"),
+    [
+        ("/viser/{ds}/", True),  # an iframe: no header possible
+        ("/api/v1/datasets/{ds}/attitude3d.html", True),  # a download link
+        ("/api/v1/datasets/{ds}/cursor", False),  # fetch sends the header
+        ("/api/v1/datasets/{ds}", False),
+    ],
 )
-def test_odd_tokens_are_401_not_500(tmp_path: Path, path: str) -> None:
+def test_odd_tokens_are_401_not_500(tmp_path: Path, path: str, query_counts: bool) -> None:
     with client(tmp_path, token=TOKEN) as c:
         ds = upload(c, kit.log_csv(300), headers=AUTH).json()["dataset"]["id"]
         url = path.format(ds=ds)
@@ -547,7 +553,7 @@ def test_odd_tokens_are_401_not_500(tmp_path: Path, path: str) -> None:
         # a wrong header is refused even beside a valid ?token= (as /api always did)
         wrong = {"Authorization": "Bearer wrong"}
         assert c.get(url, params={"token": TOKEN}, headers=wrong).status_code == 401
-        assert c.get(url, params={"token": TOKEN}).status_code == 200
+        assert c.get(url, params={"token": TOKEN}).status_code == (200 if query_counts else 401)
         c.cookies.set("imulab_token", TOKEN)
         assert c.get(url).status_code == 200
         c.cookies.clear()

@@ -169,9 +169,15 @@ def test_every_route_requires_the_token(protected: Protected) -> None:
 
 
 def test_token_as_query_parameter(protected: Protected) -> None:
-    url = f"{protected.base}/api/v1/datasets"
+    """``?token=`` counts on links and event streams (a browser sets no header there), not on
+    the JSON routes, where it would only land in access logs."""
+    run = protected.ids["run_id"]
+    url = f"{protected.base}/api/v1/runs/{run}/export.csv"
     assert httpx.get(url, params={"token": TOKEN}).status_code == 200
     assert httpx.get(url, params={"token": TOKEN + "x"}).status_code == 401
+    url = f"{protected.base}/api/v1/datasets"
+    refused = httpx.get(url, params={"token": TOKEN})
+    assert refused.status_code == 401 and "Authorization" in refused.json()["detail"]
 
 
 def _ws_status(p: Protected, query: str, headers: dict[str, str]) -> int:

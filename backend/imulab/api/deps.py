@@ -101,16 +101,50 @@ def token_ok(
     return secrets.compare_digest(_utf8(given), _utf8(expected))
 
 
+QUERY_TOKEN_SUFFIXES = ("/events", "/export.csv", "/kalibr.yaml", "/attitude3d.html")
+"""Routes a browser reaches without a way to set a header (EventSource, a download link): the
+only ones where ``?token=`` counts, with the 3D view's page (an iframe) and websocket."""
+
+
+def query_token_allowed(method: str, path: str) -> bool:
+    """Whether ``?token=`` is accepted on this request (see ``QUERY_TOKEN_SUFFIXES``): a token in
+    a URL lands in access logs and history, so only where nothing else works."""
+    return method in ("GET", "HEAD") and (
+        path.startswith("/viser/") or path.endswith(QUERY_TOKEN_SUFFIXES)
+    )
+
+
+def request_token_ok(expected: str | None, request: Request) -> bool:
+    """:func:`token_ok` for an HTTP request: its header, its ``?token=`` where allowed, its
+    cookie."""
+    query = request.query_params.get("token")
+    if not query_token_allowed(request.method, request.url.path):
+        query = None
+    return token_ok(
+        expected,
+        request.headers.get("authorization"),
+        query,
+        request.cookies.get(TOKEN_COOKIE),
+    )
+
+
 def _utf8(text: str) -> bytes:
     return text.encode("utf-8", "surrogatepass")
 
 
 def check_token(request: Request) -> None:
-    """When a token is configured, require it (see :func:`token_ok`); 401 otherwise."""
-    if not token_ok(
-        request.app.state.settings.token,
-        request.headers.get("authorization"),
-        request.query_params.get("token"),
-        request.cookies.get(TOKEN_COOKIE),
+    """When a token is configured, require it (see :func:`request_token_ok`); 401 otherwise."""
+    if not request_token_ok(request.app.state.settings.token, request):
+        raise HTTPException(401, token_refusal(request), headers={"WWW-Authenticate": "Bearer"})
+
+
+def token_refusal(request: Request) -> str:
+    """The message of a 401: says so when a ``?token=`` was sent where it does not count."""
+    if "token" in request.query_params and not query_token_allowed(
+        request.method, request.url.path
     ):
-        raise HTTPException(401, "missing or wrong token", headers={"WWW-Authenticate": "Bearer"})
+        return (
+            "missing or wrong token: ?token= counts only on links and event streams; "
+            "send Authorization: Bearer <token>"
+        )
+    return "missing or wrong token"

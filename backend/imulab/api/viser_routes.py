@@ -41,7 +41,13 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 
-from imulab.api.deps import TOKEN_COOKIE, StreamSlots, token_ok
+from imulab.api.deps import (
+    TOKEN_COOKIE,
+    StreamSlots,
+    request_token_ok,
+    token_ok,
+    token_refusal,
+)
 from imulab.errors import InputError
 from imulab.service.store import ID_RE
 from imulab.viz import scene as sc
@@ -116,12 +122,9 @@ def create_router(
     router = APIRouter(lifespan=lifespan)
     router.hub = hub  # type: ignore[attr-defined]
 
-    def require_token(
-        request: Request, token_q: Annotated[str | None, Query(alias="token")] = None
-    ) -> None:
-        cookie = request.cookies.get(TOKEN_COOKIE)
-        if not token_ok(token, request.headers.get("authorization"), token_q, cookie):
-            raise HTTPException(status_code=401, detail="missing or wrong access token")
+    def require_token(request: Request) -> None:
+        if not request_token_ok(token, request):
+            raise HTTPException(status_code=401, detail=token_refusal(request))
 
     async def get_view(dataset_id: str, refresh: bool = False) -> AttitudeView:
         _check_id(dataset_id)

@@ -28,8 +28,9 @@ class Settings:
         max_concurrent_jobs: worker threads for CPU work (filter runs, Allan analyses).
         job_threshold_samples: filter runs on logs longer than this become background jobs with
             progress; shorter ones are computed within the request.
-        token: when set, every ``/api`` route requires ``Authorization: Bearer <token>`` or
-            ``?token=<token>``.
+        token: when set, every ``/api`` route requires ``Authorization: Bearer <token>`` or the
+            ``imulab_token`` cookie; ``?token=<token>`` counts only on links, event streams and
+            the 3D view (imulab.api.deps.query_token_allowed).
         cors_origins: origins allowed by CORS; empty (the default) means no CORS headers at all.
         demo: store the demo log as dataset ``demo`` on startup when the store is empty.
         cache_datasets: how many datasets' arrays stay decoded in memory (LRU).
