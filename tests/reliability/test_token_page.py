@@ -10,6 +10,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 import pytest
+import viser
 
 sys.path.insert(0, str(Path(__file__).parent))
 import kit  # noqa: E402
@@ -70,4 +71,15 @@ def test_page_keeps_the_token_out_of_urls(browser: object, tmp_path: Path) -> No
         assert (
             page.evaluate("fetch('/api/v1/datasets', {headers: {}}).then(r => r.status)") == 200
         )  # the SameSite cookie alone
+        # the 3D view's page and its websocket (no header possible) pass on the cookie too
+        assert page.evaluate("fetch('/viser/demo/').then(r => r.status)") == 200
+        opened = page.evaluate(
+            """() => new Promise(done => {
+                const ws = new WebSocket(`ws://${location.host}/viser/demo`, [PROTOCOL]);
+                ws.onopen = () => { ws.close(); done("open"); };
+                ws.onerror = () => done("refused");
+                setTimeout(() => done("timeout"), 20000);
+            })""".replace("PROTOCOL", repr(f"viser-v{viser.__version__}"))
+        )
+        assert opened == "open"
         page.close()
