@@ -39,6 +39,7 @@ _EXPORTS = {
     "best_for_attitude_overrides": "imulab.eval.tuning",
     "friedman": "imulab.eval.stats",
     "nemenyi": "imulab.eval.stats",
+    "batch": "imulab.service.batch",
     "simulate": "imulab.sim",
     "InputError": "imulab.errors",
 }

@@ -15,7 +15,7 @@ from typing import Any
 
 from imulab.bench import BenchRow
 
-AREAS = ("allan", "kalman", "attitude", "sim")
+AREAS = ("allan", "kalman", "attitude", "sim", "batch")
 
 
 def register(sub: Any) -> None:
