@@ -59,6 +59,12 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--kalibr", metavar="OUT.yaml", help="write a Kalibr imu.yaml here")
+    p.add_argument(
+        "--plot",
+        metavar="OUT.png",
+        help="write the Allan figure (the dashboard's curves, bands and fitted terms) as .png, "
+        ".svg or .pdf",
+    )
     p.set_defaults(func=run)
 
 
@@ -177,6 +183,14 @@ def _print_sensor(name: str, s: dict[str, Any]) -> None:
         print(f"  note: {note}")
 
 
+def plot_allan(log: Any, taus: str | np.ndarray, path: str, title: str) -> None:
+    """Write the dashboard's Allan figure of ``log`` to ``path`` (.png, .svg or .pdf)."""
+    from imulab.service.analysis import allan_summary
+    from imulab.viz.figures import allan_figure, save_figure
+
+    save_figure(allan_figure(allan_summary(log, taus), title=title), path)
+
+
 def run(args: argparse.Namespace) -> int:
     """Load the log, print the tables (or JSON), write the Kalibr file when asked."""
     from imulab.io.loader import load
@@ -196,6 +210,8 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--kalibr: cannot write {args.kalibr}: {exc.strerror}") from None
     for s in sensors.values():
         del s["_params"]
+    if args.plot:
+        plot_allan(log, taus, args.plot, title=Path(args.file).name)
     if args.json:
         out = {
             "file": str(args.file),
@@ -207,6 +223,8 @@ def run(args: argparse.Namespace) -> int:
         }
         if args.kalibr:
             out["kalibr"] = str(args.kalibr)
+        if args.plot:
+            out["plot"] = str(args.plot)
         print(json.dumps(out))
         return 0
     print(f"{args.file}: {log.n} samples at {log.rate:g} Hz ({log.duration:.6g} s)")
@@ -216,4 +234,6 @@ def run(args: argparse.Namespace) -> int:
         _print_sensor(name, s)
     if args.kalibr:
         print(f"\nKalibr imu.yaml written to {args.kalibr} (max over axes)")
+    if args.plot:
+        print(f"Allan figure written to {args.plot}")
     return 0

@@ -36,6 +36,11 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--no-mag", action="store_true", help="6-axis: ignore the magnetometer")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
+    p.add_argument(
+        "--plot",
+        metavar="OUT.png",
+        help="write roll, pitch and yaw over time (and the reference's) as .png, .svg or .pdf",
+    )
     p.set_defaults(func=run)
 
 
@@ -49,6 +54,17 @@ def attitude_csv_bytes(res: AttitudeResult, comments: list[str]) -> bytes:
     table = np.column_stack((t, res.q, res.euler_deg))
     np.savetxt(buf, table, delimiter=",", fmt=["%.6f"] + ["%.9f"] * 4 + ["%.6f"] * 3)
     return buf.getvalue().encode()
+
+
+def plot_attitude(log: Any, res: AttitudeResult, path: str, title: str) -> None:
+    """Write roll/pitch/yaw of ``res`` (and of the log's reference) to ``path``."""
+    from imulab.eval.metrics import euler_deg
+    from imulab.viz.figures import attitude_figure, save_figure
+
+    series = {f"{res.estimator} ({res.input})": res.euler_deg}
+    if log.q_ref is not None:
+        series["reference"] = euler_deg(log.q_ref)
+    save_figure(attitude_figure(log.t, series, title=title), path)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -96,6 +112,9 @@ def run(args: argparse.Namespace) -> int:
             out.write_bytes(gzip.compress(data, mtime=0) if out.name.endswith(".gz") else data)
         except OSError as exc:
             raise InputError(f"cannot write {out}: {exc.strerror}") from None
+    if args.plot:
+        plot_attitude(log, res, args.plot, title=Path(args.file).name)
+        summary["plot"] = str(args.plot)
     if args.json:
         print(json.dumps(summary))
         return 0
@@ -105,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.output:
         print(f"wrote {args.output}")
+    if args.plot:
+        print(f"wrote {args.plot}")
     errs = summary.get("errors")
     if errs:
         aligned = " (constant heading offset removed)" if errs["heading_aligned"] else ""
