@@ -185,7 +185,7 @@ def _noise_table(
     ]
 
 
-def allan_summary(log: ImuLog, taus: str = "octave") -> dict[str, Any]:
+def allan_summary(log: ImuLog, taus: str | np.ndarray = "octave") -> dict[str, Any]:
     """Allan deviation and noise parameters of every sensor of ``log``, shaped for JSON.
 
     Returns
