@@ -11,7 +11,7 @@ import pytest
 from imulab.cli import main
 from imulab.errors import InputError
 from imulab.io.export import write_csv
-from imulab.service.analysis import allan_summary
+from imulab.service.allan import allan_summary
 from imulab.sim import simulate
 from imulab.viz.figures import allan_figure, attitude_figure, break_at_wraps, save_figure
 

@@ -185,7 +185,7 @@ def _print_sensor(name: str, s: dict[str, Any]) -> None:
 
 def plot_allan(log: Any, taus: str | np.ndarray, path: str, title: str) -> None:
     """Write the dashboard's Allan figure of ``log`` to ``path`` (.png, .svg or .pdf)."""
-    from imulab.service.analysis import allan_summary
+    from imulab.service.allan import allan_summary
     from imulab.viz.figures import allan_figure, save_figure
 
     save_figure(allan_figure(allan_summary(log, taus), title=title), path)

@@ -26,11 +26,11 @@ from typing import Any
 
 import yaml
 
-from imulab.core.constants import STANDARD_GRAVITY
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 
 _DEG = math.pi / 180.0
-_G = STANDARD_GRAVITY
+_G = GRAVITY
 _SQRT_H = 60.0  # sqrt(3600 s)
 
 #: Per sensor and term: the SI unit imulab reports, and datasheet units -> factor to that SI unit.
