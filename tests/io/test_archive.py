@@ -98,7 +98,8 @@ def test_zip_with_one_log_and_refusals() -> None:
     with pytest.raises(InputError, match="not a valid zip archive"):
         load(b"PK\x03\x04garbage", filename="bad.zip")
     with pytest.raises(InputError, match="mapping cannot be applied"):
-        load(_zip({"Gyroscope.csv": text}), mapping={"gyr_x": "x"})
+        sl = _sensor_file(np.arange(20) / 10.0, np.ones((20, 3)))
+        load(_zip({"Gyroscope.csv": sl}), mapping={"gyr_x": "x"})
     t = np.arange(20) / 10.0
     apart = _zip(
         {
@@ -106,7 +107,7 @@ def test_zip_with_one_log_and_refusals() -> None:
             "Magnetometer.csv": _sensor_file(t + 100.0, np.ones((20, 3))),
         }
     )
-    with pytest.raises(InputError, match="the sensor files overlap in 0 s"):
+    with pytest.raises(InputError, match="the sensor files overlap in 0 samples"):
         load(apart)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -27,6 +28,13 @@ class ImuLog:
         mapping: which source column fed each channel, e.g. {"acc_x": "Accelerometer X (g)"}.
         warnings: human-readable notes about the input (jitter, converted units, dropped rows).
         source: the file name it was read from, when known.
+        updates: for a channel group that holds its value between updates (a magnetometer or
+            barometer slower than the IMU, written at the IMU rate), the (k,) int64 sample
+            indices where a new value arrives (ascending, starting at 0); groups absent here
+            update at every sample.
+        meta: what the loader found out about the source: ``format`` (the registry's name),
+            ``frame`` (``"enu"`` or ``"ned"``: the earth frame the source used, before
+            conversion), ``device``, ``reference`` (what the reference orientation is).
     """
 
     t: np.ndarray
@@ -40,6 +48,8 @@ class ImuLog:
     mapping: dict[str, str] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     source: str | None = None
+    updates: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n(self) -> int:

@@ -1,14 +1,9 @@
-"""Zip archives: a zipped log, or Sensor Logger's one-file-per-sensor export on one time base.
+"""Zip archives: one zipped log, or a phone export that a registered format claims.
 
-Sensor Logger (the Android/iOS app; its units and axes are documented in the app's public
-"awesome-sensor-logger" UNITS.md and COORDINATES.md) writes ``Gyroscope.csv``,
-``Magnetometer.csv``, ``TotalAcceleration.csv`` and more, each ``time,seconds_elapsed,z,y,x`` with
-``time`` in ns since the epoch; gyroscope in rad/s, magnetometer in uT, acceleration in m/s^2 on
-the device axes. ``Accelerometer.csv`` is acceleration *without* gravity (and of opposite sign on
-iOS), so it is not a specific force and is not used; ``TotalAcceleration.csv`` (Android) is.
-``Orientation.csv`` is the phone's own estimate in a platform-dependent frame: not used as a
-reference. The sensors are merged onto the gyroscope's timestamps (else the accelerometer's) over
-the interval they all cover, by linear interpolation.
+A format claims a zip through ``extra["claims_zip"](archive, members)`` and reads it with
+``extra["read_zip"](archive, members, name, max_rows, limit)`` (Sensor Logger:
+:mod:`imulab.io.formats.sensor_logger`; phyphox: :mod:`imulab.io.formats.phyphox`). Any other
+zip must hold exactly one log.
 """
 
 from __future__ import annotations
@@ -19,18 +14,11 @@ from collections.abc import Mapping
 from pathlib import PurePosixPath
 from typing import Any
 
-import numpy as np
-
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
-from imulab.io.loader import MIN_SAMPLES, _decompress, load_text
+from imulab.io import formats
+from imulab.io.loader import _decompress, load_text
 
-#: Sensor Logger file per channel group, in the order that picks the time base.
-SENSOR_LOGGER_FILES = (
-    ("gyr", "gyroscope.csv"),
-    ("acc", "totalacceleration.csv"),
-    ("mag", "magnetometer.csv"),
-)
 _LOG_SUFFIXES = (".csv", ".csv.gz", ".txt", ".tsv")
 
 
@@ -65,10 +53,13 @@ def load_zip(
             continue
         if path.name.lower().endswith(_LOG_SUFFIXES):
             members[path.name.lower()] = info
-    if any(key in members for _, key in SENSOR_LOGGER_FILES):
-        if mapping:
-            raise InputError(f"{name}: a mapping cannot be applied to a Sensor Logger archive")
-        return _sensor_logger(archive, members, name, max_rows, limit)
+    for fmt in formats.formats():  # phone exports: one CSV per sensor
+        claims = fmt.extra.get("claims_zip")
+        if claims is not None and claims(archive, members):
+            if mapping:
+                raise InputError(f"{name}: a mapping cannot be applied to a {fmt.label}")
+            log: ImuLog = fmt.extra["read_zip"](archive, members, name, max_rows, limit)
+            return log
     if len(members) != 1:
         found = ", ".join(sorted(i.filename for i in members.values())) or "none"
         raise InputError(
@@ -91,84 +82,3 @@ def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, lim
     if len(raw) > limit:
         raise InputError(f"{member}: decompresses to more than {limit} bytes", status_code=413)
     return _decompress(raw, member, limit)
-
-
-def _sensor_logger(
-    archive: zipfile.ZipFile,
-    members: dict[str, zipfile.ZipInfo],
-    name: str,
-    max_rows: int | None,
-    limit: int,
-) -> ImuLog:
-    warnings: list[str] = []
-    if "accelerometer.csv" in members and "totalacceleration.csv" not in members:
-        warnings.append(
-            "Accelerometer.csv is acceleration without gravity (Sensor Logger), not a specific "
-            "force: not used, so the log has no accelerometer"
-        )
-    if "orientation.csv" in members:
-        warnings.append(
-            "Orientation.csv (the phone's own estimate, in a platform-dependent frame) is not "
-            "used as a reference"
-        )
-    parts: dict[str, tuple[ImuLog, float, str]] = {}
-    for group, key in SENSOR_LOGGER_FILES:
-        if key not in members:
-            continue
-        info = members[key]
-        file = PurePosixPath(info.filename).name
-        log, t0 = load_text(_read_member(archive, info, name, limit), file, None, max_rows)
-        if log.sensor(group) is None or not np.isfinite(t0):
-            raise InputError(f"{name}/{file}: no {group} x, y, z and time columns found")
-        parts[group] = (log, t0, file)
-        warnings.extend(f"{file}: {w}" for w in log.warnings)
-    base_group = next(iter(parts))
-    base, base_t0, base_file = parts[base_group]
-    # Times relative to the base file's first sample, in s.
-    starts = {g: t0 - base_t0 for g, (_, t0, _) in parts.items()}
-    lo = max(starts[g] for g in parts)
-    hi = min(starts[g] + parts[g][0].duration for g in parts)
-    keep = (base.t >= lo) & (base.t <= hi)
-    if int(keep.sum()) < MIN_SAMPLES:
-        raise InputError(
-            f"{name}: the sensor files overlap in {max(hi - lo, 0.0):.3g} s, "
-            f"{int(keep.sum())} samples; at least {MIN_SAMPLES} are needed"
-        )
-    t_base = base.t[keep]
-    sensors: dict[str, np.ndarray | None] = {"acc": None, "gyr": None, "mag": None}
-    units = {"t": base.units.get("t", "s")}
-    mapping: dict[str, str] = {"t": f"{base_file}:{base.mapping.get('t', 't')}"}
-    for group, (log, _, file) in parts.items():
-        values = log.sensor(group)
-        if values is None:  # pragma: no cover - checked above
-            continue
-        if group == base_group:
-            sensors[group] = np.ascontiguousarray(values[keep])
-        else:
-            t_other = log.t + starts[group]
-            sensors[group] = np.column_stack(
-                [np.interp(t_base, t_other, values[:, i]) for i in range(3)]
-            )
-        units[group] = log.units[group]
-        for axis in "xyz":
-            key = f"{group}_{axis}"
-            mapping[key] = f"{file}:{log.mapping.get(key, axis)}"
-    others = [f for g, (_, _, f) in parts.items() if g != base_group]
-    if others:
-        warnings.append(
-            f"{', '.join(others)} interpolated (linear) onto the {base_file} timestamps over the "
-            f"{t_base[-1] - t_base[0]:.3f} s all files cover"
-        )
-    t = t_base - t_base[0]
-    return ImuLog(
-        t=np.ascontiguousarray(t),
-        acc=sensors["acc"],
-        gyr=sensors["gyr"],
-        mag=sensors["mag"],
-        q_ref=None,
-        rate=1.0 / float(np.median(np.diff(t))),
-        units=units,
-        mapping=mapping,
-        warnings=tuple(warnings),
-        source=name,
-    )

@@ -1,0 +1,63 @@
+"""Delimited text logs (CSV, TSV, whitespace; plain or gzip): the format the others fall back to."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from imulab.core.log import ImuLog
+from imulab.io.channels import choose_columns
+from imulab.io.formats import LoadOptions, LogFormat, register
+from imulab.io.normalize import build
+from imulab.io.textread import locate, parse
+
+#: File name endings of text logs (also inside .gz).
+TEXT_SUFFIXES = (".csv", ".txt", ".tsv", ".dat", ".log")
+
+
+def read_text(
+    data: bytes,
+    name: str,
+    mapping: Mapping[str, Any] | None = None,
+    max_rows: int | None = None,
+) -> tuple[ImuLog, float]:
+    """Parse decompressed text ``data`` into a log and its first timestamp in s as written.
+
+    Steps: find the header and delimiter, choose the column of each channel (header names, then
+    the mapping), parse those columns, convert time and units to SI and check the result.
+    """
+    text = locate(data, name, mapping)
+    warnings: list[str] = list(text.notes)
+    if text.decimal_comma:
+        warnings.append("decimal commas read as decimal points")
+    channels, units = choose_columns(text, mapping, warnings)
+    table = parse(text, channels, max_rows, warnings)
+    return build(text, table, channels, units, mapping, warnings)
+
+
+def _sniff(head: bytes, name: str) -> bool:
+    stem = name.lower().removesuffix(".gz")
+    return stem.endswith(TEXT_SUFFIXES)
+
+
+def _read(path: Path, options: LoadOptions) -> ImuLog:
+    from imulab.io.loader import load
+
+    return load(path, options.mapping, options.filename, options.max_rows)
+
+
+def _read_bytes(data: bytes, name: str, options: LoadOptions) -> tuple[ImuLog, float]:
+    return read_text(data, name, options.mapping, options.max_rows)
+
+
+CSV = register(
+    LogFormat(
+        name="csv",
+        label="delimited text (CSV, TSV; plain or gzip)",
+        suffixes=TEXT_SUFFIXES,
+        sniff=_sniff,
+        read=_read,
+        extra={"text": True, "read_bytes": _read_bytes},
+    )
+)

@@ -1,0 +1,383 @@
+"""From parsed columns to an :class:`ImuLog`: time, units, quaternions, the movement mask."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from imulab.core.log import ImuLog
+from imulab.errors import InputError
+from imulab.io.columns import UNIT_SCALE
+from imulab.io.textread import Text, line_of, unique
+
+#: Fewest samples a log may have.
+MIN_SAMPLES = 10
+#: Largest deviation of |q| from 1 accepted (then rows are renormalized).
+QUAT_NORM_TOL = 1e-2
+#: Jitter (std of dt / median dt) above which the loader says so in the warnings.
+JITTER_NOTE = 1e-3
+
+_SENSORS = ("acc", "gyr", "mag")
+_AXES = ("x", "y", "z")
+_Q_KEYS = ("qw", "qx", "qy", "qz")
+
+# -- building the log -------------------------------------------------------------------------
+
+
+def _float_column(table: pa.Table, name: str) -> np.ndarray:
+    column = table.column(name)
+    if column.num_chunks == 1:
+        out = column.chunk(0).to_numpy(zero_copy_only=False)
+    else:
+        out = column.to_numpy()
+    return np.asarray(out, dtype=np.float64)
+
+
+def _time_column(text: Text, table: pa.Table, name: str) -> tuple[np.ndarray, bool, np.ndarray]:
+    """(values relative to the first, integer?, raw float values) from the string column."""
+    column = table.column(name)
+    if pa.types.is_floating(column.type):
+        floats = _float_column(table, name)
+        return floats - floats[0], False, floats
+    try:
+        ints = column.cast(pa.int64()).to_numpy()
+        rel = (ints - ints[0]).astype(np.float64)
+        return rel, True, ints.astype(np.float64)
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        pass
+    try:
+        floats = column.cast(pa.float64()).to_numpy()
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        for row, cell in enumerate(column.to_pylist()):
+            try:
+                float(cell)
+            except ValueError:
+                raise InputError(
+                    f"{text.name}: time column {name!r} holds {str(cell)[:40]!r} at line "
+                    f"{line_of(text, row)}"
+                ) from None
+        raise  # pragma: no cover
+    return floats - floats[0], False, floats
+
+
+def build(
+    text: Text,
+    table: pa.Table,
+    channels: dict[str, int],
+    units: dict[str, str | None],
+    mapping: Mapping[str, Any] | None,
+    warnings: list[str],
+) -> tuple[ImuLog, float]:
+    names = unique(text.names)
+    n = table.num_rows
+    if n < MIN_SAMPLES:
+        raise InputError(f"{text.name}: {n} samples, at least {MIN_SAMPLES} are needed")
+    src_mapping = {key: text.names[index] for key, index in channels.items()}
+
+    t, t_unit, t0 = _time(text, table, channels, names, units, mapping, warnings)
+    out_units: dict[str, str] = {"t": t_unit}
+    sensors: dict[str, np.ndarray | None] = {}
+    for group in _SENSORS:
+        if f"{group}_x" not in channels:
+            sensors[group] = None
+            continue
+        cols = [names[channels[f"{group}_{a}"]] for a in _AXES]
+        values = np.column_stack([_float_column(table, c) for c in cols])
+        _check_finite(text, values, cols)
+        values, out_units[group] = _convert(text, group, values, units.get(group), warnings)
+        sensors[group] = np.ascontiguousarray(values)
+
+    q_ref = None
+    if "qw" in channels:
+        cols = [names[channels[k]] for k in _Q_KEYS]
+        q_ref = _quaternion(text, table, cols, src_mapping, warnings)
+        if q_ref is None:
+            for k in _Q_KEYS:
+                src_mapping.pop(k, None)
+
+    if q_ref is not None and sensors["acc"] is not None:
+        q_ref = _check_quaternion_order(q_ref, sensors["acc"], warnings)
+
+    movement = None
+    if "movement" in channels:
+        movement = _movement(
+            text, table.column(names[channels["movement"]]), text.names[channels["movement"]]
+        )
+
+    dt = np.diff(t)
+    median_dt = float(np.median(dt))
+    jitter = float(np.std(dt) / median_dt)
+    if jitter > JITTER_NOTE:
+        warnings.append(
+            f"timestamp jitter {100 * jitter:.2f} % (std of dt / median dt); "
+            f"dt from {dt.min() * 1e3:.4g} to {dt.max() * 1e3:.4g} ms"
+        )
+    log = ImuLog(
+        t=t,
+        acc=sensors["acc"],
+        gyr=sensors["gyr"],
+        mag=sensors["mag"],
+        q_ref=q_ref,
+        rate=1.0 / median_dt,
+        movement=movement,
+        units=out_units,
+        mapping=src_mapping,
+        warnings=tuple(warnings),
+        source=text.name,
+    )
+    return log, t0
+
+
+def _time(
+    text: Text,
+    table: pa.Table,
+    channels: dict[str, int],
+    names: list[str],
+    units: dict[str, str | None],
+    mapping: Mapping[str, Any] | None,
+    warnings: list[str],
+) -> tuple[np.ndarray, str, float]:
+    """(t (n,) s from 0, source unit, first timestamp in s as written)."""
+    n = table.num_rows
+    if "t" not in channels:
+        rate = (mapping or {}).get("rate")
+        if rate is None:
+            found = ", ".join(repr(x) for x in text.names)
+            raise InputError(
+                f"{text.name}: no time column recognized (found {found}); name it t or time, or "
+                "pass mapping={'t': column} or mapping={'rate': hz}"
+            )
+        if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
+            raise InputError(f"mapping: rate must be a positive number of Hz, not {rate!r}")
+        warnings.append(f"no time column: t = i / {float(rate):g} Hz")
+        return np.arange(n, dtype=np.float64) / float(rate), "none", float("nan")
+    name = names[channels["t"]]
+    rel, _is_int, raw = _time_column(text, table, name)
+    bad = ~np.isfinite(raw)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"{text.name}: time column {name!r} has a missing or non-finite value at line "
+            f"{line_of(text, row)}"
+        )
+    steps = np.diff(rel)
+    nonpositive = np.flatnonzero(steps <= 0)
+    if nonpositive.size:
+        row = int(nonpositive[0]) + 1
+        kind = "repeats" if steps[row - 1] == 0 else "goes backwards"
+        raise InputError(
+            f"{text.name}: time {kind} at line {line_of(text, row)} "
+            f"({name} = {raw[row]:.17g} after {raw[row - 1]:.17g})"
+        )
+    unit = units.get("t")
+    if unit is not None and unit.startswith("?"):
+        raise InputError(
+            f"{text.name}: time unit {unit[1:]!r} of column {name!r} is not s, ms, us or ns"
+        )
+    if unit is None:
+        unit = _guess_time_unit(float(np.median(steps)), canonical=text.names[channels["t"]] == "t")
+        if unit != "s":
+            warnings.append(
+                f"time column {name!r} has no unit: read as {unit} from its median step "
+                f"{float(np.median(steps)):.6g}"
+            )
+    scale = UNIT_SCALE["t"][unit]
+    t = rel * scale if scale != 1.0 else rel
+    if unit != "s":
+        warnings.append(f"time converted from {unit} to s")
+    return np.ascontiguousarray(t, dtype=np.float64), unit, float(raw[0]) * scale
+
+
+def _guess_time_unit(step: float, canonical: bool) -> str:
+    """Unit of a time column from its median step: IMU rates lie between 1 Hz and 10 kHz."""
+    if canonical and step < 100.0:
+        return "s"  # the imulab layout: t in seconds
+    if step <= 1.5:
+        return "s"
+    if step < 100.0:
+        return "ms"
+    if step < 1e5:
+        return "us"
+    return "ns"
+
+
+def _check_finite(text: Text, values: np.ndarray, cols: list[str]) -> None:
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return
+    rows, axes = np.nonzero(bad)
+    row, axis = int(rows[0]), int(axes[0])
+    what = "NaN or empty" if np.isnan(values[row, axis]) else "infinite"
+    raise InputError(
+        f"{text.name}: column {cols[axis]!r} is {what} at line {line_of(text, row)} "
+        "(sensor columns must be finite)"
+    )
+
+
+def _convert(
+    text: Text, group: str, values: np.ndarray, unit: str | None, warnings: list[str]
+) -> tuple[np.ndarray, str]:
+    target = {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}[group]
+    if unit is not None and unit.startswith("?"):
+        if group == "mag":
+            warnings.append(f"mag unit {unit[1:]!r} not recognized: values left as they are")
+            return values, "unknown"
+        known = ", ".join(UNIT_SCALE[group])
+        raise InputError(f"{text.name}: {group} unit {unit[1:]!r} is not one of {known}")
+    if unit is None:
+        if group == "mag":
+            return values, "uT" if text.names and _canonical_mag(text) else "unknown"
+        _plausibility(group, values, warnings)
+        return values, target
+    if unit == "unknown":
+        return values, "unknown"
+    scale = UNIT_SCALE[group][unit]
+    if scale != 1.0:
+        values = values * scale
+        warnings.append(f"{group} converted from {unit} to {target} (x {scale:.10g})")
+    return values, unit
+
+
+def _canonical_mag(text: Text) -> bool:
+    """The imulab / BROAD layout (mag_x without a unit) is in uT."""
+    return "mag_x" in text.names or text.unit_comments.get("mag") == "uT"
+
+
+def _plausibility(group: str, values: np.ndarray, warnings: list[str]) -> None:
+    with np.errstate(over="ignore", invalid="ignore"):
+        norm = float(np.median(np.linalg.norm(values, axis=1)))
+    if group == "acc" and 0.5 < norm < 1.5:
+        warnings.append(
+            f"acc has no unit in the header and its median norm is {norm:.3g}: it looks like g; "
+            "pass mapping={'units': {'acc': 'g'}} to convert"
+        )
+    if group == "gyr" and float(np.max(np.abs(values))) > 40.0:
+        warnings.append(
+            "gyr has no unit in the header and exceeds 40 rad/s: it looks like deg/s; "
+            "pass mapping={'units': {'gyr': 'deg/s'}} to convert"
+        )
+
+
+def _quaternion(
+    text: Text,
+    table: pa.Table,
+    cols: list[str],
+    src_mapping: dict[str, str],
+    warnings: list[str],
+) -> np.ndarray | None:
+    q = np.column_stack([_float_column(table, c) for c in cols])
+    inf = np.isinf(q)
+    if inf.any():
+        rows, axes = np.nonzero(inf)
+        raise InputError(
+            f"{text.name}: column {cols[int(axes[0])]!r} is infinite at line "
+            f"{line_of(text, int(rows[0]))}"
+        )
+    zero = np.all(q == 0.0, axis=1)
+    partial = np.isnan(q).any(axis=1) & ~np.isnan(q).all(axis=1)
+    if partial.any():
+        row = int(np.flatnonzero(partial)[0])
+        raise InputError(
+            f"{text.name}: quaternion row at line {line_of(text, row)} is partly NaN "
+            f"({', '.join(cols)} must be all numbers or all NaN)"
+        )
+    missing = zero | np.isnan(q[:, 0])
+    if missing.all():
+        if zero.all() and src_mapping.get("qw", "").lower().startswith("field.orientation"):
+            warnings.append(
+                "orientation columns are all zero (the ROS log has no orientation): ignored"
+            )
+            return None
+        what = "zero" if zero.all() else "zero or NaN"
+        raise InputError(
+            f"{text.name}: quaternion columns {', '.join(cols)} are {what} in every row"
+        )
+    if zero.any():
+        q[zero] = np.nan
+        warnings.append(f"{int(zero.sum())} all-zero quaternion rows treated as missing (NaN)")
+    norm = np.linalg.norm(q, axis=1)
+    dev = np.abs(norm - 1.0)
+    valid = ~np.isnan(dev)
+    worst = int(np.flatnonzero(valid)[np.argmax(dev[valid])])
+    if dev[worst] > QUAT_NORM_TOL:
+        raise InputError(
+            f"{text.name}: quaternion columns {', '.join(cols)} are not unit norm "
+            f"(|q| = {norm[worst]:.6g} at line {line_of(text, worst)})"
+        )
+    if dev[worst] > 1e-6:
+        q = q / norm[:, None]
+        warnings.append(f"quaternions renormalized (largest | |q| - 1 | was {dev[worst]:.2g})")
+    n_missing = int(missing.sum())
+    if n_missing:
+        warnings.append(f"reference quaternion missing (NaN) in {n_missing} of {q.shape[0]} rows")
+    return np.ascontiguousarray(q)
+
+
+def _gravity_up(q: np.ndarray, acc: np.ndarray, still: np.ndarray) -> float:
+    """Median earth-frame up component of the unit specific force rotated by q (wxyz, sensor
+    to earth) over the ``still`` samples: about +1 when q follows this project's convention."""
+    from imulab.core.quaternion import qrotate
+
+    a = acc[still] / np.linalg.norm(acc[still], axis=1, keepdims=True)
+    return float(np.median(qrotate(q[still], a)[:, 2]))
+
+
+def _check_quaternion_order(q: np.ndarray, acc: np.ndarray, warnings: list[str]) -> np.ndarray:
+    """Detect a reference written x, y, z, w under w, x, y, z headers, and reorder it.
+
+    At (near) rest the specific force rotated into the earth frame points up (ENU). Where that
+    fails in the stated order but holds with the columns read as x, y, z, w, the columns are
+    reordered with a warning; where it fails both ways, a warning says the reference does not
+    line up with the accelerometer (another earth frame, or earth-to-sensor quaternions).
+    """
+    norm = np.linalg.norm(acc, axis=1)
+    still = np.isfinite(q).all(axis=1) & (np.abs(norm - 9.80665) < 0.03 * 9.80665)
+    if int(still.sum()) < 50:
+        return q
+    as_given = _gravity_up(q, acc, still)
+    if as_given > 0.98:  # within about 11 deg (mounting, linear acceleration)
+        return q
+    reordered = np.ascontiguousarray(q[:, [3, 0, 1, 2]])
+    if _gravity_up(reordered, acc, still) > 0.995:
+        warnings.append(
+            "reference quaternion columns look like x, y, z, w order (only that way does the "
+            "accelerometer at rest point up): reordered to w, x, y, z"
+        )
+        return reordered
+    if as_given > 0.9:
+        return q
+    warnings.append(
+        f"the reference does not line up gravity with the accelerometer at rest (median up "
+        f"component {as_given:+.2f}, +1 expected): its earth frame may not be ENU, or its "
+        "quaternions may rotate earth to sensor"
+    )
+    return q
+
+
+def _movement(text: Text, column: pa.ChunkedArray, name: str) -> np.ndarray:
+    """The (n,) bool mask from a text column of 0/1 (or 0.0/1.0, true/false, yes/no)."""
+    cells = pc.utf8_lower(pc.utf8_trim_whitespace(column))
+    true = pc.is_in(cells, value_set=pa.array(["1", "1.0", "true", "yes"]))
+    false = pc.is_in(cells, value_set=pa.array(["0", "0.0", "false", "no"]))
+    first_bad = pc.index(pc.or_(true, false), False).as_py()
+    if first_bad >= 0:
+        cell = str(column[first_bad].as_py()).strip()
+        raise InputError(
+            f"{text.name}: column {name!r} must be 0 or 1, not {cell[:20]!r} at line "
+            f"{line_of(text, first_bad)}"
+        )
+    return (
+        np.concatenate([np.asarray(c, dtype=bool) for c in true.chunks])
+        if true.num_chunks
+        else np.zeros(0, bool)
+    )
+
+
+def finish(log: ImuLog, mapping: Mapping[str, Any] | None) -> ImuLog:
+    """The steps every format shares once it has a log: held channels, the earth frame."""
+    return log

@@ -1,0 +1,369 @@
+"""Text logs: find the header, sniff the delimiter, parse the chosen columns with pyarrow.
+
+:func:`locate` finds the header line (skipping ``#`` comment lines, but taking a ``#``-prefixed
+header such as EuRoC's ``#timestamp [ns],w_RS_S_x [rad s^-1],...``) and sniffs the delimiter
+(comma, semicolon, tab, pipe or whitespace; decimal commas with a semicolon or tab delimiter).
+:func:`parse` reads only the columns the loader needs with pyarrow. Every message names the line
+of the file (1-based).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pacsv
+
+from imulab.errors import InputError
+
+# Strings pyarrow reads as null (NaN) in a float column.
+_NULLS = ("", "nan", "NaN", "NAN", "-nan", "-NaN", "NA", "N/A", "n/a", "null", "NULL", "None")
+_MAX_SNIFF_LINES = 1000
+# A cell pyarrow reads as a float64 or as null (the error path finds the first that is not).
+_NUMBER_RE = (
+    r"^\s*(?:[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|[-+]?(?i:inf|infinity|nan)"
+    r"|NA|N/A|n/a|null|NULL|None|)\s*$"
+)
+
+
+@dataclass(frozen=True)
+class Text:
+    """The decompressed file and where its parts are."""
+
+    data: bytes
+    name: str
+    header_line: int  # 1-based line number of the header
+    data_offset: int  # byte offset of the first line after the header
+    names: list[str]
+    delimiter: str  # ",", ";", "\t" or " " (runs of whitespace)
+    decimal_comma: bool
+    unit_comments: dict[str, str]
+    notes: tuple[str, ...] = ()  # what reading the layout did (comment styles, dropped rows)
+
+
+# -- header, delimiter ------------------------------------------------------------------------
+
+
+def decode(line: bytes) -> str:
+    try:
+        return line.decode("utf-8")
+    except UnicodeDecodeError:
+        return line.decode("latin-1")
+
+
+def split(line: str, delimiter: str) -> list[str]:
+    if delimiter == " ":
+        return line.split()
+    try:
+        return next(csv.reader([line], delimiter=delimiter, skipinitialspace=True), [])
+    except csv.Error as exc:  # a field beyond csv's limit (131072 characters): no log line
+        raise InputError(f"a line cannot be split into fields ({exc})") from None
+
+
+def is_number(cell: str) -> bool:
+    cell = cell.strip().strip('"')
+    if cell in _NULLS:
+        return True
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def numeric_row(cells: list[str], decimal_comma: bool) -> bool:
+    if decimal_comma:
+        cells = [c.replace(",", ".") for c in cells]
+    return bool(cells) and all(is_number(c) for c in cells)
+
+
+def sniff(header: str, rows: list[str], strict: bool = False) -> tuple[str, bool]:
+    """The delimiter giving the header and the sample rows one consistent field count.
+
+    Without a consistent one, the delimiter that splits the header into most fields (so that the
+    parser names the first line that does not fit), or "" when ``strict``.
+    """
+    for delimiter in (",", "\t", ";", "|", " "):
+        fields = split(header, delimiter)
+        if len(fields) < 2:
+            continue
+        if rows and not all(len(split(r, delimiter)) == len(fields) for r in rows):
+            continue
+        decimal_comma = delimiter != "," and any(re.search(r"\d,\d", r) for r in rows)
+        return delimiter, decimal_comma
+    if strict:
+        return "", False
+    counts = {d: len(split(header, d)) for d in (",", "\t", ";", "|")}
+    best = max(counts, key=lambda d: counts[d])
+    return (best, False) if counts[best] >= 2 else ("", False)
+
+
+def unit_comment(line: str, into: dict[str, str]) -> None:
+    m = re.match(r"#\s*units?\s*:\s*(.*)$", line, flags=re.IGNORECASE)
+    if m:
+        for item in re.split(r"[\s,;]+", m.group(1).strip()):
+            key, _, value = item.partition("=")
+            if key and value:
+                into[key.strip().lower()] = value.strip()
+
+
+#: Bytes that do not occur in text (C0 controls but tab, newline, vertical tab, form feed, CR).
+_CONTROL_BYTES = bytes(b for b in range(32) if not 9 <= b <= 13)
+
+
+def check_text(data: bytes, name: str) -> None:
+    """InputError for binary data: a NUL byte, or mostly control bytes, in the first 64 KiB."""
+    head = data[:65536]
+    nul = head.find(b"\0")
+    control = len(head) - len(head.translate(None, _CONTROL_BYTES))
+    if nul >= 0 or control > 0.05 * len(head):
+        where = f" (a NUL byte at offset {nul})" if nul >= 0 else ""
+        raise InputError(
+            f"{name}: this is binary data, not a text CSV{where}; export the log as CSV text"
+        )
+
+
+def locate(data: bytes, name: str, mapping: Mapping[str, Any] | None = None) -> Text:
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    elif data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # UTF-16 ("Unicode text" from spreadsheets)
+        try:
+            data = data.decode("utf-16").encode("utf-8")
+        except UnicodeDecodeError:
+            raise InputError(f"{name}: starts like UTF-16 text but does not decode as it") from None
+    if not data.strip():
+        raise InputError(f"{name}: the file is empty")
+    check_text(data, name)
+    lines: list[tuple[int, int, str]] = []  # (line number, offset of next line, text)
+    offset = 0
+    for number in range(1, _MAX_SNIFF_LINES + 1):
+        end = data.find(b"\n", offset)
+        stop = len(data) if end < 0 else end + 1
+        lines.append((number, stop, decode(data[offset:stop]).rstrip("\r\n")))
+        offset = stop
+        if end < 0:
+            break
+    units: dict[str, str] = {}
+    comment: tuple[int, int, str] | None = None
+    first = None
+    for i, (_number, _stop, line) in enumerate(lines):
+        if not line.strip():
+            continue
+        if line.lstrip().startswith("#"):
+            unit_comment(line.strip(), units)
+            comment = lines[i]
+            continue
+        first = i
+        break
+    if first is None:
+        raise InputError(f"{name}: no header line (the file holds only comments)")
+    number, stop, header = lines[first]
+    samples = [ln for _, _, ln in lines[first + 1 : first + 21] if ln.strip() and ln[0] != "#"]
+    if looks_numeric(header):
+        # EuRoC writes its header as a comment: "#timestamp [ns],w_RS_S_x [rad s^-1],...". Take
+        # the last comment line when it splits like the data and is not numbers itself.
+        rows = [header, *samples]
+        if (
+            comment is not None
+            and not looks_numeric(comment[2].lstrip("# "))
+            and sniff(comment[2].strip(), rows, strict=True)[0]
+        ):
+            samples = rows
+            number, stop, header = comment
+            header = header.lstrip()
+        else:
+            raise InputError(f"{name}: no header line: line {number} is data, not column names")
+    delimiter, decimal_comma = sniff(header, samples)
+    if not delimiter:
+        raise InputError(
+            f"{name}: cannot tell the delimiter: line {number} and the lines after it do not split "
+            "into the same number of fields with a comma, tab, semicolon, pipe or spaces"
+        )
+    names = [c.strip() for c in split(header, delimiter)]
+    return Text(data, name, number, stop, names, delimiter, decimal_comma, units)
+
+
+def looks_numeric(line: str) -> bool:
+    for delimiter in (",", "\t", ";", "|", " "):
+        cells = split(line, delimiter)
+        if len(cells) >= 2:
+            return numeric_row(cells, decimal_comma=delimiter in ";\t ")
+    return is_number(line)
+
+
+# -- parsing ----------------------------------------------------------------------------------
+
+
+def body_of(text: Text) -> bytes:
+    body = text.data[text.data_offset :]
+    if b"\n#" in body or body.startswith(b"#"):
+        body = re.sub(rb"(?m)^[ \t]*#[^\n]*\n?", b"", body)
+    if text.delimiter == " ":
+        body = re.sub(rb"(?m)^[ \t]+|[ \t]+$", b"", body.replace(b"\r", b""))
+        body = re.sub(rb"[ \t]+", b",", body)
+    elif text.decimal_comma:
+        body = body.replace(b",", b".")
+    return body
+
+
+def data_lines(text: Text) -> np.ndarray:
+    """1-based file line number of each data row (after the header, not blank nor a comment)."""
+    buf = np.frombuffer(text.data, dtype=np.uint8)
+    nl = np.flatnonzero(buf == 10)
+    starts = np.concatenate(([0], nl + 1))
+    ends = np.concatenate((nl, [buf.size]))
+    keep = starts < buf.size
+    starts, ends = starts[keep], ends[keep]
+    numbers = np.arange(1, starts.size + 1)
+    first = buf[np.minimum(starts, buf.size - 1)]
+    length = ends - starts
+    blank = (length == 0) | ((length == 1) & (first == 13))
+    comment = first == ord("#")
+    mask = (numbers > text.header_line) & ~blank & ~comment
+    return numbers[mask]
+
+
+def line_of(text: Text, row: int) -> int:
+    lines = data_lines(text)
+    return int(lines[row]) if 0 <= row < lines.size else text.header_line + 1 + row
+
+
+def parse(
+    text: Text, channels: dict[str, int], max_rows: int | None, warnings: list[str]
+) -> pa.Table:
+    body = body_of(text)
+    if not body.strip():
+        raise no_data(text)
+    if max_rows is not None and body.count(b"\n") > 2 * max_rows + 1000:
+        raise InputError(f"{text.name}: more than {max_rows} rows (the limit)", status_code=413)
+    names = unique(text.names)
+    used = sorted(set(channels.values()))
+    include = [names[i] for i in used]
+    # Sensor columns are float64; the time column is left to inference (int64 keeps nanosecond
+    # epochs exact) and read as text if a later block does not fit the inferred type.
+    types = {names[i]: pa.float64() for i in used if i != channels.get("t")}
+    if "movement" in channels:  # 0/1 or true/false
+        types[names[channels["movement"]]] = pa.string()
+    bad_rows: list[str] = []
+
+    def on_invalid(row: Any) -> str:
+        bad_rows.append(row.text)
+        return "skip"
+
+    def read(column_types: dict[str, pa.DataType]) -> pa.Table:
+        bad_rows.clear()
+        return pacsv.read_csv(
+            io.BytesIO(body),
+            read_options=pacsv.ReadOptions(column_names=names, block_size=1 << 22),
+            parse_options=pacsv.ParseOptions(delimiter=delimiter, invalid_row_handler=on_invalid),
+            convert_options=pacsv.ConvertOptions(
+                include_columns=include,
+                column_types=column_types,
+                null_values=list(_NULLS),
+                strings_can_be_null=False,
+            ),
+        )
+
+    delimiter = "," if text.delimiter == " " else text.delimiter
+    try:
+        table = read(types)
+    except pa.ArrowInvalid:
+        if "t" not in channels:
+            raise text_error(text, body, names, include) from None
+        try:
+            table = read({**types, names[channels["t"]]: pa.string()})
+        except pa.ArrowInvalid:
+            raise text_error(text, body, names, include) from None
+    if bad_rows:
+        report_bad_rows(text, bad_rows, len(names), table.num_rows, warnings)
+    if table.num_rows == 0:
+        raise no_data(text)
+    if max_rows is not None and table.num_rows > max_rows:
+        raise InputError(
+            f"{text.name}: {table.num_rows} rows, more than the limit of {max_rows}",
+            status_code=413,
+        )
+    return table
+
+
+def no_data(text: Text) -> InputError:
+    return InputError(f"{text.name}: the file has a header (line {text.header_line}) but no data")
+
+
+def unique(names: list[str]) -> list[str]:
+    seen: dict[str, int] = {}
+    out = []
+    for n in names:
+        k = seen.get(n, 0)
+        out.append(n if k == 0 else f"{n}.{k}")
+        seen[n] = k + 1
+    return out
+
+
+def report_bad_rows(
+    text: Text, bad_rows: list[str], n_fields: int, n_good: int, warnings: list[str]
+) -> None:
+    lines = data_lines(text)
+    delimiter = text.delimiter
+    all_lines = text.data.split(b"\n")
+    counts = []
+    for i, number in enumerate(lines):
+        line = decode(all_lines[int(number) - 1].rstrip(b"\r"))
+        fields = len(split(line, delimiter))
+        if fields != n_fields:
+            counts.append((i, int(number), fields))
+            if len(counts) == len(bad_rows):
+                break
+    if not counts:  # pragma: no cover - pyarrow and the scan disagree on a row
+        raise InputError(f"{text.name}: {len(bad_rows)} rows do not have {n_fields} fields")
+    row, number, fields = counts[0]
+    last_row = lines.size - 1
+    if len(counts) == 1 and row == last_row:
+        warnings.append(
+            f"dropped the incomplete last row (line {number}: {fields} of {n_fields} fields)"
+        )
+        return
+    hint = " (decimal commas with a comma delimiter?)" if fields > n_fields else ""
+    raise InputError(
+        f"{text.name}: line {number} has {fields} fields but the header has {n_fields}{hint}"
+    )
+
+
+def text_error(text: Text, body: bytes, names: list[str], include: list[str]) -> InputError:
+    """The first cell of a numeric column that is not a number, as an InputError."""
+    delimiter = "," if text.delimiter == " " else text.delimiter
+    try:
+        table = pacsv.read_csv(
+            io.BytesIO(body),
+            read_options=pacsv.ReadOptions(column_names=names),
+            parse_options=pacsv.ParseOptions(
+                delimiter=delimiter, invalid_row_handler=lambda row: "skip"
+            ),
+            convert_options=pacsv.ConvertOptions(
+                include_columns=include, column_types=dict.fromkeys(include, pa.string())
+            ),
+        )
+    except pa.ArrowInvalid as exc:  # pragma: no cover - a string read does not fail on values
+        return InputError(f"{text.name}: cannot be parsed as CSV ({str(exc).splitlines()[0]})")
+    best: tuple[int, str, str] | None = None
+    for column in include:
+        ok = pc.match_substring_regex(table.column(column), _NUMBER_RE)
+        first = pc.index(ok, False).as_py()
+        if first < 0 or (best is not None and first >= best[0]):
+            continue
+        cell = str(table.column(column)[first].as_py()).strip()
+        if not is_number(cell):
+            best = (first, column, cell)
+    if best is None:  # pragma: no cover
+        return InputError(f"{text.name}: a numeric column holds text")
+    row, column, cell = best
+    return InputError(
+        f"{text.name}: column {column!r} holds text {cell[:40]!r} at line {line_of(text, row)}"
+    )
