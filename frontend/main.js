@@ -217,7 +217,7 @@ async function selectDataset(id) {
     listenCursor();
     const rows = meta.sensors.map((/** @type {string} */ s) => ({
       title: SENSOR_LABEL[s] || s,
-      unit: UNITS[s] || (meta.units && meta.units[s]) || "",
+      unit: s === "mag" ? (meta.units && meta.units.mag === "unknown" ? "" : "µT") : UNITS[s] || "",
       channels: ["x", "y", "z"].map((a) => `${s}_${a}`),
     }));
     const allan = loadAllan(id);

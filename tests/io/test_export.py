@@ -68,14 +68,14 @@ def test_buffer_bytes_and_layout() -> None:
     data = buf.getvalue()
     assert data == to_csv_bytes(log, extra={"roll_deg": np.arange(50.0), "flag": np.ones(50, bool)})
     lines = data.decode().splitlines()
-    assert lines[0] == "# units: mag=uT"
+    assert lines[0] == "# units: t=s acc=m/s^2 gyr=rad/s mag=uT"
     assert lines[1] == (
         "t,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z,mag_x,mag_y,mag_z,qw,qx,qy,qz,movement,roll_deg,flag"
     )
     _assert_same(log, load(data))
     only_acc = ImuLog(t=log.t, acc=log.acc, gyr=None, mag=None, q_ref=None, rate=log.rate)
     text = to_csv_bytes(only_acc).decode()
-    assert text.splitlines()[0] == "t,acc_x,acc_y,acc_z"
+    assert text.splitlines()[:2] == ["# units: t=s acc=m/s^2", "t,acc_x,acc_y,acc_z"]
     _assert_same(only_acc, load(text.encode()))
 
 

@@ -206,7 +206,10 @@ def test_common_short_spellings(tmp_path: Path, acc, gyr, mag, time) -> None:
         )
     )
     _check_sensors(log, tr)
-    assert log.units["mag"] == "unknown"  # no unit in the header and not the imulab layout
+    # No unit in the header and not the imulab layout: decided from the field norm, and said.
+    assert log.units["mag"] == "uT"
+    assert any("mag has no unit in the header: read as uT" in w for w in log.warnings)
+    assert any("--units mag=" in w for w in log.warnings)
 
 
 @pytest.mark.parametrize(

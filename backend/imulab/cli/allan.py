@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from imulab.cli.loadopts import add_load_options, load_log
 from imulab.errors import InputError
 
 #: Sensors analysed, with the SI unit of their samples.
@@ -52,6 +53,7 @@ def register(sub: Any) -> None:
         "K, rate ramp R) in continuous and discrete units.",
     )
     p.add_argument("file", help="IMU log (CSV or CSV.gz; see `imulab.io.loader`)")
+    add_load_options(p)
     p.add_argument(
         "--taus",
         default="octave",
@@ -179,10 +181,9 @@ def _print_sensor(name: str, s: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Load the log, print the tables (or JSON), write the Kalibr file when asked."""
-    from imulab.io.loader import load
 
     taus = parse_taus(args.taus)
-    log = load(args.file)
+    log = load_log(args, "allan")
     sensors = analyse(log, taus)
     if args.kalibr:
         from imulab.core.noise import kalibr_yaml

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from imulab.cli.loadopts import add_load_options, load_log
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
 from imulab.errors import InputError
 
@@ -25,6 +26,7 @@ def register(sub: Any) -> None:
         "orientation, the summary gives the errors against it (BROAD's metric).",
     )
     p.add_argument("file", help="CSV or CSV.gz log")
+    add_load_options(p)
     p.add_argument("-o", "--output", help="output CSV (gzip when it ends in .gz)")
     p.add_argument("--estimator", default="thesis-ekf", choices=ESTIMATORS)
     p.add_argument("--input", default="raw", choices=INPUTS, help="raw or Kalman-filtered signals")
@@ -54,9 +56,8 @@ def attitude_csv_bytes(res: AttitudeResult, comments: list[str]) -> bytes:
 def run(args: argparse.Namespace) -> int:
     """Estimate, write the CSV, print the summary."""
     from imulab.eval.metrics import attitude_errors
-    from imulab.io.loader import load
 
-    log = load(args.file)
+    log = load_log(args, "attitude")
     res = estimate_attitude(
         log,
         estimator=args.estimator,
@@ -73,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         "samples": int(log.n),
         "rate_hz": float(log.rate),
         "output": args.output,
+        "warnings": list(log.warnings),
     }
     if log.q_ref is not None:
         try:

@@ -7,6 +7,7 @@ import json
 import math
 from typing import Any
 
+from imulab.cli.loadopts import add_load_options, load_log
 from imulab.core.attitude import ESTIMATORS, INPUTS
 from imulab.core.log import SENSORS
 from imulab.errors import InputError
@@ -24,6 +25,7 @@ def register(sub: Any) -> None:
         "total, heading and inclination error over movement samples where marked).",
     )
     p.add_argument("file", help="CSV or CSV.gz log with qw, qx, qy, qz")
+    add_load_options(p)
     p.add_argument(
         "--estimators",
         help=f"comma-separated among {', '.join(ESTIMATORS)} (default "
@@ -72,13 +74,12 @@ def _fmt(v: Any) -> str:
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print the table (or the CONTRACT JSON)."""
     from imulab.eval.evaluate import evaluate_log
-    from imulab.io.loader import load
 
     estimators = (
         _split(args.estimators, ESTIMATORS, "estimator") if args.estimators else DEFAULT_ESTIMATORS
     )
     inputs = _split(args.inputs, INPUTS, "input")
-    log = load(args.file)
+    log = load_log(args, "evaluate")
     ev = evaluate_log(
         log,
         estimators=estimators,
@@ -92,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         out["results"] = [
             {k: r[k] for k in ("estimator", "input", *RMSE_FIELDS)} for r in out["results"]
         ]
+        out["warnings"] = list(log.warnings)
         if args.tune:
             out["tuning"] = {est: t.to_json() for est, t in tunings.items()}
         print(json.dumps(out))

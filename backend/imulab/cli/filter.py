@@ -18,6 +18,7 @@ import math
 import sys
 from typing import Any
 
+from imulab.cli.loadopts import add_load_options, load_log
 from imulab.errors import InputError
 
 SENSOR_CHOICES = ("acc", "gyr", "mag")
@@ -35,6 +36,7 @@ def register(sub: Any) -> None:
         "per step and r a variance, in the squared sensor unit (SI).",
     )
     p.add_argument("file", metavar="FILE", help="input log (.csv or .csv.gz)")
+    add_load_options(p)
     p.add_argument("-o", "--output", required=True, help="output CSV (.csv or .csv.gz)")
     p.add_argument(
         "--preset", default="thesis", help="thesis | noise-model | none (default thesis)"
@@ -96,7 +98,6 @@ def run(args: argparse.Namespace) -> int:
     """Load, filter, write; returns 0."""
     from imulab.core.kalman import PRESETS, filter_log
     from imulab.io.export import write_csv
-    from imulab.io.loader import load
 
     if args.preset not in PRESETS:
         raise InputError(f"--preset must be one of {', '.join(PRESETS)}, got {args.preset!r}")
@@ -114,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         if name not in SENSOR_CHOICES:
             raise InputError(f"--sensor must be one of {', '.join(SENSOR_CHOICES)}, got {name!r}")
 
-    log = load(args.file)
+    log = load_log(args, "filter")
     chosen = args.sensor or list(log.sensors())
     missing = [s for s in chosen if log.sensor(s) is None]
     if missing:
@@ -144,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
             "preset": args.preset,
             "smooth": bool(args.smooth),
             "params": result.params,
+            "warnings": list(log.warnings),
         }
         json.dump(out, sys.stdout)
         sys.stdout.write("\n")

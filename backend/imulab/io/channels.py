@@ -31,11 +31,12 @@ def choose_columns(
     channel_units: dict[str, str | None] = dict(detection.channel_units)
     mapping = dict(mapping or {})
     unit_override = mapping.pop("units", None) or {}
-    mapping.pop("rate", None)
+    for key in ("rate", "columns", "frame"):
+        mapping.pop(key, None)
     for key, column in mapping.items():
         if key not in _CHANNEL_KEYS:
             known = ", ".join(_CHANNEL_KEYS)
-            raise InputError(f"mapping: unknown channel {key!r}; use one of {known}")
+            raise InputError(f"--map / mapping: unknown channel {key!r}; use one of {known}")
         if column is None:
             _drop_channel(channels, key)
             continue
@@ -45,7 +46,7 @@ def choose_columns(
             index = text.names.index(column)
         else:
             raise InputError(
-                f"mapping: column {column!r} for {key} is not in {text.name} "
+                f"--map / mapping: column {column!r} for {key} is not in {text.name} "
                 f"(columns: {', '.join(text.names)})"
             )
         channels[key] = index
@@ -60,7 +61,9 @@ def choose_columns(
             found += f", ... ({len(text.names)} columns)"
         raise InputError(
             f"{text.name}: no accelerometer, gyroscope or magnetometer columns recognized "
-            f"(found {found}); name them like acc_x, gyr_x, mag_x or pass a mapping"
+            f"(found {found}); name them with --map acc_x=COLUMN (and acc_y, ..., gyr_x, ...), "
+            "or --columns NAME,... for a file without a header (API: mapping fields "
+            '"acc_x", ... or "columns")'
         )
     units: dict[str, str | None] = {}
     for group in ("t", *_SENSORS):

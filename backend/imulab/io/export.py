@@ -1,6 +1,7 @@
 """Write an :class:`ImuLog` as CSV or CSV.gz that :func:`imulab.io.loader.load` reads back exactly.
 
-Layout: ``# `` comment lines, a ``# units: mag=...`` line when there is a magnetometer, then the
+Layout: ``# `` comment lines, a ``# units: t=s acc=m/s^2 gyr=rad/s mag=uT`` line (the units the
+values are in: SI, mag "unknown" when its source unit was not known), then the
 header ``t,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z,mag_x,mag_y,mag_z,qw,qx,qy,qz`` (only the groups
 present), ``movement`` (0/1) if present, then the ``extra`` columns. Values are SI (t s, acc m/s^2,
 gyr rad/s, mag uT or as loaded) and written as the shortest decimal that parses back to the same
@@ -71,10 +72,19 @@ def _comment_lines(log: ImuLog, comments: Iterable[str]) -> list[str]:
     for comment in comments:
         text = re.sub(r"[\r\n\x00-\x1f\x7f]+", " ", str(comment)).strip()
         lines.append(f"# {text}" if text else "#")
-    if log.mag is not None:
-        unit = log.units.get("mag", "uT")
-        lines.append(f"# units: mag={unit if unit in UNIT_SCALE['mag'] else 'unknown'}")
+    lines.append("# units: " + " ".join(f"{g}={u}" for g, u in si_units(log).items()))
     return lines
+
+
+def si_units(log: ImuLog) -> dict[str, str]:
+    """The unit each channel group of ``log`` holds now (after the loader's conversion):
+    t s, acc m/s^2, gyr rad/s, mag uT (or "unknown" when the source unit was not known)."""
+    out = {"t": "s"}
+    for group, unit in (("acc", "m/s^2"), ("gyr", "rad/s"), ("mag", "uT")):
+        if log.sensor(group) is not None:
+            known = group != "mag" or log.units.get("mag", "uT") in UNIT_SCALE["mag"]
+            out[group] = unit if known else "unknown"
+    return out
 
 
 def to_csv_bytes(

@@ -12,6 +12,7 @@ import pyarrow.compute as pc
 
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
+from imulab.io import units
 from imulab.io.columns import UNIT_SCALE
 from imulab.io.textread import Text, line_of, unique
 
@@ -78,6 +79,8 @@ def build(
     if n < MIN_SAMPLES:
         raise InputError(f"{text.name}: {n} samples, at least {MIN_SAMPLES} are needed")
     src_mapping = {key: text.names[index] for key, index in channels.items()}
+    if "t" in channels:
+        table = _drop_repeats(text, table, channels, names, warnings)
 
     t, t_unit, t0 = _time(text, table, channels, names, units, mapping, warnings)
     out_units: dict[str, str] = {"t": t_unit}
@@ -89,7 +92,10 @@ def build(
         cols = [names[channels[f"{group}_{a}"]] for a in _AXES]
         values = np.column_stack([_float_column(table, c) for c in cols])
         _check_finite(text, values, cols)
-        values, out_units[group] = _convert(text, group, values, units.get(group), warnings)
+        acc_si = sensors.get("acc")
+        values, out_units[group] = _convert(
+            text, group, values, units.get(group), warnings, t, acc_si
+        )
         sensors[group] = np.ascontiguousarray(values)
 
     q_ref = None
@@ -133,6 +139,35 @@ def build(
     return log, t0
 
 
+def _drop_repeats(
+    text: Text, table: pa.Table, channels: dict[str, int], names: list[str], warnings: list[str]
+) -> pa.Table:
+    """Drop rows that repeat the row before exactly (time and every channel read; x-IMU3 logs
+    write some rows twice), with a warning and their count. A repeated time with other values
+    is left for :func:`_time` to refuse (with the options that fix it)."""
+    tname = names[channels["t"]]
+    _, _, raw = _time_column(text, table, tname)
+    if raw.size < 2 or not np.all(np.isfinite(raw)):
+        return table
+    same = np.flatnonzero(np.diff(raw) == 0) + 1
+    if same.size == 0:
+        return table
+    cols = [names[i] for k, i in channels.items() if k not in ("t", "movement")]
+    if not cols:
+        return table
+    values = np.column_stack([_float_column(table, c) for c in cols])
+    prev, cur = values[same - 1], values[same]
+    equal = np.all((cur == prev) | (np.isnan(cur) & np.isnan(prev)), axis=1)
+    if not equal.any():
+        return table
+    keep = np.ones(raw.size, bool)
+    keep[same[equal]] = False
+    warnings.append(
+        f"dropped {int(equal.sum())} exact duplicate rows (same time and values as the row before)"
+    )
+    return table.filter(pa.array(keep))
+
+
 def _time(
     text: Text,
     table: pa.Table,
@@ -149,11 +184,11 @@ def _time(
         if rate is None:
             found = ", ".join(repr(x) for x in text.names)
             raise InputError(
-                f"{text.name}: no time column recognized (found {found}); name it t or time, or "
-                "pass mapping={'t': column} or mapping={'rate': hz}"
+                f"{text.name}: no time column recognized (found {found}); pass --map t=COLUMN "
+                'or --rate HZ (API: mapping field "t" or "rate")'
             )
         if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
-            raise InputError(f"mapping: rate must be a positive number of Hz, not {rate!r}")
+            raise InputError(f"--rate / mapping rate must be a positive number of Hz, not {rate!r}")
         warnings.append(f"no time column: t = i / {float(rate):g} Hz")
         return np.arange(n, dtype=np.float64) / float(rate), "none", float("nan")
     name = names[channels["t"]]
@@ -170,21 +205,25 @@ def _time(
     if nonpositive.size:
         row = int(nonpositive[0]) + 1
         kind = "repeats" if steps[row - 1] == 0 else "goes backwards"
+        same = " with other values" if kind == "repeats" else ""
         raise InputError(
-            f"{text.name}: time {kind} at line {line_of(text, row)} "
-            f"({name} = {raw[row]:.17g} after {raw[row - 1]:.17g})"
+            f"{text.name}: time {kind} at line {line_of(text, row)}{same} "
+            f"({name} = {raw[row]:.17g} after {raw[row - 1]:.17g}); if the samples are evenly "
+            "spaced, pass --rate HZ --map t= to ignore the time column (API: mapping fields "
+            '"rate" and "t": null)'
         )
     unit = units.get("t")
     if unit is not None and unit.startswith("?"):
         raise InputError(
-            f"{text.name}: time unit {unit[1:]!r} of column {name!r} is not s, ms, us or ns"
+            f"{text.name}: time unit {unit[1:]!r} of column {name!r} is not s, ms, us or ns; "
+            "set it with " + units_hint("t")
         )
     if unit is None:
         unit = _guess_time_unit(float(np.median(steps)), canonical=text.names[channels["t"]] == "t")
         if unit != "s":
             warnings.append(
                 f"time column {name!r} has no unit: read as {unit} from its median step "
-                f"{float(np.median(steps)):.6g}"
+                f"{float(np.median(steps)):.6g}; override with " + units_hint("t")
             )
     scale = UNIT_SCALE["t"][unit]
     t = rel * scale if scale != 1.0 else rel
@@ -219,21 +258,40 @@ def _check_finite(text: Text, values: np.ndarray, cols: list[str]) -> None:
     )
 
 
+def units_hint(group: str) -> str:
+    """The options that set ``group``'s unit: CLI and API spellings."""
+    known = {"t": "s|ms|us|ns", "acc": "m/s^2|g|mg", "gyr": "rad/s|deg/s", "mag": "uT|gauss|nT"}
+    return f'--units {group}={known[group]} (API: mapping field "units": {{"{group}": "..."}})'
+
+
 def _convert(
-    text: Text, group: str, values: np.ndarray, unit: str | None, warnings: list[str]
+    text: Text,
+    group: str,
+    values: np.ndarray,
+    unit: str | None,
+    warnings: list[str],
+    t: np.ndarray,
+    acc_si: np.ndarray | None,
 ) -> tuple[np.ndarray, str]:
+    """(values in SI, the source unit) for sensor ``group``; a unit the header does not give is
+    decided from the data (:mod:`imulab.io.units`) and applied with a warning."""
     target = {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}[group]
     if unit is not None and unit.startswith("?"):
         if group == "mag":
-            warnings.append(f"mag unit {unit[1:]!r} not recognized: values left as they are")
+            warnings.append(
+                f"mag unit {unit[1:]!r} not recognized: values left as they are; set it with "
+                + units_hint("mag")
+            )
             return values, "unknown"
         known = ", ".join(UNIT_SCALE[group])
-        raise InputError(f"{text.name}: {group} unit {unit[1:]!r} is not one of {known}")
+        raise InputError(
+            f"{text.name}: {group} unit {unit[1:]!r} is not one of {known}; set it with "
+            + units_hint(group)
+        )
     if unit is None:
-        if group == "mag":
-            return values, "uT" if text.names and _canonical_mag(text) else "unknown"
-        _plausibility(group, values, warnings)
-        return values, target
+        unit = _decide(text, group, values, t, acc_si, warnings)
+        if unit is None:
+            return values, "unknown" if group == "mag" else target
     if unit == "unknown":
         return values, "unknown"
     scale = UNIT_SCALE[group][unit]
@@ -243,24 +301,50 @@ def _convert(
     return values, unit
 
 
-def _canonical_mag(text: Text) -> bool:
-    """The imulab / BROAD layout (mag_x without a unit) is in uT."""
-    return "mag_x" in text.names or text.unit_comments.get("mag") == "uT"
+def _canonical(text: Text, group: str) -> bool:
+    """The imulab / BROAD layout (acc_x, gyr_x, mag_x without a unit) is in SI and uT."""
+    return f"{group}_x" in text.names or text.unit_comments.get(group) is not None
 
 
-def _plausibility(group: str, values: np.ndarray, warnings: list[str]) -> None:
+def _decide(
+    text: Text,
+    group: str,
+    values: np.ndarray,
+    t: np.ndarray,
+    acc_si: np.ndarray | None,
+    warnings: list[str],
+) -> str | None:
+    """The unit of a sensor whose header names none, from the data; None when undecided."""
+    target = {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}[group]
+    rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    canonical = _canonical(text, group)
+    if group == "mag" and canonical:
+        return "uT"
     with np.errstate(over="ignore", invalid="ignore"):
-        norm = float(np.median(np.linalg.norm(values, axis=1)))
-    if group == "acc" and 0.5 < norm < 1.5:
+        if group == "acc":
+            decision = units.decide_acc(values, rate)
+        elif group == "gyr":
+            decision = units.decide_gyr(values, acc_si, t)
+        else:
+            decision = units.decide_mag(values, rate)
+    if decision.unit is None:
+        if group == "gyr" and canonical:
+            return None
+        read = "values left as they are" if group == "mag" else f"read as {target}"
         warnings.append(
-            f"acc has no unit in the header and its median norm is {norm:.3g}: it looks like g; "
-            "pass mapping={'units': {'acc': 'g'}} to convert"
+            f"cannot tell the {_WORDS[group]}'s unit: {decision.why}; {read}; set it with "
+            + units_hint(group)
         )
-    if group == "gyr" and float(np.max(np.abs(values))) > 40.0:
+        return None
+    if decision.unit != target or group == "mag":
         warnings.append(
-            "gyr has no unit in the header and exceeds 40 rad/s: it looks like deg/s; "
-            "pass mapping={'units': {'gyr': 'deg/s'}} to convert"
+            f"{group} has no unit in the header: read as {decision.unit} because "
+            f"{decision.why}; override with {units_hint(group)}"
         )
+    return decision.unit
+
+
+_WORDS = {"acc": "accelerometer", "gyr": "gyroscope", "mag": "magnetometer"}
 
 
 def _quaternion(

@@ -83,6 +83,8 @@ def _axes(values: Any, n_tau: int) -> list[Any]:
 
 
 def _sensor_unit(log: ImuLog, sensor: str) -> str:
+    if sensor == "mag":  # the loader converts a known unit to uT (units[] is the source unit)
+        return "unit" if log.units.get("mag") == "unknown" else "uT"
     return SENSOR_UNIT.get(sensor) or log.units.get(sensor, "") or "unit"
 
 
