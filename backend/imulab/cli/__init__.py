@@ -16,7 +16,17 @@ from collections.abc import Sequence
 from imulab import __version__
 from imulab.errors import InputError
 
-COMMANDS = ("serve", "simulate", "allan", "filter", "attitude", "evaluate", "stats", "bench")
+COMMANDS = (
+    "serve",
+    "simulate",
+    "allan",
+    "filter",
+    "attitude",
+    "evaluate",
+    "info",
+    "stats",
+    "bench",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -130,7 +130,48 @@ def check_text(data: bytes, name: str) -> None:
         )
 
 
+def clean(data: bytes) -> tuple[bytes, list[str]]:
+    """The text with its layout quirks evened out, line numbers kept, and notes on what changed.
+
+    CR-only line endings (old Mac, some loggers) become LF; whitespace-only lines become empty
+    lines; ``%`` (MATLAB / NXP loggers) and ``//`` comment lines become ``#`` comments. A ``%``
+    line that is a header (``%time,field.header.seq,...`` from ``rostopic echo -p``) stays.
+    """
+    notes: list[str] = []
+    head = data[:65536]
+    if b"\r" in head and b"\n" not in head:
+        data = data.replace(b"\r", b"\n")
+        notes.append("CR-only line endings read as line breaks")
+    if re.search(rb"(?m)^[ \t]+\r?$", data):
+        data = re.sub(rb"(?m)^[ \t]+(\r?)$", rb"\1", data)
+    pattern = rb"(?m)^[ \t]*(?:%|//)(?=[ \t]|\r?$|[^,;\t\r\n]*\r?$)"
+    if re.search(pattern, data):
+        count = len(re.findall(pattern, data))
+        data = re.sub(pattern, b"#", data)
+        notes.append(f"{count} comment lines starting with % or // skipped")
+    return data, notes
+
+
+def _sniff_lines(data: bytes) -> list[tuple[int, int, str]]:
+    """(line number, offset of the next line, text) of the first lines."""
+    lines: list[tuple[int, int, str]] = []
+    offset = 0
+    for number in range(1, _MAX_SNIFF_LINES + 1):
+        end = data.find(b"\n", offset)
+        stop = len(data) if end < 0 else end + 1
+        lines.append((number, stop, decode(data[offset:stop]).rstrip("\r\n")))
+        offset = stop
+        if end < 0:
+            break
+    return lines
+
+
 def locate(data: bytes, name: str, mapping: Mapping[str, Any] | None = None) -> Text:
+    """Find the header (or name the columns of a headerless file) and the delimiter.
+
+    ``mapping["columns"]`` names the columns of a file without a header (``"_"`` skips one);
+    without it, a headerless file in a common app layout is recognized (:mod:`imulab.io.layouts`).
+    """
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
     elif data[:2] in (b"\xff\xfe", b"\xfe\xff"):  # UTF-16 ("Unicode text" from spreadsheets)
@@ -141,15 +182,8 @@ def locate(data: bytes, name: str, mapping: Mapping[str, Any] | None = None) -> 
     if not data.strip():
         raise InputError(f"{name}: the file is empty")
     check_text(data, name)
-    lines: list[tuple[int, int, str]] = []  # (line number, offset of next line, text)
-    offset = 0
-    for number in range(1, _MAX_SNIFF_LINES + 1):
-        end = data.find(b"\n", offset)
-        stop = len(data) if end < 0 else end + 1
-        lines.append((number, stop, decode(data[offset:stop]).rstrip("\r\n")))
-        offset = stop
-        if end < 0:
-            break
+    data, notes = clean(data)
+    lines = _sniff_lines(data)
     units: dict[str, str] = {}
     comment: tuple[int, int, str] | None = None
     first = None
@@ -166,12 +200,14 @@ def locate(data: bytes, name: str, mapping: Mapping[str, Any] | None = None) -> 
         raise InputError(f"{name}: no header line (the file holds only comments)")
     number, stop, header = lines[first]
     samples = [ln for _, _, ln in lines[first + 1 : first + 21] if ln.strip() and ln[0] != "#"]
-    if looks_numeric(header):
+    columns = (mapping or {}).get("columns")
+    if columns or looks_numeric(header):
         # EuRoC writes its header as a comment: "#timestamp [ns],w_RS_S_x [rad s^-1],...". Take
         # the last comment line when it splits like the data and is not numbers itself.
         rows = [header, *samples]
         if (
-            comment is not None
+            not columns
+            and comment is not None
             and not looks_numeric(comment[2].lstrip("# "))
             and sniff(comment[2].strip(), rows, strict=True)[0]
         ):
@@ -179,7 +215,22 @@ def locate(data: bytes, name: str, mapping: Mapping[str, Any] | None = None) -> 
             number, stop, header = comment
             header = header.lstrip()
         else:
-            raise InputError(f"{name}: no header line: line {number} is data, not column names")
+            from imulab.io.layouts import headerless
+
+            start = lines[first - 1][1] if first > 0 else 0
+            named = headerless(name, number, rows, columns)
+            data, more = trailing_notes(data, named.delimiter, start)
+            return Text(
+                data,
+                name,
+                number - 1,
+                start,
+                named.names,
+                named.delimiter,
+                named.decimal_comma,
+                units,
+                (*notes, *named.notes, *more),
+            )
     delimiter, decimal_comma = sniff(header, samples)
     if not delimiter:
         raise InputError(
@@ -187,7 +238,46 @@ def locate(data: bytes, name: str, mapping: Mapping[str, Any] | None = None) -> 
             "into the same number of fields with a comma, tab, semicolon, pipe or spaces"
         )
     names = [c.strip() for c in split(header, delimiter)]
-    return Text(data, name, number, stop, names, delimiter, decimal_comma, units)
+    data, more = trailing_notes(data, delimiter, stop)
+    return Text(data, name, number, stop, names, delimiter, decimal_comma, units, (*notes, *more))
+
+
+def trailing_notes(
+    data: bytes, delimiter: str, floor: int, most: int = 20
+) -> tuple[bytes, list[str]]:
+    """Turn note rows after the data into comments: rows of empty cells (``,,,,,,``) and rows
+    with text in fewer than half their cells (``Step: 0.005 = 1/200,,,,,,``), as a spreadsheet
+    saves them. At most
+    ``most`` rows at the end, none before byte ``floor`` (the first data row); line numbers
+    are kept."""
+    end = len(data.rstrip(b"\r\n \t"))
+    cut: list[tuple[int, str]] = []
+    pos = end
+    while len(cut) < most and pos > floor:
+        start = data.rfind(b"\n", 0, pos) + 1
+        if start < floor:
+            break
+        line = decode(data[start:pos]).strip("\r")
+        if not line.strip() or line.lstrip().startswith("#"):
+            pos = start - 1
+            continue
+        cells = [c.strip() for c in split(line, delimiter)]
+        filled = [c for c in cells if c]
+        if not filled or (
+            len(filled) * 2 < len(cells) and not numeric_row(filled, delimiter in ";\t")
+        ):
+            cut.append((start, line))
+            pos = start - 1
+            continue
+        break
+    if not cut or pos <= floor:
+        return data, []
+    out = bytearray(data)
+    for start, _ in sorted(cut, reverse=True):
+        out[start:start] = b"#"
+    example = next((ln for _, ln in cut if ln.strip(delimiter + " ")), cut[0][1])
+    note = f"{len(cut)} note rows after the data ignored (e.g. {example[:40]!r})"
+    return bytes(out), [note]
 
 
 def looks_numeric(line: str) -> bool:
