@@ -96,10 +96,10 @@ def analyse(log: Any, taus: str | np.ndarray) -> dict[str, Any]:
 
     sensors: dict[str, Any] = {}
     for name, unit in SENSOR_UNITS.items():
-        samples = log.sensor(name)
+        samples, rate = log.own_samples(name)  # a held channel: its own updates and rate
         if samples is None:
             continue
-        result = allan_deviation(samples, log.rate, taus=taus)
+        result = allan_deviation(samples, rate, taus=taus)
         params = fit_noise(result)
         k = result.n_axes
         noise: dict[str, Any] = {

@@ -716,8 +716,10 @@ def _sensor_params(
     preset: str,
     cutoff_hz: float | None,
     override: Mapping[str, Any],
+    own: tuple[Any, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """(q, r, p0) for one sensor, or None when it is left unfiltered."""
+    """(q, r, p0) for one sensor, or None when it is left unfiltered. ``own``: a held
+    channel's distinct samples and update rate (``ImuLog.own_samples``), for its noise fit."""
     unknown = set(override) - _OVERRIDE_KEYS
     if unknown:
         raise InputError(
@@ -738,7 +740,8 @@ def _sensor_params(
             r = _per_axis(override["r"], k, f"overrides[{sensor!r}]['r']", positive=True)
         else:
             try:
-                r = np.diag(noise_model_tuning(samples, fs, cutoff_hz=fc).r)
+                fit, fit_fs = own if own is not None else (samples, fs)
+                r = np.diag(noise_model_tuning(fit, fit_fs, cutoff_hz=None if own else fc).r)
             except InputError as exc:
                 raise InputError(f"{sensor}: {exc}") from None
         if fc is None:
@@ -809,7 +812,10 @@ def filter_log(
     run = rts_smooth if smooth else kalman_filter
     for idx, sensor in enumerate(present):
         samples = _samples_2d(log.sensor(sensor), name=sensor)
-        chosen = _sensor_params(sensor, samples, fs, preset, cutoff_hz, overrides.get(sensor, {}))
+        own = log.own_samples(sensor) if sensor in log.updates else None  # a held channel
+        chosen = _sensor_params(
+            sensor, samples, fs, preset, cutoff_hz, overrides.get(sensor, {}), own
+        )
         entry: dict[str, Any] = {
             "preset": preset,
             "enabled": chosen is not None,

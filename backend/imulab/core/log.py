@@ -67,6 +67,17 @@ class ImuLog:
             raise KeyError(f"unknown sensor {name!r}; expected one of {SENSORS}")
         return getattr(self, name)
 
+    def own_samples(self, name: str) -> tuple[np.ndarray | None, float]:
+        """Sensor ``name``'s own samples and rate: for a held channel (in ``updates``) only the
+        (k, 3) samples where a new value arrived and their mean update rate in Hz (k - 1 over
+        the time they span); otherwise the (n, 3) samples and ``rate``."""
+        values = self.sensor(name)
+        idx = self.updates.get(name)
+        if values is None or idx is None or idx.size < 2:
+            return values, self.rate
+        span = float(self.t[idx[-1]] - self.t[idx[0]])
+        return values[idx], (idx.size - 1) / span if span > 0 else self.rate
+
     def sensors(self) -> tuple[str, ...]:
         """Names of the sensors present, in the order acc, gyr, mag."""
         return tuple(s for s in SENSORS if getattr(self, s) is not None)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -462,6 +463,69 @@ def _movement(text: Text, column: pa.ChunkedArray, name: str) -> np.ndarray:
     )
 
 
+#: Share of samples equal to the one before above which a channel counts as held.
+HELD_SHARE = 0.5
+#: Fewest distinct updates a held channel needs (else it is left as it is).
+HELD_MIN_UPDATES = 20
+
+
+def held_updates(values: np.ndarray) -> np.ndarray | None:
+    """Sample indices (ascending, from 0) where a held channel takes a new value, or None.
+
+    A channel is held when more than ``HELD_SHARE`` of its (n, 3) samples repeat the sample
+    before on all three axes (a slower sensor written at the IMU rate) and it still updates at
+    least ``HELD_MIN_UPDATES`` times.
+    """
+    if values.shape[0] < 3:
+        return None
+    same = np.all(values[1:] == values[:-1], axis=1)
+    if float(same.mean()) <= HELD_SHARE:
+        return None
+    idx = np.concatenate(([0], np.flatnonzero(~same) + 1))
+    return idx if idx.size >= HELD_MIN_UPDATES else None
+
+
 def finish(log: ImuLog, mapping: Mapping[str, Any] | None) -> ImuLog:
-    """The steps every format shares once it has a log: held channels, the earth frame."""
-    return log
+    """The steps every format shares once it has a log: held channels, the earth frame.
+
+    ``mapping["frame"] == "ned"`` (``--frame ned``) converts sensors (FRD -> FLU) and the
+    reference (body -> NED to body -> ENU) with :func:`imulab.io.frames.ned_to_enu`.
+    """
+    warnings = list(log.warnings)
+    meta = {"format": "csv", "frame": "enu", **log.meta}
+    changes: dict[str, Any] = {}
+    frame = (mapping or {}).get("frame")
+    if frame is not None:
+        changes.update(_frame_override(log, str(frame).lower(), meta, warnings))
+    updates = dict(log.updates)
+    for group in log.sensors():
+        if group in updates:
+            continue
+        idx = held_updates(log.sensor(group))  # type: ignore[arg-type]
+        if idx is None:
+            continue
+        updates[group] = idx
+        span = float(log.t[idx[-1]] - log.t[idx[0]])
+        rate = (idx.size - 1) / span if span > 0 else float("nan")
+        warnings.append(
+            f"{group} holds its value between updates: {idx.size} updates in {log.n} samples "
+            f"(about {rate:.4g} Hz); its Allan deviation and noise fit use its own updates"
+        )
+    return replace(log, warnings=tuple(warnings), meta=meta, updates=updates, **changes)
+
+
+def _frame_override(
+    log: ImuLog, frame: str, meta: dict[str, Any], warnings: list[str]
+) -> dict[str, Any]:
+    from imulab.io.frames import ned_to_enu
+
+    if frame not in ("enu", "ned"):
+        raise InputError(f"--frame / mapping frame must be enu or ned, not {frame!r}")
+    if frame == "enu" or meta.get("frame") == "ned":  # already converted by the format
+        return {}
+    meta["frame"] = "ned"
+    acc, gyr, mag, q = ned_to_enu(log.acc, log.gyr, log.mag, log.q_ref, body_frd=True)
+    warnings.append(
+        "--frame ned: sensors converted FRD -> FLU (x, -y, -z) and the reference NED -> ENU"
+    )
+    return {"acc": acc, "gyr": gyr, "mag": mag, "q_ref": q}

@@ -203,8 +203,9 @@ def allan_summary(log: ImuLog, taus: str = "octave") -> dict[str, Any]:
     fits: dict[str, Any] = {}
 
     def one(sensor: str) -> tuple[Any, Any, str | None]:
-        samples = np.ascontiguousarray(log.sensor(sensor), dtype=np.float64)
-        res = allan_deviation(samples, log.rate, taus=taus)
+        own, rate = log.own_samples(sensor)  # a held channel: its own updates and rate
+        samples = np.ascontiguousarray(own, dtype=np.float64)
+        res = allan_deviation(samples, rate, taus=taus)
         moving = motion_note(samples)
         try:
             return res, fit_noise(res), moving
