@@ -147,7 +147,10 @@ def test_px4_sensor_combined_microseconds_and_gauss(tmp_path: Path) -> None:
     ones = np.ones(N)
     cols = [t_us, tr["gyr"], 4000 * ones, 0 * ones, tr["acc"], 4000 * ones, tr["mag"] / 100.0]
     log = load(_write(tmp_path / "sensor_combined.csv", header, cols))
-    _check_sensors(log, tr, rtol=1e-13)
+    # PX4 writes the FRD body frame: the loader turns it into FLU (x, -y, -z).
+    flu = {**tr, **{s: tr[s] * [1.0, -1.0, -1.0] for s in ("acc", "gyr", "mag")}}
+    _check_sensors(log, flu, rtol=1e-13)
+    assert log.meta["format"] == "px4-csv" and log.meta["frame"] == "ned"
     assert log.units["t"] == "us" and log.units["mag"] == "gauss"
     assert any("read as us from its median step" in w for w in log.warnings)
     assert log.mapping["gyr_z"] == "gyro_rad[2]"

@@ -22,7 +22,13 @@ from typing import IO, Any
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import formats
-from imulab.io.formats import LoadOptions, phyphox, sensor_logger, text  # noqa: F401  (register)
+from imulab.io.formats import (  # noqa: F401  (the imports register the formats)
+    LoadOptions,
+    phyphox,
+    px4csv,
+    sensor_logger,
+    text,
+)
 from imulab.io.normalize import MIN_SAMPLES, finish
 
 __all__ = ["MIN_SAMPLES", "MAX_TEXT_BYTES", "load", "load_text", "text_limit"]

@@ -107,9 +107,6 @@ def build(
             for k in _Q_KEYS:
                 src_mapping.pop(k, None)
 
-    if q_ref is not None and sensors["acc"] is not None:
-        q_ref = _check_quaternion_order(q_ref, sensors["acc"], warnings)
-
     movement = None
     if "movement" in channels:
         movement = _movement(
@@ -412,7 +409,9 @@ def _gravity_up(q: np.ndarray, acc: np.ndarray, still: np.ndarray) -> float:
     return float(np.median(qrotate(q[still], a)[:, 2]))
 
 
-def _check_quaternion_order(q: np.ndarray, acc: np.ndarray, warnings: list[str]) -> np.ndarray:
+def _check_quaternion_order(
+    q: np.ndarray, acc: np.ndarray, warnings: list[str], meta: dict[str, Any]
+) -> np.ndarray:
     """Detect a reference written x, y, z, w under w, x, y, z headers, and reorder it.
 
     At (near) rest the specific force rotated into the earth frame points up (ENU). Where that
@@ -436,10 +435,22 @@ def _check_quaternion_order(q: np.ndarray, acc: np.ndarray, warnings: list[str])
         return reordered
     if as_given > 0.9:
         return q
+    from imulab.io.frames import ned_quaternion_to_enu
+
+    for body_frd, what in ((False, "body -> NED"), (True, "FRD body -> NED")):
+        converted = ned_quaternion_to_enu(q, body_frd=body_frd)
+        if _gravity_up(converted, acc, still) > 0.98:
+            meta["frame"] = "ned"
+            warnings.append(
+                f"the reference lines up gravity with the accelerometer at rest only as {what} "
+                f"quaternions (median up component {as_given:+.2f} as ENU): converted to ENU; "
+                'override with --frame enu|ned (API: mapping field "frame")'
+            )
+            return converted
     warnings.append(
         f"the reference does not line up gravity with the accelerometer at rest (median up "
-        f"component {as_given:+.2f}, +1 expected): its earth frame may not be ENU, or its "
-        "quaternions may rotate earth to sensor"
+        f"component {as_given:+.2f}, +1 expected, nor as NED): its quaternions may rotate "
+        "earth to sensor; errors against it are not meaningful"
     )
     return q
 
@@ -497,6 +508,9 @@ def finish(log: ImuLog, mapping: Mapping[str, Any] | None) -> ImuLog:
     frame = (mapping or {}).get("frame")
     if frame is not None:
         changes.update(_frame_override(log, str(frame).lower(), meta, warnings))
+    q_ref, acc = changes.get("q_ref", log.q_ref), changes.get("acc", log.acc)
+    if q_ref is not None and acc is not None and frame is None:
+        changes["q_ref"] = _check_quaternion_order(q_ref, acc, warnings, meta)
     updates = dict(log.updates)
     for group in log.sensors():
         if group in updates:

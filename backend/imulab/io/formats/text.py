@@ -37,8 +37,9 @@ def read_text(
 
 
 def _sniff(head: bytes, name: str) -> bool:
-    stem = name.lower().removesuffix(".gz")
-    return stem.endswith(TEXT_SUFFIXES)
+    """Never claims a file: text is what the loader reads when no other format does (``detect``
+    returns None), so a more specific text format (phyphox, PX4 CSV) always wins."""
+    return False
 
 
 def _read(path: Path, options: LoadOptions) -> ImuLog:
