@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
@@ -91,6 +92,20 @@ def build(
             sensors[group] = None
             continue
         cols = [names[channels[f"{group}_{a}"]] for a in _AXES]
+        if (
+            group == "acc"
+            and _gravity_free(src_mapping["acc_x"])
+            and "acc_x" not in (mapping or {})
+        ):
+            warnings.append(
+                f"{src_mapping['acc_x']!r}...: linear acceleration (gravity removed) is not a "
+                "specific force: not used as the accelerometer (no inclination from it); map "
+                "the acceleration with gravity with --map acc_x=COLUMN ..."
+            )
+            for a in _AXES:
+                src_mapping.pop(f"acc_{a}", None)
+            sensors[group] = None
+            continue
         values = np.column_stack([_float_column(table, c) for c in cols])
         _check_finite(text, values, cols)
         acc_si = sensors.get("acc")
@@ -254,6 +269,13 @@ def _check_finite(text: Text, values: np.ndarray, cols: list[str]) -> None:
         f"{text.name}: column {cols[axis]!r} is {what} at line {line_of(text, row)} "
         "(sensor columns must be finite)"
     )
+
+
+def _gravity_free(column: str) -> bool:
+    """True for a column of acceleration without gravity (phyphox "Linear Acceleration x",
+    Android "linear_acceleration")."""
+    key = re.sub(r"[^a-z]", "", column.lower())
+    return key.startswith(("linearacceleration", "linearaccel", "useracceleration"))
 
 
 def units_hint(group: str) -> str:
