@@ -227,3 +227,38 @@ def test_repeated_time_with_other_values_names_the_fix() -> None:
         _csv("t,acc_x,acc_y,acc_z", np.column_stack([t, acc])), mapping={"t": None, "rate": 100.0}
     )
     assert log.n == 100 and log.units["t"] == "none"
+
+
+# -- motion, ROS stamps ------------------------------------------------------------------------
+
+
+def test_a_vibrating_log_that_never_rests_is_flagged() -> None:
+    rng = np.random.default_rng(8)
+    n, rate = 20000, 200.0  # 100 s of a multirotor in flight: vibration in every window
+    t = np.arange(n) / rate
+    acc = np.array([0.0, 0.0, G0]) + 1.5 * rng.standard_normal((n, 3))
+    gyr = 0.2 * rng.standard_normal((n, 3))
+    log = load(_csv("t,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z", np.column_stack([t, acc, gyr])))
+    assert any("never rests: the acc" in w for w in log.warnings)
+    assert any("never rests: the gyr" in w for w in log.warnings)
+    static = np.column_stack([t, np.array([0, 0, G0]) + 0.02 * acc / 1.5, 0.005 * gyr])
+    log = load(_csv("t,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z", static))
+    assert not any("never rests" in w for w in log.warnings)
+
+
+def test_rostopic_echo_takes_the_header_stamp_over_the_recording_time() -> None:
+    n = 200
+    stamp = 1_600_000_000_000_000_000 + np.arange(n, dtype=np.int64) * 100_000_000  # 10 Hz
+    recorded = stamp[::2].repeat(2) + 5_000_000  # the bag's time: messages arrive in pairs
+    recorded[1::2] += 1_000  # strictly increasing, at about 5 Hz bursts
+    header = "%time,field.header.seq,field.header.stamp,field.header.frame_id,"
+    header += "field.angular_velocity.x,field.angular_velocity.y,field.angular_velocity.z"
+    rng = np.random.default_rng(9)
+    gyr = 0.01 * rng.standard_normal((n, 3))
+    lines = [header]
+    for i in range(n):
+        cells = [str(recorded[i]), str(i), str(stamp[i]), "imu", *(f"{v:.9g}" for v in gyr[i])]
+        lines.append(",".join(cells))
+    log = load(("\n".join(lines) + "\n").encode(), filename="imu.csv")
+    assert log.mapping["t"] == "field.header.stamp"
+    assert_allclose(log.rate, 10.0, rtol=1e-9)

@@ -177,7 +177,9 @@ def test_ros_rostopic_echo_quaternion_order(tmp_path: Path) -> None:
     log = load(path)
     _check_sensors(log, tr, sensors=("acc", "gyr"))
     assert_array_equal(log.q_ref, tr["q"])  # reordered to w, x, y, z
-    assert log.mapping["qw"] == "field.orientation.w" and log.mapping["t"] == "%time"
+    assert log.mapping["qw"] == "field.orientation.w"
+    assert log.mapping["t"] == "field.header.stamp"  # the sensor's time, not the recording's
+    assert any("not '%time'" in w for w in log.warnings)
     assert log.units["t"] == "ns"
 
 

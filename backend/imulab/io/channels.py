@@ -52,8 +52,15 @@ def choose_columns(
         channels[key] = index
         group = "t" if key == "t" else key.split("_")[0]
         channel_units[key] = header_unit(group, text.names[index]) if group in UNIT_SCALE else None
-    if detection.ignored and not mapping:
-        warnings.append("ignored duplicate columns: " + ", ".join(detection.ignored))
+    ignored = list(detection.ignored)
+    if "%time" in ignored and "t" in channels and not mapping:
+        ignored.remove("%time")
+        warnings.append(
+            f"t from {text.names[channels['t']]!r} (the sensor's stamp), not '%time' (when the "
+            "message was recorded); --map t=%time takes the other"
+        )
+    if ignored and not mapping:
+        warnings.append("ignored duplicate columns: " + ", ".join(ignored))
     _check_triads(channels, text)
     if not any(f"{s}_x" in channels for s in _SENSORS):
         found = ", ".join(repr(n[:40]) for n in text.names[:12])

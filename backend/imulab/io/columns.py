@@ -82,7 +82,7 @@ _TIME_NAMES: dict[str, int] = {
     "secondselapsed": 3,
     "elapsed": 4,
     "timeelapsed": 4,
-    "headerstamp": 5,
+    "headerstamp": -1,  # ROS header.stamp: the sensor's time, over %time (the recording's)
     "stamp": 5,
 }
 

@@ -14,7 +14,7 @@ import pyarrow.compute as pc
 
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
-from imulab.io import units
+from imulab.io import motion, units
 from imulab.io.columns import UNIT_SCALE
 from imulab.io.textread import Text, line_of, unique
 
@@ -533,6 +533,11 @@ def finish(log: ImuLog, mapping: Mapping[str, Any] | None) -> ImuLog:
     q_ref, acc = changes.get("q_ref", log.q_ref), changes.get("acc", log.acc)
     if q_ref is not None and acc is not None and frame is None:
         changes["q_ref"] = _check_quaternion_order(q_ref, acc, warnings, meta)
+    for group in ("acc", "gyr"):
+        values = changes.get(group, log.sensor(group))
+        note = motion.never_rests(group, values, log.rate) if values is not None else None
+        if note is not None:
+            warnings.append(note)
     updates = dict(log.updates)
     for group in log.sensors():
         if group in updates:
