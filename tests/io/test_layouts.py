@@ -262,3 +262,26 @@ def test_rostopic_echo_takes_the_header_stamp_over_the_recording_time() -> None:
     log = load(("\n".join(lines) + "\n").encode(), filename="imu.csv")
     assert log.mapping["t"] == "field.header.stamp"
     assert_allclose(log.rate, 10.0, rtol=1e-9)
+
+
+def test_header_columns_is_the_loaders_reader_on_the_head(tmp_path) -> None:
+    import gzip
+
+    from imulab.io.loader import header_columns
+
+    t, acc, gyr = _rocking(3000)
+    data = _csv(
+        "% logger v2\nTime (s),Accelerometer X (g),Accelerometer Y (g),Accelerometer Z (g)",
+        np.column_stack([t, acc / G0]),
+    )
+    path = tmp_path / "log.csv.gz"
+    path.write_bytes(gzip.compress(data))
+    assert header_columns(path, limit=4096) == [
+        "Time (s)",
+        "Accelerometer X (g)",
+        "Accelerometer Y (g)",
+        "Accelerometer Z (g)",
+    ]
+    zipped = tmp_path / "x.zip"
+    zipped.write_bytes(b"PK\x03\x04" + b"\0" * 100)
+    assert header_columns(zipped) == []

@@ -9,7 +9,6 @@ streaming parser): the part named ``file`` goes to the file, small text fields (
 
 from __future__ import annotations
 
-import gzip
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -146,42 +145,9 @@ async def receive_to_file(request: Request, target: Path, limit: int) -> Receive
 
 
 def sniff_columns(path: Path, limit: int = 65536) -> list[str]:
-    """The header cells of a delimited text file (gzip or plain), for the mapping editor.
+    """The header cells of a text log (gzip or plain), for the mapping editor: the loader's
+    own header reader (:func:`imulab.io.loader.header_columns`) on the first ``limit`` bytes.
+    Returns [] for a zip or when nothing looks like a header."""
+    from imulab.io.loader import header_columns
 
-    Best effort: the first line that has as many cells as the data lines below it and at least
-    one cell that is not a number. Returns [] when nothing looks like a header.
-    """
-    try:
-        with open(path, "rb") as raw:
-            head = raw.read(4)
-        if head.startswith(b"PK"):  # a zip archive: the loader merges its files itself
-            return []
-        head = head[:2]
-        opener = gzip.open if head == b"\x1f\x8b" else open
-        with opener(path, "rb") as fh:  # type: ignore[operator]
-            text = fh.read(limit).decode("utf-8", "replace")
-    except (OSError, EOFError):
-        return []
-    lines = [ln.strip("\r") for ln in text.split("\n")[:-1] if ln.strip()][:50]
-    if not lines:
-        return []
-    sample = lines[-1]
-    delim = max((",", ";", "\t"), key=sample.count)
-    if sample.count(delim) == 0:
-        return []
-    width = sample.count(delim) + 1
-
-    def numeric(cell: str) -> bool:
-        try:
-            float(cell)
-        except ValueError:
-            return False
-        return True
-
-    for line in lines:
-        cells = [c.strip().strip('"').strip() for c in line.split(delim)]
-        if len(cells) == width and not all(numeric(c) for c in cells if c):
-            if cells and cells[0].startswith("#"):
-                cells[0] = cells[0].lstrip("#").strip()
-            return cells
-    return []
+    return header_columns(path, limit)

@@ -123,6 +123,35 @@ def load_text(
     return read_text(data, name, mapping, max_rows)
 
 
+def header_columns(path: str | Path, limit: int = 65536) -> list[str]:
+    """The column names the loader reads from the first ``limit`` bytes of a text log (plain or
+    gzip): the header cells, or the names a headerless layout gets. [] for a zip, a binary
+    format or text without a header the loader understands. For the upload page's mapping
+    editor: the same reader as :func:`load`, on the file's head only."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(limit)
+    except OSError:
+        return []
+    name = Path(path).name
+    if raw[:2] == b"\x1f\x8b":
+        try:
+            raw = zlib.decompressobj(wbits=31).decompress(raw, limit)
+        except zlib.error:
+            return []
+    fmt = formats.detect(raw[:4096], name)
+    if raw[:4] == b"PK\x03\x04" or (fmt is not None and not fmt.extra.get("text")):
+        return []
+    cut = raw.rfind(b"\n")
+    from imulab.io.textread import locate
+
+    try:
+        text = locate(raw[: cut + 1] if cut > 0 else raw, name)
+    except InputError:
+        return []
+    return [n for n in text.names if not n.startswith("_skip")]
+
+
 def text_limit(max_rows: int | None) -> int:
     """Largest decompressed text accepted (bytes) for a row limit."""
     return MAX_TEXT_BYTES if max_rows is None else min(MAX_TEXT_BYTES, 2048 * max_rows + 65536)
