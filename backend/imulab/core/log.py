@@ -78,6 +78,25 @@ class ImuLog:
         span = float(self.t[idx[-1]] - self.t[idx[0]])
         return values[idx], (idx.size - 1) / span if span > 0 else self.rate
 
+    def to_pandas(self) -> Any:
+        """A pandas DataFrame in the CSV layout: ``t`` (s from the first sample), ``acc_x``..
+        ``acc_z`` (m/s^2), ``gyr_x``.. (rad/s), ``mag_x``.. (uT, or as the source wrote it when
+        ``units["mag"] == "unknown"``), ``qw``..``qz`` and ``movement`` (bool) where present;
+        ``imulab.load`` reads it back."""
+        import pandas as pd
+
+        cols: dict[str, np.ndarray] = {"t": self.t}
+        for name in self.sensors():
+            values = getattr(self, name)
+            for i, axis in enumerate("xyz"):
+                cols[f"{name}_{axis}"] = values[:, i]
+        if self.q_ref is not None:
+            for i, key in enumerate(("qw", "qx", "qy", "qz")):
+                cols[key] = self.q_ref[:, i]
+        if self.movement is not None:
+            cols["movement"] = self.movement
+        return pd.DataFrame(cols)
+
     def sensors(self) -> tuple[str, ...]:
         """Names of the sensors present, in the order acc, gyr, mag."""
         return tuple(s for s in SENSORS if getattr(self, s) is not None)

@@ -1,0 +1,43 @@
+"""pandas DataFrames in: ``imulab.load(df, mapping=...)`` reads a DataFrame as it reads a CSV.
+
+The frame is written to CSV text with pyarrow (the shortest decimal that parses back to the same
+double, so values arrive bit for bit) and read by the text loader, so column detection, the
+mapping object, unit decisions and every check are the same as for a file. A named index (e.g.
+``time``) becomes a column; datetime columns become int64 ns since the epoch.
+"""
+
+from __future__ import annotations
+
+import io
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.csv as pacsv
+
+from imulab.core.log import ImuLog
+from imulab.errors import InputError
+from imulab.io.formats import LoadOptions
+
+
+def from_dataframe(df: Any, options: LoadOptions) -> ImuLog:
+    """The :class:`ImuLog` of DataFrame ``df`` (columns named as a CSV header would be)."""
+    import pandas as pd
+
+    from imulab.io.loader import load_text
+    from imulab.io.normalize import finish
+
+    frame = df.reset_index() if any(n is not None for n in df.index.names) else df
+    frame = frame.copy()
+    frame.columns = [str(c) for c in frame.columns]
+    for col in frame.columns:
+        if pd.api.types.is_datetime64_any_dtype(frame[col]):
+            frame[col] = frame[col].astype("int64")
+    try:
+        table = pa.Table.from_pandas(frame, preserve_index=False)
+    except (pa.ArrowInvalid, pa.ArrowTypeError, TypeError, ValueError) as exc:
+        raise InputError(f"DataFrame cannot be read as a log ({exc})") from None
+    buf = io.BytesIO()
+    pacsv.write_csv(table, buf, pacsv.WriteOptions(quoting_style="none"))
+    name = options.filename or "<DataFrame>"
+    log, _ = load_text(buf.getvalue(), name, options.mapping, options.max_rows)
+    return finish(log, options.mapping)
