@@ -121,10 +121,15 @@ def _raw_dump(v: np.ndarray) -> tuple[list[str], str] | None:
     n, width = v.shape
     if width not in (7, 10) or n < 3 or not np.all(np.diff(v[:, 0]) > 0):
         return None
+    dt = np.diff(v[:, 0])
+    if float(np.std(dt)) > 0.5 * float(np.median(dt)):  # not a sampled time column
+        return None
+    if np.any(np.ptp(v[:, 1:], axis=0) == 0):  # a sensor axis never changes: not sensor data
+        return None
 
     def gravity_like(block: np.ndarray) -> bool:
         norm = float(np.median(np.linalg.norm(block, axis=1)))
-        return any(0.7 * g < norm < 1.3 * g for g in (G0, 1.0, 1000.0))
+        return any(0.85 * g < norm < 1.15 * g for g in (G0, 1.0, 1000.0))
 
     triads = ["acc", "gyr"] if gravity_like(v[:, 1:4]) else None
     if triads is None and gravity_like(v[:, 4:7]):

@@ -11,6 +11,7 @@ gyroscope's timestamps (else the accelerometer's) over the interval they all cov
 from __future__ import annotations
 
 import csv
+import re
 import zipfile
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -26,8 +27,17 @@ from imulab.io.normalize import MIN_SAMPLES
 Members = dict[str, zipfile.ZipInfo]
 
 
+#: phyphox's column names: a quantity, a lower-case axis, the unit in parentheses.
+_PHYPHOX_COLUMN = re.compile(
+    rb"(Acceleration|Linear Acceleration|Gyroscope|Magnetic field) [xyz] \("
+)
+
+
 def _is_phyphox_head(head: bytes) -> bool:
-    return head.lstrip(b"\xef\xbb\xbf").lstrip(b'"').lower().startswith(b"time (s)")
+    """phyphox's header: ``"Time (s)"`` first, then e.g. ``"Acceleration x (m/s^2)"`` (x-io's
+    ``Time (s),Gyroscope X (deg/s)`` has upper-case axes and is not phyphox)."""
+    first = head.lstrip(b"\xef\xbb\xbf").split(b"\n", 1)[0]
+    return first.lstrip(b'"').startswith(b"Time (s)") and bool(_PHYPHOX_COLUMN.search(first))
 
 
 def _sniff(head: bytes, name: str) -> bool:
@@ -52,7 +62,7 @@ def claims(archive: zipfile.ZipFile, members: Members) -> bool:
     heads = []
     for info in members.values():
         with archive.open(info) as fh:
-            heads.append(_is_phyphox_head(fh.read(64)))
+            heads.append(_is_phyphox_head(fh.read(512)))
     return bool(heads) and all(heads) and len(heads) > 1
 
 
