@@ -39,7 +39,7 @@ def _parse_mapping(text: str | None) -> dict[str, str] | None:
     except json.JSONDecodeError as exc:
         raise InputError(f"mapping is not valid JSON: {exc.msg} at character {exc.pos}") from None
     if not isinstance(value, dict) or not all(
-        isinstance(k, str) and (v is None or isinstance(v, (str, int, float, dict)))
+        isinstance(k, str) and (v is None or isinstance(v, (str, int, float, dict, list)))
         for k, v in value.items()
     ):
         raise InputError(

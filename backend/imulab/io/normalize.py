@@ -81,10 +81,11 @@ def build(
     if n < MIN_SAMPLES:
         raise InputError(f"{text.name}: {n} samples, at least {MIN_SAMPLES} are needed")
     src_mapping = {key: text.names[index] for key, index in channels.items()}
+    column = None
     if "t" in channels:
-        table = _drop_repeats(text, table, channels, names, warnings)
+        table, column = _drop_repeats(text, table, channels, names, warnings)
 
-    t, t_unit, t0 = _time(text, table, channels, names, units, mapping, warnings)
+    t, t_unit, t0 = _time(text, table, channels, names, units, mapping, warnings, column)
     out_units: dict[str, str] = {"t": t_unit}
     sensors: dict[str, np.ndarray | None] = {}
     for group in _SENSORS:
@@ -154,31 +155,33 @@ def build(
 
 def _drop_repeats(
     text: Text, table: pa.Table, channels: dict[str, int], names: list[str], warnings: list[str]
-) -> pa.Table:
+) -> tuple[pa.Table, tuple[np.ndarray, bool, np.ndarray] | None]:
     """Drop rows that repeat the row before exactly (time and every channel read; x-IMU3 logs
     write some rows twice), with a warning and their count. A repeated time with other values
-    is left for :func:`_time` to refuse (with the options that fix it)."""
+    is left for :func:`_time` to refuse (with the options that fix it). Returns the table and
+    its time column (:func:`_time_column`; None when rows were dropped)."""
     tname = names[channels["t"]]
-    _, _, raw = _time_column(text, table, tname)
+    column = _time_column(text, table, tname)
+    raw = column[2]
     if raw.size < 2 or not np.all(np.isfinite(raw)):
-        return table
+        return table, column
     same = np.flatnonzero(np.diff(raw) == 0) + 1
     if same.size == 0:
-        return table
+        return table, column
     cols = [names[i] for k, i in channels.items() if k not in ("t", "movement")]
     if not cols:
-        return table
+        return table, column
     values = np.column_stack([_float_column(table, c) for c in cols])
     prev, cur = values[same - 1], values[same]
     equal = np.all((cur == prev) | (np.isnan(cur) & np.isnan(prev)), axis=1)
     if not equal.any():
-        return table
+        return table, column
     keep = np.ones(raw.size, bool)
     keep[same[equal]] = False
     warnings.append(
         f"dropped {int(equal.sum())} exact duplicate rows (same time and values as the row before)"
     )
-    return table.filter(pa.array(keep))
+    return table.filter(pa.array(keep)), None
 
 
 def _time(
@@ -189,8 +192,10 @@ def _time(
     units: dict[str, str | None],
     mapping: Mapping[str, Any] | None,
     warnings: list[str],
+    column: tuple[np.ndarray, bool, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, str, float]:
-    """(t (n,) s from 0, source unit, first timestamp in s as written)."""
+    """(t (n,) s from 0, source unit, first timestamp in s as written); ``column`` is the time
+    column already read (:func:`_time_column`)."""
     n = table.num_rows
     if "t" not in channels:
         rate = (mapping or {}).get("rate")
@@ -205,7 +210,7 @@ def _time(
         warnings.append(f"no time column: t = i / {float(rate):g} Hz")
         return np.arange(n, dtype=np.float64) / float(rate), "none", float("nan")
     name = names[channels["t"]]
-    rel, _is_int, raw = _time_column(text, table, name)
+    rel, _is_int, raw = column if column is not None else _time_column(text, table, name)
     bad = ~np.isfinite(raw)
     if bad.any():
         row = int(np.flatnonzero(bad)[0])

@@ -142,10 +142,13 @@ def clean(data: bytes) -> tuple[bytes, list[str]]:
     if b"\r" in head and b"\n" not in head:
         data = data.replace(b"\r", b"\n")
         notes.append("CR-only line endings read as line breaks")
-    if re.search(rb"(?m)^[ \t]+\r?$", data):
+    # The regular expressions run only when their marks occur at all (a large clean file skips).
+    if (b"\n " in data or b"\n\t" in data or data[:1] in b" \t") and re.search(
+        rb"(?m)^[ \t]+\r?$", data
+    ):
         data = re.sub(rb"(?m)^[ \t]+(\r?)$", rb"\1", data)
     pattern = rb"(?m)^[ \t]*(?:%|//)(?=[ \t]|\r?$|[^,;\t\r\n]*\r?$)"
-    if re.search(pattern, data):
+    if (b"%" in data or b"//" in data) and re.search(pattern, data):
         count = len(re.findall(pattern, data))
         data = re.sub(pattern, b"#", data)
         notes.append(f"{count} comment lines starting with % or // skipped")

@@ -103,7 +103,14 @@ def _rotate(v: np.ndarray, w: np.ndarray, dt: np.ndarray) -> np.ndarray:
         k = np.where(theta[:, None] > 0, -w / np.linalg.norm(w, axis=1, keepdims=True), 0.0)
     c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
     kv = np.sum(k * v, axis=1, keepdims=True)
-    return v * c + np.cross(k, v) * s + k * kv * (1.0 - c)
+    kxv = np.column_stack(
+        (
+            k[:, 1] * v[:, 2] - k[:, 2] * v[:, 1],
+            k[:, 2] * v[:, 0] - k[:, 0] * v[:, 2],
+            k[:, 0] * v[:, 1] - k[:, 1] * v[:, 0],
+        )
+    )
+    return v * c + kxv * s + k * kv * (1.0 - c)
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
