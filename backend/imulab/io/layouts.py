@@ -46,6 +46,11 @@ def headerless(name: str, number: int, rows: list[str], columns: Sequence[str] |
     recognize a common layout. InputError names ``--columns`` when neither works.
     """
     delimiter, decimal_comma = sniff(rows[0], rows[1:])
+    if not delimiter and all(len(r.split()) <= 1 and "," not in r and ";" not in r for r in rows):
+        raise InputError(
+            f"{name}: one number per line from line {number} (no delimiter, no header): an "
+            "IMU log needs x, y, z columns of a sensor (and a time column or --rate HZ)"
+        )
     if not delimiter:
         raise InputError(
             f"{name}: no header line: line {number} is data, not column names, and its rows do "

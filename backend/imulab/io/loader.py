@@ -92,7 +92,7 @@ def load(
 
         return from_dataframe(path_or_buffer, options)
     raw, name = _read_bytes(path_or_buffer, filename)
-    fmt = formats.detect(raw[:4096], name)
+    fmt = formats.detect(raw[:65536], name)
     if fmt is not None and not fmt.extra.get("text"):
         return finish(_read_binary(fmt, path_or_buffer, raw, options), mapping)
     limit = text_limit(max_rows)
@@ -139,7 +139,7 @@ def header_columns(path: str | Path, limit: int = 65536) -> list[str]:
             raw = zlib.decompressobj(wbits=31).decompress(raw, limit)
         except zlib.error:
             return []
-    fmt = formats.detect(raw[:4096], name)
+    fmt = formats.detect(raw[:65536], name)
     if raw[:4] == b"PK\x03\x04" or (fmt is not None and not fmt.extra.get("text")):
         return []
     cut = raw.rfind(b"\n")

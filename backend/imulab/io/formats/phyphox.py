@@ -159,7 +159,7 @@ PHYPHOX = register(
     LogFormat(
         name="phyphox",
         label="phyphox export (CSV or zip)",
-        suffixes=(".csv", ".zip"),
+        suffixes=(),  # claimed by content only
         sniff=_sniff,
         read=_read,
         extra={

@@ -135,7 +135,7 @@ PX4_CSV = register(
     LogFormat(
         name="px4-csv",
         label="PX4 log as CSV (ulog2csv: sensor_combined, vehicle_attitude)",
-        suffixes=(".csv", ".zip"),
+        suffixes=(),  # claimed by content only
         sniff=_sniff,
         read=_read,
         extra={"text": True, "read_bytes": _read_bytes, "claims_zip": claims, "read_zip": read_zip},

@@ -282,7 +282,7 @@ SENSOR_LOGGER = register(
     LogFormat(
         name="sensor-logger",
         label="Sensor Logger export (iOS / Android, zipped per-sensor CSVs)",
-        suffixes=(".zip",),
+        suffixes=(),  # claimed inside zips only
         sniff=_sniff,
         read=_unused_read,
         extra={"claims_zip": claims, "read_zip": read_zip, "text": True},

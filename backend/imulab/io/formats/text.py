@@ -12,9 +12,6 @@ from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.normalize import build
 from imulab.io.textread import locate, parse
 
-#: File name endings of text logs (also inside .gz).
-TEXT_SUFFIXES = (".csv", ".txt", ".tsv", ".dat", ".log")
-
 
 def read_text(
     data: bytes,
@@ -56,7 +53,7 @@ CSV = register(
     LogFormat(
         name="csv",
         label="delimited text (CSV, TSV; plain or gzip)",
-        suffixes=TEXT_SUFFIXES,
+        suffixes=(),  # text: never claimed by name (the fallback), see _sniff
         sniff=_sniff,
         read=_read,
         extra={"text": True, "read_bytes": _read_bytes},
