@@ -120,3 +120,23 @@ def test_frame_option_converts_a_csv_written_in_ned() -> None:
     assert_allclose(log.acc, acc, atol=1e-9)
     _same_rotation(log.q_ref, q)
     assert any("--frame ned" in w for w in log.warnings)
+
+
+def test_a_text_formats_read_from_a_path_equals_load(tmp_path) -> None:
+    from imulab.io import formats
+    from imulab.io.formats import LoadOptions
+
+    t, acc, gyr, q, us, acc_frd, gyr_frd, q_px4 = _px4_tables()
+    header = "timestamp,gyro_rad[0],gyro_rad[1],gyro_rad[2],accelerometer_m_s2[0],"
+    header += "accelerometer_m_s2[1],accelerometer_m_s2[2]"
+    rows = [
+        ",".join([str(u), *(f"{v:.12g}" for v in (*g, *a))])
+        for u, g, a in zip(us, gyr_frd, acc_frd, strict=True)
+    ]
+    path = tmp_path / "sensor_combined.csv"
+    path.write_text("\n".join([header, *rows]) + "\n")
+    fmt = formats.detect(path.read_bytes()[:4096], path.name)
+    assert fmt is not None and fmt.name == "px4-csv"
+    direct = fmt.read(path, LoadOptions())  # what a registry dispatcher calls: no recursion
+    assert_allclose(direct.acc, load(path).acc, rtol=0, atol=0)
+    assert direct.warnings == load(path).warnings

@@ -529,8 +529,10 @@ def finish(log: ImuLog, mapping: Mapping[str, Any] | None) -> ImuLog:
     ``mapping["frame"] == "ned"`` (``--frame ned``) converts sensors (FRD -> FLU) and the
     reference (body -> NED to body -> ENU) with :func:`imulab.io.frames.ned_to_enu`.
     """
+    if log.meta.get("finished"):  # idempotent: a format's read may have run it already
+        return log
     warnings = list(log.warnings)
-    meta = {"format": "csv", "frame": "enu", **log.meta}
+    meta = {"format": "csv", "frame": "enu", **log.meta, "finished": True}
     changes: dict[str, Any] = {}
     frame = (mapping or {}).get("frame")
     if frame is not None:

@@ -21,7 +21,7 @@ import numpy as np
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, register
-from imulab.io.formats.text import read_text
+from imulab.io.formats.text import read_file, read_text
 from imulab.io.normalize import MIN_SAMPLES
 
 Members = dict[str, zipfile.ZipInfo]
@@ -150,9 +150,7 @@ def read_zip(
 
 
 def _read(path: Path, options: LoadOptions) -> ImuLog:
-    from imulab.io.loader import load
-
-    return load(path, options.mapping, options.filename, options.max_rows)
+    return read_file(path, options, _read_bytes)
 
 
 PHYPHOX = register(

@@ -19,7 +19,7 @@ import numpy as np
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, register
-from imulab.io.formats.text import read_text
+from imulab.io.formats.text import read_file, read_text
 from imulab.io.frames import ned_to_enu
 
 _MARKS = (b"gyro_rad[0]", b"accelerometer_m_s2[0]")
@@ -126,9 +126,7 @@ def _interp_q(t: np.ndarray, tq: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def _read(path: Path, options: LoadOptions) -> ImuLog:
-    from imulab.io.loader import load
-
-    return load(path, options.mapping, options.filename, options.max_rows)
+    return read_file(path, options, _read_bytes)
 
 
 PX4_CSV = register(

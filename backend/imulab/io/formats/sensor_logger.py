@@ -272,10 +272,15 @@ def _sniff(head: bytes, name: str) -> bool:
     return False  # claimed inside zips (see claims)
 
 
-def _unused_read(path: Path, options: LoadOptions) -> ImuLog:
-    from imulab.io.loader import load
+def _read_path(path: Path, options: LoadOptions) -> ImuLog:
+    """A Sensor Logger zip from its path (the loader's zip reader, then its last steps)."""
+    from imulab.io.archive import load_zip
+    from imulab.io.loader import _read_bytes, text_limit
+    from imulab.io.normalize import finish
 
-    return load(path, options.mapping, options.filename, options.max_rows)
+    raw, name = _read_bytes(path, options.filename)
+    limit = text_limit(options.max_rows)
+    return finish(load_zip(raw, name, options.mapping, options.max_rows, limit), options.mapping)
 
 
 SENSOR_LOGGER = register(
@@ -284,7 +289,7 @@ SENSOR_LOGGER = register(
         label="Sensor Logger export (iOS / Android, zipped per-sensor CSVs)",
         suffixes=(),  # claimed inside zips only
         sniff=_sniff,
-        read=_unused_read,
+        read=_read_path,
         extra={"claims_zip": claims, "read_zip": read_zip, "text": True},
     )
 )

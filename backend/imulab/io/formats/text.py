@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -39,10 +39,23 @@ def _sniff(head: bytes, name: str) -> bool:
     return False
 
 
-def _read(path: Path, options: LoadOptions) -> ImuLog:
-    from imulab.io.loader import load
+def read_file(
+    path: Path, options: LoadOptions, reader: Callable[[bytes, str, LoadOptions], Any]
+) -> ImuLog:
+    """A text format's ``read``: the file's bytes (gunzipped) through ``reader`` (its
+    ``read_bytes``), then the loader's shared last steps. It never calls ``load`` again, so a
+    caller that dispatches on ``detect`` first cannot loop."""
+    from imulab.io.loader import _decompress, _read_bytes, text_limit
+    from imulab.io.normalize import finish
 
-    return load(path, options.mapping, options.filename, options.max_rows)
+    raw, name = _read_bytes(path, options.filename)
+    data = _decompress(raw, name, text_limit(options.max_rows))
+    log: ImuLog = reader(data, name, options)[0]
+    return finish(log, options.mapping)
+
+
+def _read(path: Path, options: LoadOptions) -> ImuLog:
+    return read_file(path, options, _read_bytes)
 
 
 def _read_bytes(data: bytes, name: str, options: LoadOptions) -> tuple[ImuLog, float]:
