@@ -140,3 +140,17 @@ def test_a_text_formats_read_from_a_path_equals_load(tmp_path) -> None:
     direct = fmt.read(path, LoadOptions())  # what a registry dispatcher calls: no recursion
     assert_allclose(direct.acc, load(path).acc, rtol=0, atol=0)
     assert direct.warnings == load(path).warnings
+
+
+def test_text_formats_do_not_claim_a_zip_or_gzip_head() -> None:
+    import gzip
+
+    from imulab.io import formats
+
+    text = b"timestamp,gyro_rad[0],gyro_rad[1],gyro_rad[2]\n1,0,0,0\n"
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:
+        zf.writestr("x_sensor_combined_0.csv", text)
+    assert formats.detect(text, "a.csv").name == "px4-csv"
+    assert formats.detect(buf.getvalue(), "a.zip") is None
+    assert formats.detect(gzip.compress(text), "a.csv.gz") is None

@@ -37,7 +37,11 @@ def _is_phyphox_head(head: bytes) -> bool:
     """phyphox's header: ``"Time (s)"`` first, then e.g. ``"Acceleration x (m/s^2)"`` (x-io's
     ``Time (s),Gyroscope X (deg/s)`` has upper-case axes and is not phyphox)."""
     first = head.lstrip(b"\xef\xbb\xbf").split(b"\n", 1)[0]
-    return first.lstrip(b'"').startswith(b"Time (s)") and bool(_PHYPHOX_COLUMN.search(first))
+    return (
+        b"\0" not in first
+        and first.lstrip(b'"').startswith(b"Time (s)")
+        and bool(_PHYPHOX_COLUMN.search(first))
+    )
 
 
 def _sniff(head: bytes, name: str) -> bool:

@@ -26,8 +26,9 @@ _MARKS = (b"gyro_rad[0]", b"accelerometer_m_s2[0]")
 
 
 def _sniff(head: bytes, name: str) -> bool:
+    """The header line names PX4 fields (text only: a zip or gzip head is not claimed)."""
     first = head.split(b"\n", 1)[0]
-    return any(m in first for m in _MARKS)
+    return b"\0" not in first and head[:2] != b"PK" and any(m in first for m in _MARKS)
 
 
 def to_enu(log: ImuLog, what: str) -> ImuLog:
