@@ -94,7 +94,7 @@ def load(
     raw, name = _read_bytes(path_or_buffer, filename)
     fmt = formats.detect(raw[:65536], name)
     if fmt is not None and not fmt.extra.get("text"):
-        return finish(_read_binary(fmt, path_or_buffer, raw, options), mapping)
+        return finish(_read_binary(fmt, path_or_buffer, raw, options), mapping, fmt.name)
     limit = text_limit(max_rows)
     data = _decompress(raw, name, limit)
     if data[:4] == b"PK\x03\x04":

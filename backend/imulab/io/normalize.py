@@ -523,16 +523,19 @@ def held_updates(values: np.ndarray) -> np.ndarray | None:
     return idx if idx.size >= HELD_MIN_UPDATES else None
 
 
-def finish(log: ImuLog, mapping: Mapping[str, Any] | None) -> ImuLog:
+def finish(
+    log: ImuLog, mapping: Mapping[str, Any] | None, format_name: str | None = None
+) -> ImuLog:
     """The steps every format shares once it has a log: held channels, the earth frame.
 
+    ``format_name`` names the format in ``meta["format"]`` unless the format set it.
     ``mapping["frame"] == "ned"`` (``--frame ned``) converts sensors (FRD -> FLU) and the
     reference (body -> NED to body -> ENU) with :func:`imulab.io.frames.ned_to_enu`.
     """
     if log.meta.get("finished"):  # idempotent: a format's read may have run it already
         return log
     warnings = list(log.warnings)
-    meta = {"format": "csv", "frame": "enu", **log.meta, "finished": True}
+    meta = {"format": format_name or "csv", "frame": "enu", **log.meta, "finished": True}
     changes: dict[str, Any] = {}
     frame = (mapping or {}).get("frame")
     if frame is not None:
