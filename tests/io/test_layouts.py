@@ -76,6 +76,22 @@ def test_static_gyro_in_deg_per_s_from_its_bias_and_mg_accelerometer() -> None:
     assert_allclose(np.median(np.linalg.norm(log.acc, axis=1)), 1.0002 * G0, rtol=2e-3)
 
 
+def test_static_calibrated_gyro_in_deg_per_s_from_its_noise() -> None:
+    # An MPU-6050 at rest after calibration: bias 0.2 deg/s, noise 0.05 deg/s per sample at
+    # 100 Hz. Read as rad/s that noise would be 13x the most a MEMS gyroscope has.
+    rng = np.random.default_rng(14)
+    n = 3000
+    t = np.arange(n) / 100.0
+    acc_g = np.array([0.0, 0.0, 1.0]) + 0.002 * rng.standard_normal((n, 3))
+    gyr_dps = np.array([0.2, -0.1, 0.15]) + 0.05 * rng.standard_normal((n, 3))
+    log = load(
+        _csv("time,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z", np.column_stack([t, acc_g, gyr_dps]))
+    )
+    assert log.units["acc"] == "g" and log.units["gyr"] == "deg/s"
+    assert any("noise at rest" in w for w in log.warnings)
+    assert_allclose(np.median(np.linalg.norm(log.acc, axis=1)), G0, rtol=1e-3)
+
+
 def test_undecidable_gyro_unit_says_so_and_names_the_option() -> None:
     rng = np.random.default_rng(3)
     n = 500

@@ -7,8 +7,9 @@
   free of linear acceleration, the gravity direction the accelerometer sees at the start is
   carried to the end by the integrated gyroscope (read once as rad/s, once as deg/s) and
   compared with the direction the accelerometer sees at the end; the unit whose prediction is
-  several times closer wins. Without enough rotation: rates beyond 35 rad/s (no MEMS range) or
-  a rest level beyond 0.5 rad/s (no MEMS bias) mean deg/s; else the choice cannot be made.
+  several times closer wins. Without enough rotation: rates beyond 35 rad/s (no MEMS range), a
+  rest level beyond 0.5 rad/s (no MEMS bias) or a noise at rest beyond 3x the most a MEMS
+  gyroscope's can be (0.03 deg/s/sqrt(Hz)) mean deg/s; else the choice cannot be made.
 * Magnetometer: the Earth's field is 25 to 65 uT, read as 15-100 uT, 0.15-1 gauss, 15-100 mG
   or 15,000-100,000 nT (room for local distortion).
 
@@ -165,10 +166,17 @@ def decide_gyr(gyr: np.ndarray, acc: np.ndarray | None, t: np.ndarray) -> Decisi
     peak = float(np.max(np.abs(gyr)))
     if peak > 35.0:
         return Decision("deg/s", f"it reaches {peak:.4g}, beyond any MEMS range in rad/s")
-    rest = _gyro_at_rest(gyr, acc, rate)
-    if rest is not None and rest > 0.5:
-        return Decision("deg/s", f"its level at rest is {rest:.3g}, beyond any MEMS bias in rad/s")
-    rest = rest if rest is not None else float("nan")
+    level, noise = _gyro_at_rest(gyr, acc, rate)
+    if level is not None and level > 0.5:
+        return Decision("deg/s", f"its level at rest is {level:.3g}, beyond any MEMS bias in rad/s")
+    floor = MAX_GYRO_DENSITY * math.sqrt(rate / 2.0)
+    if noise is not None and noise > NOISE_FACTOR * floor:
+        return Decision(
+            "deg/s",
+            f"its noise at rest is {noise:.3g} per sample, {noise / floor:.0f}x the most a MEMS "
+            "gyroscope's noise can be in rad/s at this rate",
+        )
+    rest = level if level is not None else float("nan")
     return Decision(
         None, f"too little rotation to test it and small rates (peak {peak:.3g}, rest {rest:.3g})"
     )
@@ -206,20 +214,31 @@ def _tilt_vote(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, span_s: float) -
 REST_ACC_STD = 0.1
 
 
-def _gyro_at_rest(gyr: np.ndarray, acc: np.ndarray | None, rate: float) -> float | None:
-    """Median |gyr| over the windows where the accelerometer is stillest, when those windows are
-    at rest (std of |acc| below ``REST_ACC_STD``); with no accelerometer, over the gyroscope's
-    own stillest windows. None when the log never rests."""
+#: Largest white-noise density of a MEMS gyroscope, rad/s/sqrt(Hz) (0.03 deg/s/sqrt(Hz)).
+MAX_GYRO_DENSITY = math.radians(0.03)
+#: How many times that noise (per sample) a gyroscope at rest must show to be read as deg/s.
+NOISE_FACTOR = 3.0
+
+
+def _gyro_at_rest(
+    gyr: np.ndarray, acc: np.ndarray | None, rate: float
+) -> tuple[float | None, float | None]:
+    """(median |gyr|, median per-axis std of gyr) over the windows where the accelerometer is
+    stillest, when those windows are at rest (std of |acc| below ``REST_ACC_STD``); with no
+    accelerometer, (the level over the gyroscope's own stillest windows, None). (None, None)
+    when the log never rests."""
     if acc is None:
-        return rest_norm(gyr, rate)
+        return rest_norm(gyr, rate), None
     w = _windows(acc.shape[0], rate)
     k = acc.shape[0] // w
     if k < 1:
-        return None
+        return None, None
     a = np.linalg.norm(acc[: k * w], axis=1).reshape(k, w)
-    g = np.linalg.norm(gyr[: k * w], axis=1).reshape(k, w)
+    blocks = gyr[: k * w].reshape(k, w, 3)
     std = a.std(axis=1)
     pick = np.argsort(std)[: max(1, int(math.ceil(STILL_FRACTION * k)))]
     if float(np.median(std[pick])) > REST_ACC_STD:
-        return None
-    return float(np.median(g[pick]))
+        return None, None
+    level = float(np.median(np.linalg.norm(blocks[pick], axis=2)))
+    noise = float(np.median(blocks[pick].std(axis=1)))
+    return level, noise
