@@ -168,6 +168,23 @@ def test_android_streaming_layout_with_sensor_ids_and_blank_lines() -> None:
     assert any("Android streaming" in w for w in log.warnings)
 
 
+def test_android_streaming_rows_with_and_without_a_gps_fix() -> None:
+    t, acc, gyr = _rocking(300)
+    rows = []
+    for i in range(300):
+        cells = [f"{683432.72989 + t[i]:.5f}"]
+        if i % 50 == 0:
+            cells += ["1", "52.5", "13.4", "34.0"]  # a GPS fix now and then
+        cells += ["3", *map(str, acc[i]), "4", *map(str, gyr[i])]
+        if i == 7:
+            cells = cells[:5]  # a row with the accelerometer only
+        rows.append(", ".join(cells))
+    log = load(("\n".join(rows) + "\n").encode(), filename="stream.csv")
+    assert log.n == 299 and log.sensors() == ("acc", "gyr")
+    assert_allclose(log.acc, np.delete(acc, 7, axis=0), rtol=1e-9)
+    assert any("1 rows without all of those sensors dropped" in w for w in log.warnings)
+
+
 def test_headerless_nanosecond_dump() -> None:
     t, acc, gyr = _rocking(500)
     t_ns = 1_600_000_000_000_000_000 + np.round(t * 1e9).astype(np.int64)

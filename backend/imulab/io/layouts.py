@@ -5,6 +5,9 @@ Recognized layouts (the first data rows decide):
 * Android streaming apps (IMU+GPS-Stream style): ``t, 3, ax, ay, az, 4, gx, gy, gz, 5, mx, my,
   mz``: a time, then groups of a sensor id and three values; Android sensor ids 3 accelerometer,
   4 gyroscope, 5 magnetometer (other ids are skipped).
+  Rows may differ in which sensors they carry (a GPS fix, id 1, now and then): the file is
+  rewritten as one ``time,acc_x,...`` table of the sensors most rows carry (:func:`android_table`);
+  rows without one of them are dropped and counted.
 * Raw dumps ``t, ax, ay, az, gx, gy, gz`` (and ``..., mx, my, mz``): 7 or 10 numbers, time
   increasing in the first column, the accelerometer the triad whose norm is gravity.
 """
@@ -145,3 +148,61 @@ def _raw_dump(v: np.ndarray) -> tuple[list[str], str] | None:
         triads.append("mag")
     names = ["time"] + [f"{g}_{a}" for g in triads for a in "xyz"]
     return names, "raw dump (time, " + ", ".join(triads) + ")"
+
+
+#: Names of the Android sensor ids the table keeps.
+_ANDROID_GROUPS = {3: "acc", 4: "gyr", 5: "mag"}
+
+
+def _android_groups(line: str) -> tuple[float, dict[int, tuple[str, str, str]]] | None:
+    """(time, {sensor id: (x, y, z) cells}) of one streaming-app line, or None."""
+    cells = [c.strip() for c in line.split(",")]
+    if len(cells) < 5 or (len(cells) - 1) % 4:
+        return None
+    try:
+        t = float(cells[0])
+        groups = {}
+        for i in range(1, len(cells), 4):
+            sid = float(cells[i])
+            if sid != int(sid) or not 0 < sid < 100:
+                return None
+            float(cells[i + 1]), float(cells[i + 2]), float(cells[i + 3])
+            groups[int(sid)] = (cells[i + 1], cells[i + 2], cells[i + 3])
+    except ValueError:
+        return None
+    return t, groups
+
+
+def android_table(body: bytes) -> tuple[bytes, list[str]] | None:
+    """The Android streaming layout of ``body`` (the data lines) rewritten as a CSV table with
+    a header, and notes; None when the first lines are not that layout."""
+    from imulab.io.textread import decode
+
+    text = decode(body)
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    head = [_android_groups(ln) for ln in lines[:50]]
+    parsed = [h for h in head if h is not None]
+    if len(parsed) < max(3, int(0.9 * len(head))):
+        return None
+    counts = {sid: sum(sid in g for _, g in parsed) for sid in _ANDROID_GROUPS}
+    keep = [sid for sid, c in counts.items() if c >= 0.5 * len(parsed)]
+    if not keep:
+        return None
+    out = ["time," + ",".join(f"{_ANDROID_GROUPS[sid]}_{a}" for sid in keep for a in "xyz")]
+    dropped = 0
+    for ln in lines:
+        row = _android_groups(ln)
+        if row is None or any(sid not in row[1] for sid in keep):
+            dropped += 1
+            continue
+        out.append(
+            ",".join([ln.split(",", 1)[0].strip(), *(c for sid in keep for c in row[1][sid])])
+        )
+    names = ", ".join(f"{sid} {_ANDROID_GROUPS[sid]}" for sid in keep)
+    notes = [
+        f"no header: read as the Android streaming layout (time, then sensor ids {names} with "
+        f"x, y, z; other ids skipped); if that is wrong, {_HINT}"
+    ]
+    if dropped:
+        notes.append(f"{dropped} rows without all of those sensors dropped")
+    return ("\n".join(out) + "\n").encode(), notes

@@ -13,7 +13,7 @@ import csv
 import io
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -218,9 +218,13 @@ def locate(data: bytes, name: str, mapping: Mapping[str, Any] | None = None) -> 
             number, stop, header = comment
             header = header.lstrip()
         else:
-            from imulab.io.layouts import headerless
+            from imulab.io.layouts import android_table, headerless
 
             start = lines[first - 1][1] if first > 0 else 0
+            table = None if columns else android_table(data[start:])
+            if table is not None:
+                found = locate(table[0], name)
+                return replace(found, notes=(*notes, *table[1], *found.notes))
             named = headerless(name, number, rows, columns)
             data, more = trailing_notes(data, named.delimiter, start)
             return Text(
