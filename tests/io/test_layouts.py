@@ -65,6 +65,14 @@ def test_rad_per_s_gyro_stays_rad_per_s() -> None:
     assert_allclose(log.gyr, gyr, rtol=1e-6, atol=1e-8)
 
 
+def test_arduino_millis_in_a_t_column_is_read_as_ms() -> None:
+    t, acc, gyr = _rocking(seed=2)
+    table = np.column_stack([np.round(t * 1000), acc / G0, gyr / DEG])
+    log = load(_csv("t,Ax,Ay,Az,Gx,Gy,Gz", table, fmt="{:.8g}"), filename="serial.csv")
+    assert log.units == {"t": "ms", "acc": "g", "gyr": "deg/s"}
+    assert_allclose(log.rate, 100.0, rtol=1e-9)
+
+
 def test_static_gyro_in_deg_per_s_from_its_bias_and_mg_accelerometer() -> None:
     rng = np.random.default_rng(2)
     n = 1000

@@ -237,7 +237,10 @@ def _time(
             "set it with " + units_hint("t")
         )
     if unit is None:
-        unit = _guess_time_unit(float(np.median(steps)), canonical=text.names[channels["t"]] == "t")
+        imulab_layout = text.names[channels["t"]] == "t" and any(
+            f"{g}_x" in text.names for g in _SENSORS
+        )
+        unit = _guess_time_unit(float(np.median(steps)), canonical=imulab_layout)
         if unit != "s":
             warnings.append(
                 f"time column {name!r} has no unit: read as {unit} from its median step "
