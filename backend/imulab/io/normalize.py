@@ -352,7 +352,8 @@ def _decide(
         if group == "acc":
             decision = units.decide_acc(values, rate)
         elif group == "gyr":
-            decision = units.decide_gyr(values, acc_si, t)
+            vote = units.CANONICAL_VOTE if canonical else units.TILT_VOTE
+            decision = units.decide_gyr(values, acc_si, t, vote)
         else:
             decision = units.decide_mag(values, rate)
     if decision.unit is None:

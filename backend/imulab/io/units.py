@@ -32,8 +32,10 @@ STILL_FRACTION = 0.1
 #: Spans over which the gyroscope's tilt prediction is compared with the accelerometer (s),
 #: tried in turn (short spans for fast rotation).
 TILT_SPANS_S = (1.0, 0.25)
-#: Share of informative spans one unit must win.
+#: Share of informative spans one unit must win (``CANONICAL_VOTE`` in the imulab layout, whose
+#: gyr_x columns are rad/s unless the data say otherwise clearly).
 TILT_VOTE = 0.75
+CANONICAL_VOTE = 0.9
 #: Fewest informative spans for a tilt-based gyroscope decision.
 MIN_TILT_SPANS = 5
 
@@ -155,12 +157,16 @@ def tilt_predictions(
     return out, smooth[starts + span], v0
 
 
-def decide_gyr(gyr: np.ndarray, acc: np.ndarray | None, t: np.ndarray) -> Decision:
-    """rad/s or deg/s from the data (see the module docstring). ``acc`` in m/s^2 or None."""
+def decide_gyr(
+    gyr: np.ndarray, acc: np.ndarray | None, t: np.ndarray, vote: float = 0.75
+) -> Decision:
+    """rad/s or deg/s from the data (see the module docstring). ``acc`` in m/s^2 or None;
+    ``vote``: the share of informative spans a unit must win (higher where the layout already
+    says rad/s)."""
     rate = 1.0 / float(np.median(np.diff(t)))
     if acc is not None:
         for span_s in TILT_SPANS_S:
-            decided = _tilt_vote(gyr, acc, t, span_s)
+            decided = _tilt_vote(gyr, acc, t, span_s, vote)
             if decided is not None:
                 return decided
     peak = float(np.max(np.abs(gyr)))
@@ -182,7 +188,9 @@ def decide_gyr(gyr: np.ndarray, acc: np.ndarray | None, t: np.ndarray) -> Decisi
     )
 
 
-def _tilt_vote(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, span_s: float) -> Decision | None:
+def _tilt_vote(
+    gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, span_s: float, vote: float = TILT_VOTE
+) -> Decision | None:
     """The unit whose tilt prediction is closer on at least ``TILT_VOTE`` of the spans where
     the two readings predict directions more than 3 deg apart and the measured tilt changes by
     more than 3 deg, or None."""
@@ -200,7 +208,7 @@ def _tilt_vote(gyr: np.ndarray, acc: np.ndarray, t: np.ndarray, span_s: float) -
         ("rad/s", share, e_rad, e_deg),
         ("deg/s", 1 - share, e_deg, e_rad),
     ):
-        if won >= TILT_VOTE:
+        if won >= vote:
             return Decision(
                 unit,
                 f"on {100 * won:.0f} % of {n} spans of {span_s:g} s its integrated tilt is closer "
