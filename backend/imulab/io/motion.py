@@ -47,6 +47,6 @@ def never_rests(group: str, values: np.ndarray, rate: float) -> str | None:
     return (
         f"this log never rests: the {group} varies by {quiet:.3g} {unit} (std) even in its "
         f"quietest {WINDOW_S:g} s window, {quiet / floor:.0f}x the most a MEMS sensor's noise "
-        "can be at this rate (vibration everywhere): its Allan deviation shows the vibration, "
+        "can be at this rate (motion or vibration throughout): its Allan deviation shows that, "
         "not the sensor; characterize the sensor on a static recording"
     )
