@@ -113,7 +113,8 @@ def test_evaluate_json_is_the_contract(sim_file, capsys):
     assert _cli(["evaluate", sim_file, "--json", "--estimators", "thesis-ekf",
                  "--inputs", "raw,filtered"]) == 0  # fmt: skip
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"results", "statistics"}
+    assert set(out) == {"results", "statistics", "warnings"}  # the loader's warnings (issue 11)
+    assert isinstance(out["warnings"], list)
     assert [set(r) for r in out["results"]] == [{"estimator", "input", *RMSE_FIELDS}] * 2
     assert all(math.isfinite(r["total_rmse_deg"]) for r in out["results"])
 

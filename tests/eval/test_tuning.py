@@ -314,7 +314,7 @@ def test_evaluate_tune_command(tmp_path, sim_log, tuned, capsys):
         pytest.skip(f"imulab CLI incomplete: {exc}")
     assert code == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"results", "statistics", "tuning"}
+    assert set(out) == {"results", "statistics", "tuning", "warnings"}  # + the loader warnings
     got = out["tuning"][EST]
     # the CSV round trip is exact, so the command finds the same setting as the API
     assert got["overrides"] == json.loads(json.dumps(tuned.overrides))
