@@ -147,7 +147,10 @@ def test_px4_sensor_combined_microseconds_and_gauss(tmp_path: Path) -> None:
     ones = np.ones(N)
     cols = [t_us, tr["gyr"], 4000 * ones, 0 * ones, tr["acc"], 4000 * ones, tr["mag"] / 100.0]
     log = load(_write(tmp_path / "sensor_combined.csv", header, cols))
-    _check_sensors(log, tr, rtol=1e-13)
+    # PX4 writes the FRD body frame: the loader turns it into FLU (x, -y, -z).
+    flu = {**tr, **{s: tr[s] * [1.0, -1.0, -1.0] for s in ("acc", "gyr", "mag")}}
+    _check_sensors(log, flu, rtol=1e-13)
+    assert log.meta["format"] == "px4-csv" and log.meta["frame"] == "ned"
     assert log.units["t"] == "us" and log.units["mag"] == "gauss"
     assert any("read as us from its median step" in w for w in log.warnings)
     assert log.mapping["gyr_z"] == "gyro_rad[2]"
@@ -174,7 +177,9 @@ def test_ros_rostopic_echo_quaternion_order(tmp_path: Path) -> None:
     log = load(path)
     _check_sensors(log, tr, sensors=("acc", "gyr"))
     assert_array_equal(log.q_ref, tr["q"])  # reordered to w, x, y, z
-    assert log.mapping["qw"] == "field.orientation.w" and log.mapping["t"] == "%time"
+    assert log.mapping["qw"] == "field.orientation.w"
+    assert log.mapping["t"] == "field.header.stamp"  # the sensor's time, not the recording's
+    assert any("not '%time'" in w for w in log.warnings)
     assert log.units["t"] == "ns"
 
 
@@ -206,7 +211,10 @@ def test_common_short_spellings(tmp_path: Path, acc, gyr, mag, time) -> None:
         )
     )
     _check_sensors(log, tr)
-    assert log.units["mag"] == "unknown"  # no unit in the header and not the imulab layout
+    # No unit in the header and not the imulab layout: decided from the field norm, and said.
+    assert log.units["mag"] == "uT"
+    assert any("mag has no unit in the header: read as uT" in w for w in log.warnings)
+    assert any("--units mag=" in w for w in log.warnings)
 
 
 @pytest.mark.parametrize(

@@ -68,7 +68,8 @@ def check_mapping(value: Any) -> dict[str, Any] | None:
     """``value`` if it is a mapping the loader can use, else InputError naming the problem.
 
     An object of channel -> column name (or index, or null), with ``"units"`` an object of
-    group -> unit and ``"rate"`` a finite sample rate in [MIN_RATE_HZ, MAX_RATE_HZ] Hz.
+    group -> unit, ``"rate"`` a finite sample rate in [MIN_RATE_HZ, MAX_RATE_HZ] Hz,
+    ``"columns"`` the names of a headerless file's columns and ``"frame"`` "enu" or "ned".
     """
     if value is None:
         return None
@@ -83,6 +84,14 @@ def check_mapping(value: Any) -> dict[str, Any] | None:
                 raise InputError('mapping "units" must be an object of unit names: {"acc": "g"}')
         elif key == "rate":
             _check_rate(v, "mapping rate")
+        elif key == "columns":
+            if not isinstance(v, list) or not all(isinstance(c, str) for c in v):
+                raise InputError('mapping "columns" must be a list of column names: ["t", "_"]')
+            if len(v) > MAX_MAPPING_KEYS:
+                raise InputError(f'mapping "columns" names at most {MAX_MAPPING_KEYS} columns')
+        elif key == "frame":
+            if v not in ("enu", "ned"):
+                raise InputError('mapping "frame" must be "enu" or "ned"')
         elif not (v is None or isinstance(v, (str, int))) or isinstance(v, bool):
             raise InputError(f"mapping {key!r} must be a column name, a column index or null")
     return value

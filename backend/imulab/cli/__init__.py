@@ -23,6 +23,7 @@ COMMANDS = (
     "filter",
     "attitude",
     "evaluate",
+    "info",
     "stats",
     "bench",
     "batch",

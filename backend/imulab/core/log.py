@@ -50,6 +50,13 @@ class ImuLog:
         mapping: which source column fed each channel, e.g. {"acc_x": "Accelerometer X (g)"}.
         warnings: human-readable notes about the input (jitter, converted units, dropped rows).
         source: the file name it was read from, when known.
+        updates: for a channel group that holds its value between updates (a magnetometer or
+            barometer slower than the IMU, written at the IMU rate), the (k,) int64 sample
+            indices where a new value arrives (ascending, starting at 0); groups absent here
+            update at every sample.
+        meta: what the loader found out about the source: ``format`` (the registry's name),
+            ``frame`` (``"enu"`` or ``"ned"``: the earth frame the source used, before
+            conversion), ``device``, ``reference`` (what the reference orientation is).
     """
 
     t: np.ndarray
@@ -63,6 +70,8 @@ class ImuLog:
     mapping: dict[str, str] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     source: str | None = None
+    updates: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -79,6 +88,36 @@ class ImuLog:
         if name not in SENSORS:
             raise KeyError(f"unknown sensor {name!r}; expected one of {SENSORS}")
         return getattr(self, name)
+
+    def own_samples(self, name: str) -> tuple[np.ndarray | None, float]:
+        """Sensor ``name``'s own samples and rate: for a held channel (in ``updates``) only the
+        (k, 3) samples where a new value arrived and their mean update rate in Hz (k - 1 over
+        the time they span); otherwise the (n, 3) samples and ``rate``."""
+        values = self.sensor(name)
+        idx = self.updates.get(name)
+        if values is None or idx is None or idx.size < 2:
+            return values, self.rate
+        span = float(self.t[idx[-1]] - self.t[idx[0]])
+        return values[idx], (idx.size - 1) / span if span > 0 else self.rate
+
+    def to_pandas(self) -> Any:
+        """A pandas DataFrame in the CSV layout: ``t`` (s from the first sample), ``acc_x``..
+        ``acc_z`` (m/s^2), ``gyr_x``.. (rad/s), ``mag_x``.. (uT, or as the source wrote it when
+        ``units["mag"] == "unknown"``), ``qw``..``qz`` and ``movement`` (bool) where present;
+        ``imulab.load`` reads it back."""
+        import pandas as pd
+
+        cols: dict[str, np.ndarray] = {"t": self.t}
+        for name in self.sensors():
+            values = getattr(self, name)
+            for i, axis in enumerate("xyz"):
+                cols[f"{name}_{axis}"] = values[:, i]
+        if self.q_ref is not None:
+            for i, key in enumerate(("qw", "qx", "qy", "qz")):
+                cols[key] = self.q_ref[:, i]
+        if self.movement is not None:
+            cols["movement"] = self.movement
+        return pd.DataFrame(cols)
 
     def sensors(self) -> tuple[str, ...]:
         """Names of the sensors present, in the order acc, gyr, mag."""

@@ -45,6 +45,8 @@ def _axes(values: Any, n_tau: int) -> list[Any]:
 
 
 def _sensor_unit(log: ImuLog, sensor: str) -> str:
+    if sensor == "mag":  # the loader converts a known unit to uT (units[] is the source unit)
+        return "unit" if log.units.get("mag") == "unknown" else "uT"
     return SENSOR_UNIT.get(sensor) or log.units.get(sensor, "") or "unit"
 
 
@@ -150,8 +152,9 @@ def allan_summary(log: ImuLog, taus: str | np.ndarray = "octave") -> dict[str, A
     fits: dict[str, Any] = {}
 
     def one(sensor: str) -> tuple[Any, Any, str | None]:
-        samples = np.ascontiguousarray(log.sensor(sensor), dtype=np.float64)
-        res = allan_deviation(samples, log.rate, taus=taus)
+        own, rate = log.own_samples(sensor)  # a held channel: its own updates and rate
+        samples = np.ascontiguousarray(own, dtype=np.float64)
+        res = allan_deviation(samples, rate, taus=taus)
         moving = motion_note(samples)
         try:
             return res, fit_noise(res), moving

@@ -21,7 +21,7 @@ from imulab.core.kalman import (
     BaseTuning,
     SensorTuning,
     kalman_filter,
-    preset_base,
+    log_preset_base,
     resolve_tuning,
     rts_smooth,
 )
@@ -52,8 +52,7 @@ class TuningCache:
                 hit = self._cache.get(ck)
             if hit is not None:
                 return hit
-            samples = np.ascontiguousarray(log.sensor(sensor), dtype=np.float64)
-            value = preset_base(samples, log.rate, sensor, preset)
+            value = log_preset_base(log, sensor, preset)
             with self._lock:
                 self._cache[ck] = value
             return value

@@ -308,6 +308,18 @@ def sensor_preset(preset: str, override: Mapping[str, Any] | None) -> str:
     return (override or {}).get("preset") or preset
 
 
+def log_preset_base(
+    log: ImuLog, sensor: str, preset: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`preset_base` of one sensor of ``log``. A held channel (``log.updates``, e.g. a
+    magnetometer slower than the IMU) has its noise model fitted on its own updates and rate
+    (``ImuLog.own_samples``): its repeated values are not samples of its noise."""
+    samples, rate = log.sensor(sensor), log.rate
+    if preset == "noise-model" and sensor in log.updates:
+        samples, rate = log.own_samples(sensor)
+    return preset_base(_samples_2d(samples, name=sensor), _check_fs(rate), sensor, preset)
+
+
 def _clean_override(sensor: str, override: Mapping[str, Any] | None) -> dict[str, Any]:
     """The override without None values; InputError for unknown keys or q with cutoff_hz."""
     clean = {k: v for k, v in (override or {}).items() if v is not None}
@@ -413,7 +425,7 @@ def resolve_tuning(
     fs = _check_fs(log.rate)
 
     def own(sensor: str, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return preset_base(_samples_2d(log.sensor(sensor), name=sensor), fs, sensor, name)
+        return log_preset_base(log, sensor, name)
 
     out: dict[str, SensorTuning | None] = {}
     for sensor in sensors if sensors is not None else log.sensors():

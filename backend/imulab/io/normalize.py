@@ -1,0 +1,586 @@
+"""From parsed columns to an :class:`ImuLog`: time, units, quaternions, the movement mask."""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from imulab.core.log import ImuLog
+from imulab.errors import InputError
+from imulab.io import motion, units
+from imulab.io.columns import UNIT_SCALE
+from imulab.io.textread import Text, line_of, unique
+
+#: Fewest samples a log may have.
+MIN_SAMPLES = 10
+#: Largest deviation of |q| from 1 accepted (then rows are renormalized).
+QUAT_NORM_TOL = 1e-2
+#: Jitter (std of dt / median dt) above which the loader says so in the warnings.
+JITTER_NOTE = 1e-3
+
+_SENSORS = ("acc", "gyr", "mag")
+_AXES = ("x", "y", "z")
+_Q_KEYS = ("qw", "qx", "qy", "qz")
+
+# -- building the log -------------------------------------------------------------------------
+
+
+def _float_column(table: pa.Table, name: str) -> np.ndarray:
+    column = table.column(name)
+    if column.num_chunks == 1:
+        out = column.chunk(0).to_numpy(zero_copy_only=False)
+    else:
+        out = column.to_numpy()
+    return np.asarray(out, dtype=np.float64)
+
+
+def _time_column(text: Text, table: pa.Table, name: str) -> tuple[np.ndarray, bool, np.ndarray]:
+    """(values relative to the first, integer?, raw float values) from the string column."""
+    column = table.column(name)
+    if pa.types.is_floating(column.type):
+        floats = _float_column(table, name)
+        return floats - floats[0], False, floats
+    try:
+        ints = column.cast(pa.int64()).to_numpy()
+        rel = (ints - ints[0]).astype(np.float64)
+        return rel, True, ints.astype(np.float64)
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        pass
+    try:
+        floats = column.cast(pa.float64()).to_numpy()
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        for row, cell in enumerate(column.to_pylist()):
+            try:
+                float(cell)
+            except ValueError:
+                raise InputError(
+                    f"{text.name}: time column {name!r} holds {str(cell)[:40]!r} at line "
+                    f"{line_of(text, row)}"
+                ) from None
+        raise  # pragma: no cover
+    return floats - floats[0], False, floats
+
+
+def build(
+    text: Text,
+    table: pa.Table,
+    channels: dict[str, int],
+    units: dict[str, str | None],
+    mapping: Mapping[str, Any] | None,
+    warnings: list[str],
+) -> tuple[ImuLog, float]:
+    names = unique(text.names)
+    n = table.num_rows
+    if n < MIN_SAMPLES:
+        raise InputError(f"{text.name}: {n} samples, at least {MIN_SAMPLES} are needed")
+    src_mapping = {key: text.names[index] for key, index in channels.items()}
+    column = None
+    if "t" in channels:
+        table, column = _drop_repeats(text, table, channels, names, warnings)
+
+    t, t_unit, t0 = _time(text, table, channels, names, units, mapping, warnings, column)
+    out_units: dict[str, str] = {"t": t_unit}
+    sensors: dict[str, np.ndarray | None] = {}
+    for group in _SENSORS:
+        if f"{group}_x" not in channels:
+            sensors[group] = None
+            continue
+        cols = [names[channels[f"{group}_{a}"]] for a in _AXES]
+        if (
+            group == "acc"
+            and _gravity_free(src_mapping["acc_x"])
+            and "acc_x" not in (mapping or {})
+        ):
+            warnings.append(
+                f"{src_mapping['acc_x']!r}...: linear acceleration (gravity removed) is not a "
+                "specific force: not used as the accelerometer (no inclination from it); map "
+                "the acceleration with gravity with --map acc_x=COLUMN ..."
+            )
+            for a in _AXES:
+                src_mapping.pop(f"acc_{a}", None)
+            sensors[group] = None
+            continue
+        values = np.column_stack([_float_column(table, c) for c in cols])
+        _check_finite(text, values, cols)
+        acc_si = sensors.get("acc")
+        values, out_units[group] = _convert(
+            text, group, values, units.get(group), warnings, t, acc_si
+        )
+        sensors[group] = np.ascontiguousarray(values)
+
+    q_ref = None
+    if "qw" in channels:
+        cols = [names[channels[k]] for k in _Q_KEYS]
+        q_ref = _quaternion(text, table, cols, src_mapping, warnings)
+        if q_ref is None:
+            for k in _Q_KEYS:
+                src_mapping.pop(k, None)
+
+    movement = None
+    if "movement" in channels:
+        movement = _movement(
+            text, table.column(names[channels["movement"]]), text.names[channels["movement"]]
+        )
+
+    dt = np.diff(t)
+    median_dt = float(np.median(dt))
+    jitter = float(np.std(dt) / median_dt)
+    if jitter > JITTER_NOTE:
+        warnings.append(
+            f"timestamp jitter {100 * jitter:.2f} % (std of dt / median dt); "
+            f"dt from {dt.min() * 1e3:.4g} to {dt.max() * 1e3:.4g} ms"
+        )
+    log = ImuLog(
+        t=t,
+        acc=sensors["acc"],
+        gyr=sensors["gyr"],
+        mag=sensors["mag"],
+        q_ref=q_ref,
+        rate=1.0 / median_dt,
+        movement=movement,
+        units=out_units,
+        mapping=src_mapping,
+        warnings=tuple(warnings),
+        source=text.name,
+    )
+    return log, t0
+
+
+def _drop_repeats(
+    text: Text, table: pa.Table, channels: dict[str, int], names: list[str], warnings: list[str]
+) -> tuple[pa.Table, tuple[np.ndarray, bool, np.ndarray] | None]:
+    """Drop rows that repeat the row before exactly (time and every channel read; x-IMU3 logs
+    write some rows twice), with a warning and their count. A repeated time with other values
+    is left for :func:`_time` to refuse (with the options that fix it). Returns the table and
+    its time column (:func:`_time_column`; None when rows were dropped)."""
+    tname = names[channels["t"]]
+    column = _time_column(text, table, tname)
+    raw = column[2]
+    if raw.size < 2 or not np.all(np.isfinite(raw)):
+        return table, column
+    same = np.flatnonzero(np.diff(raw) == 0) + 1
+    if same.size == 0:
+        return table, column
+    cols = [names[i] for k, i in channels.items() if k not in ("t", "movement")]
+    if not cols:
+        return table, column
+    values = np.column_stack([_float_column(table, c) for c in cols])
+    prev, cur = values[same - 1], values[same]
+    equal = np.all((cur == prev) | (np.isnan(cur) & np.isnan(prev)), axis=1)
+    if not equal.any():
+        return table, column
+    keep = np.ones(raw.size, bool)
+    keep[same[equal]] = False
+    warnings.append(
+        f"dropped {int(equal.sum())} exact duplicate rows (same time and values as the row before)"
+    )
+    return table.filter(pa.array(keep)), None
+
+
+def _time(
+    text: Text,
+    table: pa.Table,
+    channels: dict[str, int],
+    names: list[str],
+    units: dict[str, str | None],
+    mapping: Mapping[str, Any] | None,
+    warnings: list[str],
+    column: tuple[np.ndarray, bool, np.ndarray] | None = None,
+) -> tuple[np.ndarray, str, float]:
+    """(t (n,) s from 0, source unit, first timestamp in s as written); ``column`` is the time
+    column already read (:func:`_time_column`)."""
+    n = table.num_rows
+    if "t" not in channels:
+        rate = (mapping or {}).get("rate")
+        if rate is None:
+            found = ", ".join(repr(x) for x in text.names)
+            raise InputError(
+                f"{text.name}: no time column recognized (found {found}); pass --map t=COLUMN "
+                'or --rate HZ (API: mapping field "t" or "rate")'
+            )
+        if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
+            raise InputError(f"--rate / mapping rate must be a positive number of Hz, not {rate!r}")
+        warnings.append(f"no time column: t = i / {float(rate):g} Hz")
+        return np.arange(n, dtype=np.float64) / float(rate), "none", float("nan")
+    name = names[channels["t"]]
+    rel, _is_int, raw = column if column is not None else _time_column(text, table, name)
+    bad = ~np.isfinite(raw)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"{text.name}: time column {name!r} has a missing or non-finite value at line "
+            f"{line_of(text, row)}"
+        )
+    steps = np.diff(rel)
+    nonpositive = np.flatnonzero(steps <= 0)
+    if nonpositive.size:
+        row = int(nonpositive[0]) + 1
+        kind = "repeats" if steps[row - 1] == 0 else "goes backwards"
+        same = " with other values" if kind == "repeats" else ""
+        raise InputError(
+            f"{text.name}: time {kind} at line {line_of(text, row)}{same} "
+            f"({name} = {raw[row]:.17g} after {raw[row - 1]:.17g}); if the samples are evenly "
+            "spaced, pass --rate HZ --map t= to ignore the time column (API: mapping fields "
+            '"rate" and "t": null)'
+        )
+    unit = units.get("t")
+    if unit is not None and unit.startswith("?"):
+        raise InputError(
+            f"{text.name}: time unit {unit[1:]!r} of column {name!r} is not s, ms, us or ns; "
+            "set it with " + units_hint("t")
+        )
+    if unit is None:
+        imulab_layout = text.names[channels["t"]] == "t" and any(
+            f"{g}_x" in text.names for g in _SENSORS
+        )
+        unit = _guess_time_unit(float(np.median(steps)), canonical=imulab_layout)
+        if unit != "s":
+            warnings.append(
+                f"time column {name!r} has no unit: read as {unit} from its median step "
+                f"{float(np.median(steps)):.6g}; override with " + units_hint("t")
+            )
+    scale = UNIT_SCALE["t"][unit]
+    t = rel * scale if scale != 1.0 else rel
+    if unit != "s":
+        warnings.append(f"time converted from {unit} to s")
+    return np.ascontiguousarray(t, dtype=np.float64), unit, float(raw[0]) * scale
+
+
+def _guess_time_unit(step: float, canonical: bool) -> str:
+    """Unit of a time column from its median step: IMU rates lie between 1 Hz and 10 kHz."""
+    if canonical and step < 100.0:
+        return "s"  # the imulab layout: t in seconds
+    if step <= 1.5:
+        return "s"
+    if step < 100.0:
+        return "ms"
+    if step < 1e5:
+        return "us"
+    return "ns"
+
+
+def _check_finite(text: Text, values: np.ndarray, cols: list[str]) -> None:
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return
+    rows, axes = np.nonzero(bad)
+    row, axis = int(rows[0]), int(axes[0])
+    what = "NaN or empty" if np.isnan(values[row, axis]) else "infinite"
+    raise InputError(
+        f"{text.name}: column {cols[axis]!r} is {what} at line {line_of(text, row)} "
+        "(sensor columns must be finite)"
+    )
+
+
+def _gravity_free(column: str) -> bool:
+    """True for a column of acceleration without gravity (phyphox "Linear Acceleration x",
+    Android "linear_acceleration")."""
+    key = re.sub(r"[^a-z]", "", column.lower())
+    return key.startswith(("linearacceleration", "linearaccel", "useracceleration"))
+
+
+def units_hint(group: str) -> str:
+    """The options that set ``group``'s unit: CLI and API spellings."""
+    known = {"t": "s|ms|us|ns", "acc": "m/s^2|g|mg", "gyr": "rad/s|deg/s", "mag": "uT|gauss|nT"}
+    return f'--units {group}={known[group]} (API: mapping field "units": {{"{group}": "..."}})'
+
+
+def _convert(
+    text: Text,
+    group: str,
+    values: np.ndarray,
+    unit: str | None,
+    warnings: list[str],
+    t: np.ndarray,
+    acc_si: np.ndarray | None,
+) -> tuple[np.ndarray, str]:
+    """(values in SI, the source unit) for sensor ``group``; a unit the header does not give is
+    decided from the data (:mod:`imulab.io.units`) and applied with a warning."""
+    target = {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}[group]
+    if unit is not None and unit.startswith("?"):
+        if group == "mag":
+            warnings.append(
+                f"mag unit {unit[1:]!r} not recognized: values left as they are; set it with "
+                + units_hint("mag")
+            )
+            return values, "unknown"
+        known = ", ".join(UNIT_SCALE[group])
+        raise InputError(
+            f"{text.name}: {group} unit {unit[1:]!r} is not one of {known}; set it with "
+            + units_hint(group)
+        )
+    if unit is None:
+        unit = _decide(text, group, values, t, acc_si, warnings)
+        if unit is None:
+            return values, "unknown" if group == "mag" else target
+    if unit == "unknown":
+        return values, "unknown"
+    scale = UNIT_SCALE[group][unit]
+    if scale != 1.0:
+        values = values * scale
+        warnings.append(f"{group} converted from {unit} to {target} (x {scale:.10g})")
+    return values, unit
+
+
+def _canonical(text: Text, group: str) -> bool:
+    """The imulab / BROAD layout (acc_x, gyr_x, mag_x without a unit) is in SI and uT."""
+    return f"{group}_x" in text.names or text.unit_comments.get(group) is not None
+
+
+def _decide(
+    text: Text,
+    group: str,
+    values: np.ndarray,
+    t: np.ndarray,
+    acc_si: np.ndarray | None,
+    warnings: list[str],
+) -> str | None:
+    """The unit of a sensor whose header names none, from the data; None when undecided."""
+    target = {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}[group]
+    rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    canonical = _canonical(text, group)
+    if group == "mag" and canonical:
+        return "uT"
+    with np.errstate(over="ignore", invalid="ignore"):
+        if group == "acc":
+            decision = units.decide_acc(values, rate)
+        elif group == "gyr":
+            vote = units.CANONICAL_VOTE if canonical else units.TILT_VOTE
+            decision = units.decide_gyr(values, acc_si, t, vote)
+        else:
+            decision = units.decide_mag(values, rate)
+    if decision.unit is None:
+        if group == "gyr" and canonical:
+            return None
+        read = "values left as they are" if group == "mag" else f"read as {target}"
+        warnings.append(
+            f"cannot tell the {_WORDS[group]}'s unit: {decision.why}; {read}; set it with "
+            + units_hint(group)
+        )
+        return None
+    if decision.unit != target or group == "mag":
+        warnings.append(
+            f"{group} has no unit in the header: read as {decision.unit} because "
+            f"{decision.why}; override with {units_hint(group)}"
+        )
+    return decision.unit
+
+
+_WORDS = {"acc": "accelerometer", "gyr": "gyroscope", "mag": "magnetometer"}
+
+
+def _quaternion(
+    text: Text,
+    table: pa.Table,
+    cols: list[str],
+    src_mapping: dict[str, str],
+    warnings: list[str],
+) -> np.ndarray | None:
+    q = np.column_stack([_float_column(table, c) for c in cols])
+    inf = np.isinf(q)
+    if inf.any():
+        rows, axes = np.nonzero(inf)
+        raise InputError(
+            f"{text.name}: column {cols[int(axes[0])]!r} is infinite at line "
+            f"{line_of(text, int(rows[0]))}"
+        )
+    zero = np.all(q == 0.0, axis=1)
+    partial = np.isnan(q).any(axis=1) & ~np.isnan(q).all(axis=1)
+    if partial.any():
+        row = int(np.flatnonzero(partial)[0])
+        raise InputError(
+            f"{text.name}: quaternion row at line {line_of(text, row)} is partly NaN "
+            f"({', '.join(cols)} must be all numbers or all NaN)"
+        )
+    missing = zero | np.isnan(q[:, 0])
+    if missing.all():
+        if zero.all() and src_mapping.get("qw", "").lower().startswith("field.orientation"):
+            warnings.append(
+                "orientation columns are all zero (the ROS log has no orientation): ignored"
+            )
+            return None
+        what = "zero" if zero.all() else "zero or NaN"
+        raise InputError(
+            f"{text.name}: quaternion columns {', '.join(cols)} are {what} in every row"
+        )
+    if zero.any():
+        q[zero] = np.nan
+        warnings.append(f"{int(zero.sum())} all-zero quaternion rows treated as missing (NaN)")
+    norm = np.linalg.norm(q, axis=1)
+    dev = np.abs(norm - 1.0)
+    valid = ~np.isnan(dev)
+    worst = int(np.flatnonzero(valid)[np.argmax(dev[valid])])
+    if dev[worst] > QUAT_NORM_TOL:
+        raise InputError(
+            f"{text.name}: quaternion columns {', '.join(cols)} are not unit norm "
+            f"(|q| = {norm[worst]:.6g} at line {line_of(text, worst)})"
+        )
+    if dev[worst] > 1e-6:
+        q = q / norm[:, None]
+        warnings.append(f"quaternions renormalized (largest | |q| - 1 | was {dev[worst]:.2g})")
+    n_missing = int(missing.sum())
+    if n_missing:
+        warnings.append(f"reference quaternion missing (NaN) in {n_missing} of {q.shape[0]} rows")
+    return np.ascontiguousarray(q)
+
+
+def _gravity_up(q: np.ndarray, acc: np.ndarray, still: np.ndarray) -> float:
+    """Median earth-frame up component of the unit specific force rotated by q (wxyz, sensor
+    to earth) over the ``still`` samples: about +1 when q follows this project's convention."""
+    from imulab.core.quaternion import qrotate
+
+    a = acc[still] / np.linalg.norm(acc[still], axis=1, keepdims=True)
+    return float(np.median(qrotate(q[still], a)[:, 2]))
+
+
+def _check_quaternion_order(
+    q: np.ndarray, acc: np.ndarray, warnings: list[str], meta: dict[str, Any]
+) -> np.ndarray:
+    """Detect a reference written x, y, z, w under w, x, y, z headers, and reorder it.
+
+    At (near) rest the specific force rotated into the earth frame points up (ENU). Where that
+    fails in the stated order but holds with the columns read as x, y, z, w, the columns are
+    reordered with a warning; where it fails both ways, a warning says the reference does not
+    line up with the accelerometer (another earth frame, or earth-to-sensor quaternions).
+    """
+    norm = np.linalg.norm(acc, axis=1)
+    still = np.isfinite(q).all(axis=1) & (np.abs(norm - 9.80665) < 0.03 * 9.80665)
+    if int(still.sum()) < 50:
+        return q
+    as_given = _gravity_up(q, acc, still)
+    if as_given > 0.98:  # within about 11 deg (mounting, linear acceleration)
+        return q
+    reordered = np.ascontiguousarray(q[:, [3, 0, 1, 2]])
+    if _gravity_up(reordered, acc, still) > 0.995:
+        warnings.append(
+            "reference quaternion columns look like x, y, z, w order (only that way does the "
+            "accelerometer at rest point up): reordered to w, x, y, z"
+        )
+        return reordered
+    if as_given > 0.9:
+        return q
+    from imulab.io.frames import ned_quaternion_to_enu
+
+    for body_frd, what in ((False, "body -> NED"), (True, "FRD body -> NED")):
+        converted = ned_quaternion_to_enu(q, body_frd=body_frd)
+        if _gravity_up(converted, acc, still) > 0.98:
+            meta["frame"] = "ned"
+            warnings.append(
+                f"the reference lines up gravity with the accelerometer at rest only as {what} "
+                f"quaternions (median up component {as_given:+.2f} as ENU): converted to ENU; "
+                'override with --frame enu|ned (API: mapping field "frame")'
+            )
+            return converted
+    warnings.append(
+        f"the reference does not line up gravity with the accelerometer at rest (median up "
+        f"component {as_given:+.2f}, +1 expected, nor as NED): its quaternions may rotate "
+        "earth to sensor; errors against it are not meaningful"
+    )
+    return q
+
+
+def _movement(text: Text, column: pa.ChunkedArray, name: str) -> np.ndarray:
+    """The (n,) bool mask from a text column of 0/1 (or 0.0/1.0, true/false, yes/no)."""
+    cells = pc.utf8_lower(pc.utf8_trim_whitespace(column))
+    true = pc.is_in(cells, value_set=pa.array(["1", "1.0", "true", "yes"]))
+    false = pc.is_in(cells, value_set=pa.array(["0", "0.0", "false", "no"]))
+    first_bad = pc.index(pc.or_(true, false), False).as_py()
+    if first_bad >= 0:
+        cell = str(column[first_bad].as_py()).strip()
+        raise InputError(
+            f"{text.name}: column {name!r} must be 0 or 1, not {cell[:20]!r} at line "
+            f"{line_of(text, first_bad)}"
+        )
+    return (
+        np.concatenate([np.asarray(c, dtype=bool) for c in true.chunks])
+        if true.num_chunks
+        else np.zeros(0, bool)
+    )
+
+
+#: Share of samples equal to the one before above which a channel counts as held.
+HELD_SHARE = 0.5
+#: Fewest distinct updates a held channel needs (else it is left as it is).
+HELD_MIN_UPDATES = 20
+
+
+def held_updates(values: np.ndarray) -> np.ndarray | None:
+    """Sample indices (ascending, from 0) where a held channel takes a new value, or None.
+
+    A channel is held when more than ``HELD_SHARE`` of its (n, 3) samples repeat the sample
+    before on all three axes (a slower sensor written at the IMU rate) and it still updates at
+    least ``HELD_MIN_UPDATES`` times.
+    """
+    if values.shape[0] < 3:
+        return None
+    same = np.all(values[1:] == values[:-1], axis=1)
+    if float(same.mean()) <= HELD_SHARE:
+        return None
+    idx = np.concatenate(([0], np.flatnonzero(~same) + 1))
+    return idx if idx.size >= HELD_MIN_UPDATES else None
+
+
+def finish(
+    log: ImuLog, mapping: Mapping[str, Any] | None, format_name: str | None = None
+) -> ImuLog:
+    """The steps every format shares once it has a log: held channels, the earth frame.
+
+    ``format_name`` names the format in ``meta["format"]`` unless the format set it.
+    ``mapping["frame"] == "ned"`` (``--frame ned``) converts sensors (FRD -> FLU) and the
+    reference (body -> NED to body -> ENU) with :func:`imulab.io.frames.ned_to_enu`.
+    """
+    if log.meta.get("finished"):  # idempotent: a format's read may have run it already
+        return log
+    warnings = list(log.warnings)
+    meta = {"format": format_name or "csv", "frame": "enu", **log.meta, "finished": True}
+    changes: dict[str, Any] = {}
+    frame = (mapping or {}).get("frame")
+    if frame is not None:
+        changes.update(_frame_override(log, str(frame).lower(), meta, warnings))
+    q_ref, acc = changes.get("q_ref", log.q_ref), changes.get("acc", log.acc)
+    if q_ref is not None and acc is not None and frame is None:
+        changes["q_ref"] = _check_quaternion_order(q_ref, acc, warnings, meta)
+    for group in ("acc", "gyr"):
+        values = changes.get(group, log.sensor(group))
+        note = motion.never_rests(group, values, log.rate) if values is not None else None
+        if note is not None:
+            warnings.append(note)
+    updates = dict(log.updates)
+    for group in log.sensors():
+        if group in updates:
+            continue
+        idx = held_updates(log.sensor(group))  # type: ignore[arg-type]
+        if idx is None:
+            continue
+        updates[group] = idx
+        span = float(log.t[idx[-1]] - log.t[idx[0]])
+        rate = (idx.size - 1) / span if span > 0 else float("nan")
+        warnings.append(
+            f"{group} holds its value between updates: {idx.size} updates in {log.n} samples "
+            f"(about {rate:.4g} Hz); its Allan deviation and noise fit use its own updates"
+        )
+    return replace(log, warnings=tuple(warnings), meta=meta, updates=updates, **changes)
+
+
+def _frame_override(
+    log: ImuLog, frame: str, meta: dict[str, Any], warnings: list[str]
+) -> dict[str, Any]:
+    from imulab.io.frames import ned_to_enu
+
+    if frame not in ("enu", "ned"):
+        raise InputError(f"--frame / mapping frame must be enu or ned, not {frame!r}")
+    if frame == "enu" or meta.get("frame") == "ned":  # already converted by the format
+        return {}
+    meta["frame"] = "ned"
+    acc, gyr, mag, q = ned_to_enu(log.acc, log.gyr, log.mag, log.q_ref, body_frd=True)
+    warnings.append(
+        "--frame ned: sensors converted FRD -> FLU (x, -y, -z) and the reference NED -> ENU"
+    )
+    return {"acc": acc, "gyr": gyr, "mag": mag, "q_ref": q}
