@@ -114,7 +114,7 @@ def cases() -> list[Case]:
             "line.csv.gz",
             gzip.compress(b"9" * (40 << 20), compresslevel=1),
             "reject",
-            ("line longer than",),
+            ("is longer than", "line length limit"),
         ),
         Case(
             "gzip-zip-layers",

@@ -131,11 +131,11 @@ def test_server_limit_derives_from_the_upload_limit(tmp_path: Path) -> None:
 def test_one_line_gzip_is_refused_while_streaming() -> None:
     line = gzip_stream(300 << 20, b"9" * 64)  # 300 MiB, no line break
     started = time.perf_counter()
-    with pytest.raises(InputError, match="line longer than") as info:
+    with pytest.raises(InputError, match="is longer than") as info:
         load(line, filename="line.csv.gz")
     assert time.perf_counter() - started < 20.0  # 94 s of CPU before
     assert info.value.status_code == 413
-    with pytest.raises(InputError, match="line longer than"):
+    with pytest.raises(InputError, match="is longer than"):
         load(b"9" * (MAX_LINE_BYTES + (2 << 20)), filename="plain.csv")
 
 
@@ -700,16 +700,16 @@ def test_cr_only_line_ends_are_read() -> None:
 
 
 def test_3d_tracks_are_one_job_per_dataset(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import imulab.core.attitude as attitude
+    import imulab.service.tracks as tracks
 
     calls: list[str] = []
-    real = attitude.estimate_attitude
+    real = tracks.estimate_attitude
 
     def counted(*args: Any, **kw: Any) -> Any:
         calls.append(threading.current_thread().name)
         return real(*args, **kw)
 
-    monkeypatch.setattr(attitude, "estimate_attitude", counted)
+    monkeypatch.setattr(tracks, "estimate_attitude", counted)  # counts, then runs the real one
     with client(tmp_path) as c:
         ds = upload(c, kit.log_csv(3000)).json()["dataset"]["id"]
         for _ in range(3):
@@ -834,12 +834,7 @@ def test_attack_corpus(tmp_path: Path, case: Any) -> None:
 @pytest.mark.parametrize("case", corpus_attacks.cases(), ids=lambda k: k.name)
 def test_attack_corpus_through_the_loader(case: Any) -> None:
     """The same cases as the CLI reads them (no upload limit, ``load`` defaults): refused ones
-    raise InputError with a short message, accepted ones load. The time base of
-    ``subnormal-time`` is checked by the service (``check_time_base``): the loader returns its
-    rate as inf, left to the loader's owners."""
-    if case.name == "subnormal-time":
-        assert not np.isfinite(load(case.data, filename=case.filename).rate)
-        return
+    raise InputError with a short message, accepted ones load."""
     if case.expected == "reject":
         with pytest.raises(InputError) as info:
             load(case.data, filename=case.filename)

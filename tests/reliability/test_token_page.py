@@ -47,12 +47,8 @@ def test_page_keeps_the_token_out_of_urls(browser: object, tmp_path: Path) -> No
         console: list[str] = []
         page.on("console", lambda msg: console.append(msg.text))
         page.goto(f"{base}/?token={quote(TOKEN, safe='')}")
-        page.wait_for_function(
-            "document.querySelector('[data-testid=\"dataset-list\"]')"
-            " && document.querySelector('[data-testid=\"dataset-list\"]').textContent"
-            ".includes('demo')",
-            timeout=60_000,
-        )
+        # a locator, not a string predicate: the page's CSP forbids eval, and it stays on here
+        page.locator('[data-testid="dataset-list"]', has_text="demo").wait_for(timeout=60_000)
         # the Allan plot drawn: plotly runs under the page's Content-Security-Policy
         page.wait_for_selector('[data-testid="allan-plot"] .main-svg', timeout=60_000)
         page.wait_for_timeout(1500)  # let the first dataset's requests go out

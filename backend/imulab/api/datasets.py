@@ -29,6 +29,7 @@ from imulab.api.schemas import (
 from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sniff_columns
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
+from imulab.io.normalize import MAX_RATE_HZ, MIN_RATE_HZ
 from imulab.service import analysis
 from imulab.service.store import capped_warnings, channel_names, check_id
 
@@ -43,8 +44,6 @@ UNIT_CHOICES = {
 }
 
 
-MIN_RATE_HZ = 1e-3
-MAX_RATE_HZ = 1e6
 """The sample rates accepted (Hz): a time base outside them is a wrong unit or a broken clock."""
 MAX_MAPPING_KEYS = 64
 

@@ -226,6 +226,7 @@ class _LineGuard:
     def __init__(self, name: str) -> None:
         self.name = name
         self.run = 0  # bytes since the last line break
+        self.breaks = 0  # line breaks seen so far: the current line is number breaks + 1
 
     def feed(self, chunk: bytes | memoryview) -> None:
         chunk = bytes(chunk) if isinstance(chunk, memoryview) else chunk
@@ -235,14 +236,16 @@ class _LineGuard:
         else:
             self.run += first
             self._check()
+            self.breaks += chunk.count(b"\n") or chunk.count(b"\r")  # LF, else CR-only ends
             self.run = len(chunk) - 1 - max(chunk.rfind(b"\n"), chunk.rfind(b"\r"))
         self._check()
 
     def _check(self) -> None:
         if self.run > MAX_LINE_BYTES:
             raise InputError(
-                f"{self.name}: a line longer than {MAX_LINE_BYTES >> 20} MiB; "
-                "no IMU log has lines this long (is it one line without line breaks?)",
+                f"{self.name}: line {self.breaks + 1} is longer than {MAX_LINE_BYTES >> 20} MiB, "
+                "the line length limit; no IMU log has lines this long (is it one line without "
+                "line breaks?)",
                 status_code=413,
             )
 

@@ -30,6 +30,9 @@ _AXES = ("x", "y", "z")
 _Q_KEYS = ("qw", "qx", "qy", "qz")
 
 # -- building the log -------------------------------------------------------------------------
+#: Sample rates accepted (Hz): an IMU log outside them has a broken time column.
+MIN_RATE_HZ = 1e-3
+MAX_RATE_HZ = 1e6
 
 
 def _float_column(table: pa.Table, name: str) -> np.ndarray:
@@ -207,6 +210,7 @@ def _time(
             )
         if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
             raise InputError(f"--rate / mapping rate must be a positive number of Hz, not {rate!r}")
+        check_rate(float(rate), "--rate / mapping rate")
         warnings.append(f"no time column: t = i / {float(rate):g} Hz")
         return np.arange(n, dtype=np.float64) / float(rate), "none", float("nan")
     name = names[channels["t"]]
@@ -250,7 +254,19 @@ def _time(
     t = rel * scale if scale != 1.0 else rel
     if unit != "s":
         warnings.append(f"time converted from {unit} to s")
+    with np.errstate(divide="ignore", over="ignore"):
+        rate = 1.0 / float(np.median(np.diff(t)))
+    check_rate(rate, f"{text.name}: the sample rate (1 / median step of {name!r} in {unit})")
     return np.ascontiguousarray(t, dtype=np.float64), unit, float(raw[0]) * scale
+
+
+def check_rate(rate: float, what: str) -> None:
+    """InputError unless ``rate`` (Hz) is finite and in [MIN_RATE_HZ, MAX_RATE_HZ]."""
+    if not (math.isfinite(rate) and MIN_RATE_HZ <= rate <= MAX_RATE_HZ):
+        raise InputError(
+            f"{what} must be a number of Hz in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}], got {rate:g}; "
+            "if the time column is not in seconds, set its unit with " + units_hint("t")
+        )
 
 
 def _guess_time_unit(step: float, canonical: bool) -> str:
