@@ -2,6 +2,7 @@
 #include "bind_common.h"
 
 #include <math.h>
+#include <string.h>
 
 #include "imucore/allan.h"
 
@@ -204,6 +205,424 @@ fail_m:
   return NULL;
 }
 
+/* --- out-of-core stream: the imu_allan_stream struct lives in a caller-owned float64 array --- */
+
+#define STATE_WORDS ((sizeof(imu_allan_stream) + sizeof(double) - 1) / sizeof(double))
+
+/* Copy the state out of its array after checking it still describes buffers of these sizes (so
+ * no later call can read outside ring); -1 with an exception set. */
+static int load_state(const imu_py_array *state, imu_allan_stream *st, size_t n_m,
+                      const imu_py_array *ring, const imu_py_array *sums) {
+  if (imu_py_check_shape(state, "state", STATE_WORDS, 0) != 0) {
+    return -1;
+  }
+  memcpy(st, state->data, sizeof *st);
+  size_t need = st->n >= 3 ? imu_allan_stream_ring_len(st->n, st->m_max) : 0;
+  int ok = st->n >= 3 && st->n_m == n_m && st->m_max <= imu_allan_max_m(st->n) &&
+           need == st->cap + IMU_ALLAN_SUM_BLOCK && st->wpos < st->cap && st->k0 <= st->max_terms &&
+           st->max_terms <= st->n;
+  if (!ok) {
+    PyErr_SetString(PyExc_ValueError, "state: not a stream started by allan_stream_init with "
+                                      "these cluster sizes");
+    return -1;
+  }
+  if (ring != NULL && imu_py_check_shape(ring, "ring", need, 0) != 0) {
+    return -1;
+  }
+  if (sums != NULL && imu_py_check_shape(sums, "sums", 2, n_m) != 0) {
+    return -1;
+  }
+  return 0;
+}
+
+/* Cluster sizes of a running stream: each <= the stream's m_max. */
+static int stream_m(PyObject *m_obj, const imu_allan_stream *st, size_t **m, size_t *n_m) {
+  if (get_cluster_sizes(m_obj, m, n_m) != 0) {
+    return -1;
+  }
+  for (size_t j = 0; j < *n_m; ++j) {
+    if ((*m)[j] > st->m_max) {
+      PyErr_Format(PyExc_ValueError, "m[%zu]: %zu is not one of the stream's cluster sizes", j,
+                   (*m)[j]);
+      PyMem_RawFree(*m);
+      *m = NULL;
+      return -1;
+    }
+  }
+  return 0;
+}
+
+static PyObject *stream_status(imu_status st, const imu_allan_stream *s, const char *func) {
+  if (st == IMU_ERR_NONFINITE) {
+    PyErr_Format(PyExc_ValueError, "y: NaN or infinite sample at row %zu", s->bad_row);
+    return NULL;
+  }
+  if (st == IMU_ERR_VALUE && s->phase == 0) {
+    PyErr_Format(PyExc_ValueError, "y: a sample beyond %g or samples whose sum overflows",
+                 IMU_ALLAN_MAX_ABS);
+    return NULL;
+  }
+  return imu_py_status_error(st, func);
+}
+
+static PyObject *py_allan_stream_ring_len(PyObject *self, PyObject *args) {
+  Py_ssize_t n, m_max;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "nn:allan_stream_ring_len", &n, &m_max)) {
+    return NULL;
+  }
+  if (n < 3 || m_max < 1 || (size_t)m_max > imu_allan_max_m((size_t)n)) {
+    PyErr_Format(PyExc_ValueError, "m_max: %zd outside 1..(n - 1) / 2 for n = %zd", m_max, n);
+    return NULL;
+  }
+  return PyLong_FromSize_t(imu_allan_stream_ring_len((size_t)n, (size_t)m_max));
+}
+
+static PyObject *py_allan_stream_init(PyObject *self, PyObject *args) {
+  PyObject *state_obj, *m_obj, *ring_obj, *sums_obj;
+  Py_ssize_t n;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OnOOO:allan_stream_init", &state_obj, &n, &m_obj, &ring_obj,
+                        &sums_obj)) {
+    return NULL;
+  }
+  imu_py_array state, ring, sums;
+  size_t *m = NULL, n_m = 0;
+  PyObject *ret = NULL;
+  if (n < 3) {
+    PyErr_Format(PyExc_ValueError, "n: expected at least 3 samples, got %zd", n);
+    return NULL;
+  }
+  if (imu_py_get_array(state_obj, "state", 1, 1, 1, &state) != 0) {
+    return NULL;
+  }
+  if (imu_py_get_array(ring_obj, "ring", 1, 1, 1, &ring) != 0) {
+    goto out_state;
+  }
+  if (imu_py_get_array(sums_obj, "sums", 2, 2, 1, &sums) != 0) {
+    goto out_ring;
+  }
+  if (get_cluster_sizes(m_obj, &m, &n_m) != 0) {
+    goto out_sums;
+  }
+  if (imu_py_check_shape(&state, "state", STATE_WORDS, 0) != 0 ||
+      imu_py_check_shape(&sums, "sums", 2, n_m) != 0) {
+    goto out_m;
+  }
+  imu_allan_stream st;
+  imu_status s =
+      imu_allan_stream_init(&st, (size_t)n, m, n_m, ring.rows, sums.data, sums.data + n_m);
+  if (s != IMU_OK) {
+    PyErr_Format(PyExc_ValueError,
+                 "allan_stream_init: cluster sizes outside 1..(n - 1) / 2 or a ring shorter "
+                 "than allan_stream_ring_len (status %d)",
+                 (int)s);
+    goto out_m;
+  }
+  if (ring.rows != imu_allan_stream_ring_len((size_t)n, st.m_max)) {
+    PyErr_SetString(PyExc_ValueError, "ring: expected exactly allan_stream_ring_len doubles");
+    goto out_m;
+  }
+  memset(state.data, 0, STATE_WORDS * sizeof(double));
+  memcpy(state.data, &st, sizeof st);
+  ret = Py_None;
+  Py_INCREF(ret);
+out_m:
+  PyMem_RawFree(m);
+out_sums:
+  imu_py_release(&sums);
+out_ring:
+  imu_py_release(&ring);
+out_state:
+  imu_py_release(&state);
+  return ret;
+}
+
+static PyObject *py_allan_stream_mean(PyObject *self, PyObject *args) {
+  PyObject *state_obj, *y_obj;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OO:allan_stream_mean", &state_obj, &y_obj)) {
+    return NULL;
+  }
+  imu_py_array state, y;
+  PyObject *ret = NULL;
+  if (imu_py_get_array(state_obj, "state", 1, 1, 1, &state) != 0) {
+    return NULL;
+  }
+  if (imu_py_get_array(y_obj, "y", 1, 1, 0, &y) != 0) {
+    imu_py_release(&state);
+    return NULL;
+  }
+  imu_allan_stream st;
+  if (imu_py_check_shape(&state, "state", STATE_WORDS, 0) == 0) {
+    memcpy(&st, state.data, sizeof st);
+    if (st.n < 3 || st.seen1 > st.n) {
+      PyErr_SetString(PyExc_ValueError, "state: not a stream started by allan_stream_init");
+    } else {
+      imu_status s;
+      Py_BEGIN_ALLOW_THREADS;
+      s = imu_allan_stream_mean(&st, y.data, y.rows, 1);
+      Py_END_ALLOW_THREADS;
+      if (s == IMU_OK) {
+        memcpy(state.data, &st, sizeof st);
+        ret = Py_None;
+        Py_INCREF(ret);
+      } else if (s == IMU_ERR_SIZE) {
+        PyErr_Format(PyExc_ValueError, "y: %zu more samples than the stream's n = %zu",
+                     st.seen1 + y.rows - st.n, st.n);
+      } else {
+        stream_status(s, &st, "imu_allan_stream_mean");
+      }
+    }
+  }
+  imu_py_release(&y);
+  imu_py_release(&state);
+  return ret;
+}
+
+static PyObject *py_allan_stream_begin_phase(PyObject *self, PyObject *args) {
+  PyObject *state_obj, *ring_obj;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OO:allan_stream_begin_phase", &state_obj, &ring_obj)) {
+    return NULL;
+  }
+  imu_py_array state, ring;
+  PyObject *ret = NULL;
+  if (imu_py_get_array(state_obj, "state", 1, 1, 1, &state) != 0) {
+    return NULL;
+  }
+  if (imu_py_get_array(ring_obj, "ring", 1, 1, 1, &ring) != 0) {
+    imu_py_release(&state);
+    return NULL;
+  }
+  imu_allan_stream st;
+  if (imu_py_check_shape(&state, "state", STATE_WORDS, 0) == 0) {
+    memcpy(&st, state.data, sizeof st);
+    if (load_state(&state, &st, st.n_m, &ring, NULL) == 0) {
+      imu_status s = imu_allan_stream_begin_phase(&st, ring.data);
+      if (s == IMU_OK) {
+        memcpy(state.data, &st, sizeof st);
+        ret = Py_None;
+        Py_INCREF(ret);
+      } else if (s == IMU_ERR_SIZE) {
+        PyErr_Format(PyExc_ValueError, "allan_stream_begin_phase: %zu of %zu samples seen",
+                     st.seen1, st.n);
+      } else {
+        stream_status(s, &st, "imu_allan_stream_begin_phase");
+      }
+    }
+  }
+  imu_py_release(&ring);
+  imu_py_release(&state);
+  return ret;
+}
+
+static PyObject *py_allan_stream_feed(PyObject *self, PyObject *args, PyObject *kwargs) {
+  static char *kwlist[] = {"state", "m", "ring", "sums", "y", "out_x", NULL};
+  PyObject *state_obj, *m_obj, *ring_obj, *sums_obj, *y_obj, *x_obj = Py_None;
+  (void)self;
+  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOOOO|O:allan_stream_feed", kwlist, &state_obj,
+                                   &m_obj, &ring_obj, &sums_obj, &y_obj, &x_obj)) {
+    return NULL;
+  }
+  imu_py_array state, ring, sums, y, x;
+  state.held = ring.held = sums.held = y.held = x.held = 0;
+  size_t *m = NULL, n_m = 0;
+  PyObject *ret = NULL;
+  imu_allan_stream st;
+  if (imu_py_get_array(state_obj, "state", 1, 1, 1, &state) != 0 ||
+      imu_py_get_array(ring_obj, "ring", 1, 1, 1, &ring) != 0 ||
+      imu_py_get_array(sums_obj, "sums", 2, 2, 1, &sums) != 0 ||
+      imu_py_get_array(y_obj, "y", 1, 1, 0, &y) != 0) {
+    goto out;
+  }
+  if (x_obj != Py_None && (imu_py_get_array(x_obj, "out_x", 1, 1, 1, &x) != 0 ||
+                           imu_py_check_shape(&x, "out_x", y.rows, 0) != 0)) {
+    goto out;
+  }
+  if (imu_py_check_shape(&state, "state", STATE_WORDS, 0) != 0) {
+    goto out;
+  }
+  memcpy(&st, state.data, sizeof st);
+  if (stream_m(m_obj, &st, &m, &n_m) != 0 || load_state(&state, &st, n_m, &ring, &sums) != 0) {
+    goto out;
+  }
+  if (y.rows > st.n - st.seen2) {
+    PyErr_Format(PyExc_ValueError, "y: %zu more samples than the stream's n = %zu",
+                 st.seen2 + y.rows - st.n, st.n);
+    goto out;
+  }
+  imu_status s;
+  Py_BEGIN_ALLOW_THREADS;
+  s = imu_allan_stream_feed(&st, m, ring.data, sums.data, sums.data + n_m, y.data, y.rows, 1,
+                            x.held ? x.data : NULL);
+  Py_END_ALLOW_THREADS;
+  if (s != IMU_OK) {
+    imu_py_status_error(s, "imu_allan_stream_feed (call allan_stream_begin_phase first)");
+    goto out;
+  }
+  memcpy(state.data, &st, sizeof st);
+  ret = Py_None;
+  Py_INCREF(ret);
+out:
+  PyMem_RawFree(m);
+  imu_py_release(&x);
+  imu_py_release(&y);
+  imu_py_release(&sums);
+  imu_py_release(&ring);
+  imu_py_release(&state);
+  return ret;
+}
+
+static PyObject *py_allan_stream_finish(PyObject *self, PyObject *args) {
+  PyObject *state_obj, *m_obj, *sums_obj, *avar_obj, *terms_obj;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OOOOO:allan_stream_finish", &state_obj, &m_obj, &sums_obj, &avar_obj,
+                        &terms_obj)) {
+    return NULL;
+  }
+  imu_py_array state, sums, avar, terms;
+  state.held = sums.held = avar.held = terms.held = 0;
+  size_t *m = NULL, n_m = 0, *t = NULL;
+  PyObject *ret = NULL;
+  imu_allan_stream st;
+  if (imu_py_get_array(state_obj, "state", 1, 1, 1, &state) != 0 ||
+      imu_py_get_array(sums_obj, "sums", 2, 2, 1, &sums) != 0 ||
+      imu_py_get_array(avar_obj, "out_avar", 1, 1, 1, &avar) != 0 ||
+      imu_py_get_array(terms_obj, "out_terms", 1, 1, 1, &terms) != 0 ||
+      imu_py_check_shape(&state, "state", STATE_WORDS, 0) != 0) {
+    goto out;
+  }
+  memcpy(&st, state.data, sizeof st);
+  if (stream_m(m_obj, &st, &m, &n_m) != 0 || load_state(&state, &st, n_m, NULL, &sums) != 0 ||
+      imu_py_check_shape(&avar, "out_avar", n_m, 0) != 0 ||
+      imu_py_check_shape(&terms, "out_terms", n_m, 0) != 0) {
+    goto out;
+  }
+  t = PyMem_RawMalloc(n_m * sizeof(size_t));
+  if (t == NULL) {
+    PyErr_NoMemory();
+    goto out;
+  }
+  imu_status s = imu_allan_stream_finish(&st, m, sums.data, sums.data + n_m, avar.data, t);
+  if (s != IMU_OK) {
+    PyErr_Format(PyExc_ValueError, "allan_stream_finish: %zu of %zu samples fed in pass 2",
+                 st.seen2, st.n);
+    goto out;
+  }
+  for (size_t j = 0; j < n_m; ++j) {
+    terms.data[j] = (double)t[j];
+  }
+  memcpy(state.data, &st, sizeof st);
+  ret = Py_None;
+  Py_INCREF(ret);
+out:
+  PyMem_RawFree(t);
+  PyMem_RawFree(m);
+  imu_py_release(&terms);
+  imu_py_release(&avar);
+  imu_py_release(&sums);
+  imu_py_release(&state);
+  return ret;
+}
+
+/* --- noise identification and edf of every cluster size ---------------------------------- */
+
+static PyObject *py_allan_noise_id(PyObject *self, PyObject *args) {
+  PyObject *x_obj, *m_obj, *out_obj;
+  Py_ssize_t max_points, min_points;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OOOnn:allan_noise_id", &x_obj, &m_obj, &out_obj, &max_points,
+                        &min_points)) {
+    return NULL;
+  }
+  if (min_points < 3 || max_points < min_points) {
+    PyErr_SetString(PyExc_ValueError, "expected 3 <= min_points <= max_points");
+    return NULL;
+  }
+  imu_py_array x, out;
+  size_t *m = NULL, n_m = 0;
+  PyObject *ret = NULL;
+  if (imu_py_get_array(x_obj, "x", 1, 1, 0, &x) != 0) {
+    return NULL;
+  }
+  if (imu_py_get_array(out_obj, "out_alpha", 1, 1, 1, &out) != 0) {
+    imu_py_release(&x);
+    return NULL;
+  }
+  if (get_cluster_sizes(m_obj, &m, &n_m) != 0 ||
+      imu_py_check_shape(&out, "out_alpha", n_m, 0) != 0) {
+    goto out;
+  }
+  double *work = PyMem_RawMalloc((size_t)max_points * sizeof(double));
+  if (work == NULL) {
+    PyErr_NoMemory();
+    goto out;
+  }
+  Py_BEGIN_ALLOW_THREADS;
+  for (size_t j = 0; j < n_m; ++j) {
+    int alpha = IMU_ALLAN_ALPHA_NONE;
+    imu_allan_noise_id(x.data, x.rows, m[j], (size_t)max_points, (size_t)min_points, 2, work,
+                       &alpha);
+    out.data[j] = alpha == IMU_ALLAN_ALPHA_NONE ? NAN : (double)alpha;
+  }
+  Py_END_ALLOW_THREADS;
+  PyMem_RawFree(work);
+  ret = Py_None;
+  Py_INCREF(ret);
+out:
+  PyMem_RawFree(m);
+  imu_py_release(&out);
+  imu_py_release(&x);
+  return ret;
+}
+
+static PyObject *py_allan_edf(PyObject *self, PyObject *args) {
+  PyObject *alpha_obj, *m_obj, *out_obj;
+  Py_ssize_t n_phase;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OOnO:allan_edf", &alpha_obj, &m_obj, &n_phase, &out_obj)) {
+    return NULL;
+  }
+  imu_py_array alpha, out;
+  size_t *m = NULL, n_m = 0;
+  PyObject *ret = NULL;
+  if (imu_py_get_array(alpha_obj, "alpha", 1, 1, 0, &alpha) != 0) {
+    return NULL;
+  }
+  if (imu_py_get_array(out_obj, "out_edf", 1, 1, 1, &out) != 0) {
+    imu_py_release(&alpha);
+    return NULL;
+  }
+  if (get_cluster_sizes(m_obj, &m, &n_m) != 0 || imu_py_check_shape(&alpha, "alpha", n_m, 0) != 0 ||
+      imu_py_check_shape(&out, "out_edf", n_m, 0) != 0) {
+    goto out;
+  }
+  for (size_t j = 0; j < n_m; ++j) {
+    double a = alpha.data[j];
+    if (!(a >= -2.0 && a <= 2.0) || a != floor(a) || n_phase < 4 ||
+        m[j] > imu_allan_max_m((size_t)n_phase - 1)) {
+      PyErr_Format(PyExc_ValueError,
+                   "alpha[%zu] / m[%zu]: expected an integer alpha in -2..2 "
+                   "and 1 <= m <= (n_phase - 2) / 2",
+                   j, j);
+      goto out;
+    }
+  }
+  Py_BEGIN_ALLOW_THREADS;
+  for (size_t j = 0; j < n_m; ++j) {
+    out.data[j] = imu_allan_edf((int)alpha.data[j], m[j], (size_t)n_phase, 1);
+  }
+  Py_END_ALLOW_THREADS;
+  ret = Py_None;
+  Py_INCREF(ret);
+out:
+  PyMem_RawFree(m);
+  imu_py_release(&out);
+  imu_py_release(&alpha);
+  return ret;
+}
+
 static PyMethodDef allan_methods[] = {
     {"allan_overlapping", (PyCFunction)(void (*)(void))py_allan_overlapping,
      METH_VARARGS | METH_KEYWORDS,
@@ -216,6 +635,32 @@ static PyMethodDef allan_methods[] = {
      "variant (same bits); out_phase: (k, n + 1) float64 or None, written with the phase\n"
      "X_k = sum_{i<k} (y_i - mean) of each column [unit of y times samples].\n"
      "The GIL is released while C runs."},
+    {"allan_stream_ring_len", py_allan_stream_ring_len, METH_VARARGS,
+     "allan_stream_ring_len(n, m_max) -> int: doubles of ring a stream needs."},
+    {"allan_stream_init", py_allan_stream_init, METH_VARARGS,
+     "allan_stream_init(state, n, m, ring, sums): start an out-of-core stream over n samples.\n"
+     "state: (ALLAN_STREAM_WORDS,) float64; ring: (allan_stream_ring_len(n, max(m)),) float64;\n"
+     "sums: (2, n_m) float64. All caller-owned, passed unchanged to every later call."},
+    {"allan_stream_mean", py_allan_stream_mean, METH_VARARGS,
+     "allan_stream_mean(state, y): pass 1 over the next chunk y (1-d float64)."},
+    {"allan_stream_begin_phase", py_allan_stream_begin_phase, METH_VARARGS,
+     "allan_stream_begin_phase(state, ring): end pass 1 (ValueError on a NaN / inf sample)."},
+    {"allan_stream_feed", (PyCFunction)(void (*)(void))py_allan_stream_feed,
+     METH_VARARGS | METH_KEYWORDS,
+     "allan_stream_feed(state, m, ring, sums, y, out_x=None): pass 2 over the next chunk y;\n"
+     "out_x (len(y),) receives the phase X[i + 1] after each sample. GIL released."},
+    {"allan_stream_finish", py_allan_stream_finish, METH_VARARGS,
+     "allan_stream_finish(state, m, sums, out_avar, out_terms): AVAR (n_m,), terms (n_m,)."},
+    {"allan_noise_id", py_allan_noise_id, METH_VARARGS,
+     "allan_noise_id(x, m, out_alpha, max_points, min_points): lag-1 ACF noise exponent of\n"
+     "the phase x at every cluster size m into out_alpha (float64, NaN: too few points)."},
+    {"allan_edf", py_allan_edf, METH_VARARGS,
+     "allan_edf(alpha, m, n_phase, out_edf): Greenhall-Riley edf of the overlapping AVAR."},
     {NULL, NULL, 0, NULL}};
 
-int imu_py_add_allan(PyObject *module) { return PyModule_AddFunctions(module, allan_methods); }
+int imu_py_add_allan(PyObject *module) {
+  if (PyModule_AddIntConstant(module, "ALLAN_STREAM_WORDS", (long)STATE_WORDS) != 0) {
+    return -1;
+  }
+  return PyModule_AddFunctions(module, allan_methods);
+}

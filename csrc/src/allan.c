@@ -2,6 +2,7 @@
 #include "imucore/allan.h"
 
 #include <math.h>
+#include <string.h>
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -89,53 +90,104 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
   return IMU_OK;
 }
 
-/* Sum of (x[k + 2m] - 2 x[k + m] + x[k])^2 for k in [k0, k1), eight partial sums combined in a
- * fixed order so both variants give the same bits. On x86-64 the partial sums are four SSE2
- * registers of two lanes (SSE2 is part of the x86-64 baseline); elsewhere (a Cortex-M, say) the
- * same eight partial sums in scalar code, so the result does not depend on the target. */
-static double second_diff_sq_sum(const double *x, size_t k0, size_t k1, size_t m) {
-  const double *a = x;
-  const double *b = x + m;
-  const double *c = x + 2 * m;
-  size_t k = k0;
-  double s[8] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-#if defined(__SSE2__)
-  __m128d v0 = _mm_setzero_pd(), v1 = v0, v2 = v0, v3 = v0;
-  const __m128d two = _mm_set1_pd(2.0);
-  for (; k + 8 <= k1; k += 8) {
-    __m128d d0 = _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + k), _mm_mul_pd(two, _mm_loadu_pd(b + k))),
-                            _mm_loadu_pd(a + k));
-    __m128d d1 =
-        _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + k + 2), _mm_mul_pd(two, _mm_loadu_pd(b + k + 2))),
-                   _mm_loadu_pd(a + k + 2));
-    __m128d d2 =
-        _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + k + 4), _mm_mul_pd(two, _mm_loadu_pd(b + k + 4))),
-                   _mm_loadu_pd(a + k + 4));
-    __m128d d3 =
-        _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + k + 6), _mm_mul_pd(two, _mm_loadu_pd(b + k + 6))),
-                   _mm_loadu_pd(a + k + 6));
-    v0 = _mm_add_pd(v0, _mm_mul_pd(d0, d0));
-    v1 = _mm_add_pd(v1, _mm_mul_pd(d1, d1));
-    v2 = _mm_add_pd(v2, _mm_mul_pd(d2, d2));
-    v3 = _mm_add_pd(v3, _mm_mul_pd(d3, d3));
+/* Sum of (c[i] - 2 b[i] + a[i])^2 for i in [0, len): sixteen partial sums (term i goes to
+ * partial i mod 16, the tail after the last full group of sixteen to partial 0), combined in a
+ * fixed tree, so every code path gives the same bits. Three paths: AVX2 (four registers of four
+ * lanes, chosen at run time on x86-64 CPUs that have it; no FMA, so the roundings are those of
+ * the scalar code), SSE2 (eight registers of two lanes, the x86-64 baseline) and scalar (a
+ * Cortex-M, say). 2 b is computed as b + b (exact, same bits as 2.0 * b). */
+static double combine16(const double s[16]) {
+  double h[8];
+  for (int i = 0; i < 8; ++i) {
+    h[i] = s[i] + s[i + 8];
   }
-  _mm_storeu_pd(s, v0);
-  _mm_storeu_pd(s + 2, v1);
-  _mm_storeu_pd(s + 4, v2);
-  _mm_storeu_pd(s + 6, v3);
+  return ((h[0] + h[1]) + (h[2] + h[3])) + ((h[4] + h[5]) + (h[6] + h[7]));
+}
+
+static double tail_sum(const double *a, const double *b, const double *c, size_t i, size_t len,
+                       double s0) {
+  for (; i < len; ++i) {
+    double d = (c[i] - (b[i] + b[i])) + a[i];
+    s0 += d * d;
+  }
+  return s0;
+}
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define IMU_ALLAN_HAVE_AVX2 1
+__attribute__((target("avx2"))) static double sum3_avx2(const double *a, const double *b,
+                                                        const double *c, size_t len) {
+  __m256d v[4];
+  for (int r = 0; r < 4; ++r) {
+    v[r] = _mm256_setzero_pd();
+  }
+  size_t i = 0;
+  for (; i + 16 <= len; i += 16) {
+    for (int r = 0; r < 4; ++r) {
+      size_t o = i + 4 * (size_t)r;
+      __m256d bb = _mm256_loadu_pd(b + o);
+      __m256d d = _mm256_add_pd(_mm256_sub_pd(_mm256_loadu_pd(c + o), _mm256_add_pd(bb, bb)),
+                                _mm256_loadu_pd(a + o));
+      v[r] = _mm256_add_pd(v[r], _mm256_mul_pd(d, d));
+    }
+  }
+  double s[16];
+  for (int r = 0; r < 4; ++r) {
+    _mm256_storeu_pd(s + 4 * r, v[r]);
+  }
+  s[0] = tail_sum(a, b, c, i, len, s[0]);
+  return combine16(s);
+}
+#endif
+
+static double sum3_portable(const double *a, const double *b, const double *c, size_t len) {
+  double s[16];
+  size_t i = 0;
+#if defined(__SSE2__)
+  __m128d v[8];
+  for (int r = 0; r < 8; ++r) {
+    v[r] = _mm_setzero_pd();
+  }
+  for (; i + 16 <= len; i += 16) {
+    for (int r = 0; r < 8; ++r) {
+      size_t o = i + 2 * (size_t)r;
+      __m128d bb = _mm_loadu_pd(b + o);
+      __m128d d =
+          _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + o), _mm_add_pd(bb, bb)), _mm_loadu_pd(a + o));
+      v[r] = _mm_add_pd(v[r], _mm_mul_pd(d, d));
+    }
+  }
+  for (int r = 0; r < 8; ++r) {
+    _mm_storeu_pd(s + 2 * r, v[r]);
+  }
 #else
-  for (; k + 8 <= k1; k += 8) {
-    for (size_t i = 0; i < 8; ++i) {
-      double d = c[k + i] - 2.0 * b[k + i] + a[k + i];
-      s[i] += d * d;
+  for (int r = 0; r < 16; ++r) {
+    s[r] = 0.0;
+  }
+  for (; i + 16 <= len; i += 16) {
+    for (size_t r = 0; r < 16; ++r) {
+      double d = (c[i + r] - (b[i + r] + b[i + r])) + a[i + r];
+      s[r] += d * d;
     }
   }
 #endif
-  for (; k < k1; ++k) {
-    double d = c[k] - 2.0 * b[k] + a[k];
-    s[0] += d * d;
+  s[0] = tail_sum(a, b, c, i, len, s[0]);
+  return combine16(s);
+}
+
+static double sum3(const double *a, const double *b, const double *c, size_t len) {
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (__builtin_cpu_supports("avx2")) {
+    return sum3_avx2(a, b, c, len);
   }
-  return ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]));
+#endif
+  return sum3_portable(a, b, c, len);
+}
+
+/* Sum of (x[k + 2m] - 2 x[k + m] + x[k])^2 for k in [k0, k1). */
+static double second_diff_sq_sum(const double *x, size_t k0, size_t k1, size_t m) {
+  return sum3(x + k0, x + k0 + m, x + k0 + 2 * m, k1 - k0);
 }
 
 /* Check every cluster size; 0 when all are valid. */
@@ -244,4 +296,389 @@ imu_status imu_allan_overlapping(const double *y, size_t n, size_t stride, const
     return imu_allan_from_phase_blocked(work, n, m, n_m, out_avar, out_terms);
   }
   return imu_allan_from_phase(work, n, m, n_m, out_avar, out_terms);
+}
+
+/* --- out-of-core ------------------------------------------------------------------------- */
+
+size_t imu_allan_stream_ring_len(size_t n, size_t m_max) {
+  size_t cap = 2 * m_max + IMU_ALLAN_SUM_BLOCK;
+  cap = cap < n + 1 ? cap : n + 1;
+  return cap + IMU_ALLAN_SUM_BLOCK;
+}
+
+imu_status imu_allan_stream_init(imu_allan_stream *st, size_t n, const size_t *m, size_t n_m,
+                                 size_t ring_len, double *sum, double *comp) {
+  if (st == NULL || m == NULL || sum == NULL || comp == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (n < 3 || n_m == 0 || check_m(n, m, n_m) != 0) {
+    return IMU_ERR_SIZE;
+  }
+  size_t m_max = 0, m_min = m[0];
+  for (size_t j = 0; j < n_m; ++j) {
+    m_max = m[j] > m_max ? m[j] : m_max;
+    m_min = m[j] < m_min ? m[j] : m_min;
+    sum[j] = 0.0;
+    comp[j] = 0.0;
+  }
+  size_t need = imu_allan_stream_ring_len(n, m_max);
+  if (ring_len < need) {
+    return IMU_ERR_SIZE;
+  }
+  memset(st, 0, sizeof *st);
+  st->n = n;
+  st->n_m = n_m;
+  st->m_max = m_max;
+  st->cap = need - IMU_ALLAN_SUM_BLOCK;
+  st->max_terms = n - 2 * m_min + 1;
+  st->bad_row = n;
+  return IMU_OK;
+}
+
+imu_status imu_allan_stream_mean(imu_allan_stream *st, const double *y, size_t len, size_t stride) {
+  if (st == NULL || (y == NULL && len > 0)) {
+    return IMU_ERR_NULL;
+  }
+  if (st->phase != 0) {
+    return IMU_ERR_VALUE;
+  }
+  if (stride == 0 || len > st->n - st->seen1) {
+    return IMU_ERR_SIZE;
+  }
+  /* imu_allan_phase's pass 1: sample i goes to accumulator i % 4 while i < 4 floor(n / 4), the
+   * tail to accumulator 0. */
+  size_t main_end = st->n - st->n % 4;
+  for (size_t r = 0; r < len; ++r) {
+    double v = y[r * stride];
+    size_t i = st->seen1 + r;
+    size_t q = i < main_end ? i % 4 : 0;
+    st->s[q] += v;
+    st->a[q] = fabs(v) > st->a[q] ? fabs(v) : st->a[q];
+    if (!isfinite(v) && st->bad_row == st->n) {
+      st->bad_row = i;
+    }
+  }
+  st->seen1 += len;
+  return IMU_OK;
+}
+
+static void ring_put(const imu_allan_stream *st, double *ring, size_t pos, double v) {
+  ring[pos] = v;
+  if (pos < IMU_ALLAN_SUM_BLOCK) {
+    ring[st->cap + pos] = v; /* mirror: a window of <= B doubles never wraps */
+  }
+}
+
+imu_status imu_allan_stream_begin_phase(imu_allan_stream *st, double *ring) {
+  if (st == NULL || ring == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (st->phase != 0) {
+    return IMU_ERR_VALUE;
+  }
+  if (st->seen1 != st->n) {
+    return IMU_ERR_SIZE;
+  }
+  double total = (st->s[0] + st->s[1]) + (st->s[2] + st->s[3]);
+  if (!isfinite(total)) {
+    return st->bad_row < st->n ? IMU_ERR_NONFINITE : IMU_ERR_VALUE;
+  }
+  if (fmax(fmax(st->a[0], st->a[1]), fmax(st->a[2], st->a[3])) > IMU_ALLAN_MAX_ABS) {
+    return IMU_ERR_VALUE;
+  }
+  st->c = total / (double)st->n;
+  ring_put(st, ring, 0, 0.0);
+  st->wpos = 1 % st->cap;
+  st->phase = 1;
+  return IMU_OK;
+}
+
+/* Serve block [k0, k1) of every cluster size whose k range reaches it (imu_allan_from_phase's
+ * blocks: the same k0, k1 and partial sums). */
+static void serve_block(imu_allan_stream *st, const size_t *m, const double *ring, double *sum,
+                        double *comp, size_t k1) {
+  size_t k0 = st->k0, cap = st->cap;
+  for (size_t j = 0; j < st->n_m; ++j) {
+    size_t terms = st->n - 2 * m[j] + 1;
+    if (k0 >= terms) {
+      continue;
+    }
+    size_t kj = k1 < terms ? k1 : terms;
+    const double *a = ring + k0 % cap;
+    const double *b = ring + (k0 + m[j]) % cap;
+    const double *c = ring + (k0 + 2 * m[j]) % cap;
+    neumaier_add(&sum[j], &comp[j], sum3(a, b, c, kj - k0));
+  }
+  st->k0 = k1;
+}
+
+/* Serve every block whose last window X[k1 - 1 + 2 m_max] (or X[n]) has arrived; x_last is the
+ * index of the newest phase point. */
+static void serve_ready(imu_allan_stream *st, const size_t *m, const double *ring, double *sum,
+                        double *comp, size_t x_last) {
+  while (st->k0 < st->max_terms) {
+    size_t k1 = st->k0 + IMU_ALLAN_SUM_BLOCK;
+    k1 = k1 < st->max_terms ? k1 : st->max_terms;
+    size_t need = k1 - 1 + 2 * st->m_max;
+    need = need < st->n ? need : st->n;
+    if (x_last < need) {
+      return;
+    }
+    serve_block(st, m, ring, sum, comp, k1);
+  }
+}
+
+imu_status imu_allan_stream_feed(imu_allan_stream *st, const size_t *m, double *ring, double *sum,
+                                 double *comp, const double *y, size_t len, size_t stride,
+                                 double *out_x) {
+  if (st == NULL || m == NULL || ring == NULL || sum == NULL || comp == NULL ||
+      (y == NULL && len > 0)) {
+    return IMU_ERR_NULL;
+  }
+  if (st->phase != 1) {
+    return IMU_ERR_VALUE;
+  }
+  if (stride == 0 || len > st->n - st->seen2) {
+    return IMU_ERR_SIZE;
+  }
+  const double c = st->c;
+  for (size_t r = 0; r < len; ++r) {
+    size_t i = st->seen2; /* sample index; X[i + 1] is built */
+    if (i % IMU_ALLAN_PHASE_BLOCK == 0) {
+      st->base = st->sum + st->comp;
+      st->local = 0.0;
+    }
+    st->local += y[r * stride] - c;
+    double x = st->base + st->local;
+    if (i % IMU_ALLAN_PHASE_BLOCK == IMU_ALLAN_PHASE_BLOCK - 1 || i + 1 == st->n) {
+      neumaier_add(&st->sum, &st->comp, st->local);
+    }
+    ring_put(st, ring, st->wpos, x);
+    st->wpos = st->wpos + 1 == st->cap ? 0 : st->wpos + 1;
+    if (out_x != NULL) {
+      out_x[r] = x;
+    }
+    st->seen2 = i + 1;
+    serve_ready(st, m, ring, sum, comp, i + 1);
+  }
+  return IMU_OK;
+}
+
+imu_status imu_allan_stream_finish(imu_allan_stream *st, const size_t *m, const double *sum,
+                                   const double *comp, double *out_avar, size_t *out_terms) {
+  if (st == NULL || m == NULL || sum == NULL || comp == NULL || out_avar == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (st->phase != 1 || st->seen2 != st->n || st->k0 < st->max_terms) {
+    return IMU_ERR_SIZE;
+  }
+  for (size_t j = 0; j < st->n_m; ++j) {
+    size_t terms = st->n - 2 * m[j] + 1;
+    out_avar[j] = finish(sum[j], comp[j], m[j], terms);
+    if (out_terms != NULL) {
+      out_terms[j] = terms;
+    }
+  }
+  st->phase = 2;
+  return IMU_OK;
+}
+
+/* --- noise identification (Riley & Greenhall's lag-1 autocorrelation) ----------------------- */
+
+/* x (n,) less its least-squares quadratic in t = linspace(-1, 1, n), in place. Sums with two
+ * interleaved accumulators each (the loop is latency bound otherwise). */
+static void detrend_quadratic(double *x, size_t n) {
+  double step = 2.0 / (double)(n - 1);
+  double s2[2] = {0.0, 0.0}, s4[2] = {0.0, 0.0}, b0[2] = {0.0, 0.0}, b1[2] = {0.0, 0.0},
+         b2[2] = {0.0, 0.0};
+  for (size_t i = 0; i < n; ++i) {
+    double t = i + 1 == n ? 1.0 : (double)i * step + -1.0;
+    double t2 = t * t;
+    size_t q = i & 1u;
+    s2[q] += t2;
+    s4[q] += t2 * t2;
+    b0[q] += x[i];
+    b1[q] += t * x[i];
+    b2[q] += t2 * x[i];
+  }
+  double nd = (double)n, S2 = s2[0] + s2[1], S4 = s4[0] + s4[1];
+  double B0 = b0[0] + b0[1], B1 = b1[0] + b1[1], B2 = b2[0] + b2[1];
+  double c1 = B1 / S2;
+  double det = nd * S4 - S2 * S2;
+  double c0 = (B0 * S4 - S2 * B2) / det;
+  double c2 = (nd * B2 - S2 * B0) / det;
+  for (size_t i = 0; i < n; ++i) {
+    double t = i + 1 == n ? 1.0 : (double)i * step + -1.0;
+    x[i] = ((x[i] - c0) - c1 * t) - c2 * (t * t);
+  }
+}
+
+/* Lag-1 autocorrelation of x (n,) about its mean; 0 for a constant x. Four accumulators per sum
+ * (combined in a fixed order). */
+static double lag1_acf(const double *x, size_t n) {
+  double s[4] = {0.0, 0.0, 0.0, 0.0};
+  size_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    for (size_t q = 0; q < 4; ++q) {
+      s[q] += x[i + q];
+    }
+  }
+  for (; i < n; ++i) {
+    s[0] += x[i];
+  }
+  double mu = ((s[0] + s[1]) + (s[2] + s[3])) / (double)n;
+  double den[4] = {0.0, 0.0, 0.0, 0.0}, num[4] = {0.0, 0.0, 0.0, 0.0};
+  i = 0;
+  for (; i + 5 <= n; i += 4) {
+    for (size_t q = 0; q < 4; ++q) {
+      double d = x[i + q] - mu;
+      den[q] += d * d;
+      num[q] += d * (x[i + q + 1] - mu);
+    }
+  }
+  for (; i < n; ++i) {
+    double d = x[i] - mu;
+    den[0] += d * d;
+    if (i + 1 < n) {
+      num[0] += d * (x[i + 1] - mu);
+    }
+  }
+  double dsum = (den[0] + den[1]) + (den[2] + den[3]);
+  double nsum = (num[0] + num[1]) + (num[2] + num[3]);
+  return dsum == 0.0 ? 0.0 : nsum / dsum;
+}
+
+imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_points,
+                              size_t min_points, int dmax, double *work, int *out_alpha) {
+  if (x == NULL || work == NULL || out_alpha == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (m == 0 || min_points < 3 || max_points < min_points || dmax < 0) {
+    return IMU_ERR_SIZE;
+  }
+  size_t count = n_x / m + (n_x % m != 0);
+  count = count < max_points ? count : max_points;
+  if (count < min_points) {
+    *out_alpha = IMU_ALLAN_ALPHA_NONE;
+    return IMU_OK;
+  }
+  for (size_t i = 0; i < count; ++i) {
+    work[i] = x[i * m];
+  }
+  detrend_quadratic(work, count);
+  for (int d = 0;; ++d) {
+    double r1 = lag1_acf(work, count);
+    if (!(r1 > -1.0)) {
+      *out_alpha = 2; /* rho = -inf: the most negative correlation, clipped */
+      return IMU_OK;
+    }
+    double rho = r1 / (1.0 + r1);
+    if (rho < 0.25 || d >= dmax) {
+      int alpha = (int)(-nearbyint(2.0 * rho)) - 2 * d + 2;
+      *out_alpha = alpha < -2 ? -2 : (alpha > 2 ? 2 : alpha);
+      return IMU_OK;
+    }
+    for (size_t i = 0; i + 1 < count; ++i) {
+      work[i] = work[i + 1] - work[i];
+    }
+    count -= 1;
+  }
+}
+
+/* --- equivalent degrees of freedom (Greenhall & Riley 2003, d = 2) ------------------------- */
+
+#define EDF_J_MAX 100.0
+
+/* Eq. (7): the generalized autocovariance kernel of the phase for exponent alpha. */
+static double edf_sw(double t, int alpha) {
+  double at = fabs(t);
+  double lg = at > 0.0 ? log(at) : 0.0;
+  switch (alpha) {
+  case 2:
+    return -at;
+  case 1:
+    return t * t * lg;
+  case 0:
+    return pow(at, 3.0);
+  case -1:
+    return pow(t, 4.0) * lg;
+  case -2:
+    return pow(at, 5.0);
+  case -3:
+    return pow(t, 6.0) * lg;
+  default: /* -4 */
+    return pow(at, 7.0);
+  }
+}
+
+/* Eq. (8): sw filtered by the rate-averaging filter of length 1/f (f = inf: the limit). */
+static double edf_sx(double t, double f, int alpha) {
+  if (isinf(f)) {
+    return edf_sw(t, alpha + 2);
+  }
+  return f * f * (2.0 * edf_sw(t, alpha) - edf_sw(t - 1.0 / f, alpha) - edf_sw(t + 1.0 / f, alpha));
+}
+
+/* Eq. (9) for the second difference. */
+static double edf_sz(double t, double f, int alpha) {
+  return 6.0 * edf_sx(t, f, alpha) - 4.0 * edf_sx(t - 1.0, f, alpha) -
+         4.0 * edf_sx(t + 1.0, f, alpha) + edf_sx(t - 2.0, f, alpha) + edf_sx(t + 2.0, f, alpha);
+}
+
+/* Eq. (10): sz(0)^2 + (1 - J/M) sz(J/S)^2 + 2 sum_{j=1}^{J-1} (1 - j/M) sz(j/S)^2. */
+static double edf_basic_sum(double jj, double mm, double s, double f, int alpha) {
+  double z0 = edf_sz(0.0, f, alpha);
+  double zj = edf_sz(jj / s, f, alpha);
+  double third = 0.0;
+  for (double j = 1.0; j < floor(jj); j += 1.0) {
+    double z = edf_sz(j / s, f, alpha);
+    third += 2.0 * (1.0 - j / mm) * (z * z);
+  }
+  return z0 * z0 + (1.0 - jj / mm) * (zj * zj) + third;
+}
+
+double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping) {
+  /* Table 2 of Greenhall & Riley (d = 2) for alpha = 2..-2, and table 3 (alpha = 1). */
+  static const double a0_tab[5] = {35.0 / 18.0, 790.0, 2.0 / 3.0, 0.852, 1.079};
+  static const double a1_tab[5] = {1.0, 410.0, 1.0 / 3.0, 0.375, 0.368};
+  const double b0 = 15.23, b1 = 12.0, d = 2.0;
+  if (alpha < -2 || alpha > 2 || m == 0) {
+    return NAN;
+  }
+  double md = (double)m, f = md, s = overlapping ? md : 1.0;
+  double big_l = md / f + md * d;
+  double big_m = 1.0 + floor(s * ((double)n_phase - big_l) / md);
+  double jj = fmin(big_m, (d + 1.0) * s);
+  double r = big_m / s;
+  double inv;
+  if (alpha <= 0) {
+    if (jj <= EDF_J_MAX) {
+      double mp = md * (d + 1.0) <= EDF_J_MAX ? md : INFINITY;
+      double z0 = edf_sz(0.0, mp, alpha);
+      inv = edf_basic_sum(jj, big_m, s, mp, alpha) / (z0 * z0 * big_m);
+    } else if (r > d + 1.0) {
+      inv = (a0_tab[2 - alpha] - a1_tab[2 - alpha] / r) / r;
+    } else {
+      double mp = EDF_J_MAX / r;
+      double z0 = edf_sz(0.0, INFINITY, alpha);
+      inv = edf_basic_sum(EDF_J_MAX, EDF_J_MAX, mp, INFINITY, alpha) / (z0 * z0 * EDF_J_MAX);
+    }
+    return 1.0 / inv;
+  }
+  if (alpha == 1 || ceil(r) <= d) {
+    if (jj <= EDF_J_MAX) {
+      double z0 = edf_sz(0.0, md, alpha);
+      inv = edf_basic_sum(jj, big_m, s, md, alpha) / (z0 * z0 * big_m);
+    } else if (alpha == 1 && r > d + 1.0) {
+      double b = b0 + b1 * log(md);
+      inv = (a0_tab[1] - a1_tab[1] / r) / (b * b * r);
+    } else {
+      double mp = EDF_J_MAX / r;
+      double b = b0 + b1 * log(md);
+      inv = edf_basic_sum(EDF_J_MAX, EDF_J_MAX, mp, mp, 1) / (b * b * EDF_J_MAX);
+    }
+    return 1.0 / inv;
+  }
+  /* alpha = 2, K > d: a0 = C(8, 4) / C(4, 2)^2 */
+  return 1.0 / ((70.0 / 36.0 - (d / 2.0) / r) / big_m);
 }

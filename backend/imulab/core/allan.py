@@ -12,16 +12,18 @@ differences", PTTI 2003), the one Stable32 uses, for the 68.3 % chi-squared inte
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Literal
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
+from imulab import _core
 from imulab.errors import InputError
 
-TauSpec = str | np.ndarray | list[float] | tuple[float, ...]  # "octave" | "decade" | "dense" | s
+TauSpec = str | np.ndarray | list[float] | tuple[float, ...]  # octave|decade|dense|all or s
 
 #: Confidence level of lo / hi: 68.3 % (two-sided, 15.85 % in each tail), as Stable32.
 CONFIDENCE = 0.683
@@ -41,6 +43,8 @@ FS_MIN = 1e-6
 FS_MAX = 1e9
 #: Largest |sample| accepted (IMU_ALLAN_MAX_ABS in csrc/include/imucore/allan.h).
 MAX_ABS_SAMPLE = 1e100
+#: Largest log for taus="all" (every m = 1 .. (n - 1) / 2: about n^2 / 4 second differences).
+ALL_TAUS_MAX_SAMPLES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -101,7 +105,7 @@ class AllanResult:
 # --- input and tau grid -----------------------------------------------------------------------
 
 
-def _validate(samples: object, fs: object) -> tuple[np.ndarray, float]:
+def _check_fs(fs: object) -> float:
     try:
         fs_f = float(fs)  # type: ignore[arg-type]
     except (TypeError, ValueError):
@@ -110,6 +114,12 @@ def _validate(samples: object, fs: object) -> tuple[np.ndarray, float]:
         raise InputError(f"fs: the sample rate must be a positive finite number of Hz, got {fs_f}")
     if not FS_MIN <= fs_f <= FS_MAX:  # tau = m / fs and the noise fit's tau^2 must stay finite
         raise InputError(f"fs: {fs_f:g} Hz is outside the supported {FS_MIN:g} .. {FS_MAX:g} Hz")
+    return fs_f
+
+
+def _as_samples(samples: object) -> np.ndarray:
+    """samples as a C-contiguous float64 (n,) or (n, k) array (shape and dtype checked only;
+    NaN, inf and huge values are found by the C phase build, see :func:`_find_bad_sample`)."""
     arr = np.asarray(samples)
     if arr.dtype == object or not (
         np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
@@ -124,20 +134,35 @@ def _validate(samples: object, fs: object) -> tuple[np.ndarray, float]:
         raise InputError(
             f"samples: too few samples for an Allan deviation: {n} (need at least {MIN_SAMPLES})"
         )
-    y = np.ascontiguousarray(arr, dtype=np.float64)
+    return np.ascontiguousarray(arr, dtype=np.float64)
+
+
+def _find_bad_sample(y: np.ndarray, row0: int = 0) -> InputError | None:
+    """The InputError naming the first NaN / inf or beyond-MAX_ABS_SAMPLE sample of y (row
+    numbers offset by row0), or None when every sample is fine."""
     bad = ~np.isfinite(y)
     if bad.any():
         idx = np.argwhere(bad)[0]
-        where = f"row {idx[0]}" + (f", column {idx[1]}" if y.ndim == 2 else "")
-        raise InputError(f"samples: NaN or infinite value at {where} ({int(bad.sum())} in all)")
+        where = f"row {row0 + idx[0]}" + (f", column {idx[1]}" if y.ndim == 2 else "")
+        return InputError(f"samples: NaN or infinite value at {where} ({int(bad.sum())} in all)")
     huge = np.abs(y) > MAX_ABS_SAMPLE
     if huge.any():
         idx = np.argwhere(huge)[0]
-        where = f"row {idx[0]}" + (f", column {idx[1]}" if y.ndim == 2 else "")
-        raise InputError(
+        where = f"row {row0 + idx[0]}" + (f", column {idx[1]}" if y.ndim == 2 else "")
+        return InputError(
             f"samples: value {y[tuple(idx)]:.3g} at {where} is beyond {MAX_ABS_SAMPLE:g} "
             "(no sensor reads that; check the units or the file)"
         )
+    return None
+
+
+def _validate(samples: object, fs: object) -> tuple[np.ndarray, float]:
+    """Checked float64 samples and sample rate (every sample scanned here, in numpy)."""
+    fs_f = _check_fs(fs)
+    y = _as_samples(samples)
+    err = _find_bad_sample(y)
+    if err is not None:
+        raise err
     return y, fs_f
 
 
@@ -155,9 +180,10 @@ def tau_grid(n: int, fs: float, taus: TauSpec = "octave") -> np.ndarray:
         Number of rate samples.
     fs : float
         Sample rate in Hz.
-    taus : "octave" | "decade" | "dense" | array of seconds
+    taus : "octave" | "decade" | "dense" | "all" | array of seconds
         octave: m = 1, 2, 4, ...; decade: m = 1, 2, 5 x 10^k; dense: about 30 log-spaced m per
-        decade, rounded and de-duplicated; an array: the given averaging times in s, rounded to
+        decade, rounded and de-duplicated; all: every m (logs up to ALL_TAUS_MAX_SAMPLES
+        samples, as Stable32's all-tau plots); an array: the given averaging times in s, rounded to
         whole samples (each must give 1 <= m <= (n - 1) / 2). The named grids run up to
         (n - 1) / 2 (ALGORITHMS.md); Stable32 stops its octave list at about n / 4, so its tables
         are a prefix of ours.
@@ -179,9 +205,19 @@ def tau_grid(n: int, fs: float, taus: TauSpec = "octave") -> np.ndarray:
             top = math.log10(m_max)
             exps = np.arange(0.0, top + 1e-12, 1.0 / DENSE_PER_DECADE)
             m = np.unique(np.round(10.0**exps).astype(np.int64))
+        elif taus == "all":
+            if n > ALL_TAUS_MAX_SAMPLES:
+                raise InputError(
+                    f"taus: 'all' (every m = 1 .. (n - 1) / 2) is limited to "
+                    f"{ALL_TAUS_MAX_SAMPLES:,} samples (its cost grows as n^2 / 4 second "
+                    f"differences); this log has {n:,}: use taus='dense' (about "
+                    f"{DENSE_PER_DECADE} per decade) or an array of averaging times"
+                )
+            m = np.arange(1, m_max + 1, dtype=np.int64)
         else:
             raise InputError(
-                f"taus: expected 'octave', 'decade', 'dense' or an array of seconds, got {taus!r}"
+                "taus: expected 'octave', 'decade', 'dense', 'all' or an array of seconds, "
+                f"got {taus!r}"
             )
         m = m[(m >= 1) & (m <= m_max)]
         return np.unique(m)
@@ -423,10 +459,69 @@ def edf_greenhall(alpha: int, m: int, n_phase: int, overlapping: bool = True) ->
 
 
 def chi2_bounds(avar: np.ndarray, edf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """68.3 % bounds of the deviation: sqrt(edf AVAR / chi2.ppf(0.8415 | 0.1585, edf))."""
-    lo = np.sqrt(edf * avar / chi2.ppf(_P_LO, edf))
-    hi = np.sqrt(edf * avar / chi2.ppf(_P_HI, edf))
+    """68.3 % bounds of the deviation: sqrt(edf AVAR / chi2.ppf(0.8415 | 0.1585, edf)).
+
+    chi2.ppf(p, edf) is 2 gammaincinv(edf / 2, p) (what scipy.stats.chi2 evaluates, bit for
+    bit), called directly to skip the distribution framework's per-call overhead.
+    """
+    half = edf / 2.0
+    lo = np.sqrt(edf * avar / (2.0 * gammaincinv(half, _P_LO)))
+    hi = np.sqrt(edf * avar / (2.0 * gammaincinv(half, _P_HI)))
     return lo, hi
+
+
+# --- the same in C, for every tau at once (the facade's path) ---------------------------------
+
+
+def identify_noise_c(phase: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """:func:`identify_noise` with the lag-1 ACF of every tau in C (csrc imu_allan_noise_id).
+
+    Parameters
+    ----------
+    phase : (n + 1,) float64, C-contiguous
+        Phase of one axis [unit of the samples times samples].
+    m : (n_tau,) int64
+        Cluster sizes.
+
+    Returns
+    -------
+    alpha : (n_tau,) int64, and the notes of :func:`identify_noise`.
+    """
+    raw = np.empty(m.size)
+    _core.allan_noise_id(phase, m.astype(np.float64), raw, NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS)
+    return _carry_over(raw)
+
+
+def _carry_over(raw: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """alpha (n_tau,) int64 from raw (float64, NaN = not identifiable): each NaN takes the
+    nearest identified smaller tau's alpha (0 when none), as :func:`identify_noise`."""
+    ok = ~np.isnan(raw)
+    notes: list[str] = []
+    if ok.all():
+        return raw.astype(np.int64), notes
+    if not ok.any():
+        notes.append(
+            f"noise type not identifiable (fewer than {NOISE_ID_MIN_POINTS} points): "
+            "white rate noise (alpha 0) assumed for the confidence bounds"
+        )
+        return np.zeros(raw.size, dtype=np.int64), notes
+    last = np.maximum.accumulate(np.where(ok, np.arange(raw.size), -1))
+    filled = np.where(last >= 0, raw[np.maximum(last, 0)], 0.0)
+    notes.append(
+        f"noise type at the {int((~ok).sum())} longest taus (fewer than {NOISE_ID_MIN_POINTS} "
+        "decimated points) carried over from the longest identified tau"
+    )
+    return filled.astype(np.int64), notes
+
+
+def edf_c(alpha: np.ndarray, m: np.ndarray, n_phase: int) -> np.ndarray:
+    """:func:`edf_greenhall` (overlapping) of every tau at once in C (csrc imu_allan_edf).
+
+    alpha (n_tau,) int, m (n_tau,) int64, n_phase = n + 1 -> edf (n_tau,) float64.
+    """
+    out = np.empty(m.size)
+    _core.allan_edf(alpha.astype(np.float64), m.astype(np.float64), int(n_phase), out)
+    return out
 
 
 # --- the public entry ------------------------------------------------------------------------
@@ -435,15 +530,64 @@ def chi2_bounds(avar: np.ndarray, edf: np.ndarray) -> tuple[np.ndarray, np.ndarr
 def _c_avar(
     y: np.ndarray, m: np.ndarray, blocked: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """AVAR (n_m,) or (n_m, k), terms (n_m,) and the phase (k, n + 1) from the C core."""
-    from imulab import _core
+    """AVAR (n_m,) or (n_m, k), terms (n_m,) and the phase (k, n + 1) from the C core.
 
+    A NaN / inf or beyond-MAX_ABS_SAMPLE sample (found by the C phase build) raises the
+    InputError of :func:`_find_bad_sample`.
+    """
     k = 1 if y.ndim == 1 else y.shape[1]
     out = np.empty((m.size,) if y.ndim == 1 else (m.size, k))
     terms = np.empty(m.size)
     phase = np.empty((k, y.shape[0] + 1))
-    _core.allan_overlapping(y, m.astype(np.float64), out, terms, blocked=blocked, out_phase=phase)
+    try:
+        _core.allan_overlapping(
+            y, m.astype(np.float64), out, terms, blocked=blocked, out_phase=phase
+        )
+    except ValueError as exc:
+        raise _find_bad_sample(y) or InputError(f"samples: {exc}") from None
     return out, terms.astype(np.int64), phase
+
+
+def _result(
+    m: np.ndarray,
+    fs: float,
+    n: int,
+    avar: np.ndarray,
+    terms: np.ndarray,
+    alpha: np.ndarray,
+    notes: list[str],
+    squeeze: bool,
+) -> AllanResult:
+    """AllanResult from AVAR (n_tau, k) and alpha (n_tau, k): edf in C, chi-squared bounds."""
+    edf = np.empty(avar.shape)
+    for c in range(avar.shape[1]):
+        edf[:, c] = edf_c(alpha[:, c], m, n + 1)
+    lo, hi = chi2_bounds(avar, edf)
+
+    def shape(a: np.ndarray) -> np.ndarray:
+        return a[:, 0] if squeeze else a
+
+    return AllanResult(
+        tau=m / fs,
+        m=m,
+        adev=shape(np.sqrt(avar)),
+        lo=shape(lo),
+        hi=shape(hi),
+        n_terms=terms,
+        edf=shape(edf),
+        alpha=shape(alpha),
+        fs=fs,
+        n=n,
+        notes=tuple(notes),
+    )
+
+
+def _axis_notes(notes: list[str], axis_notes: list[str], c: int, k: int) -> None:
+    """Append the notes of axis c (prefixed when there are several axes), without repeats."""
+    for note in axis_notes:
+        text = note if k == 1 else f"axis {c}: {note}"
+        if text not in notes:
+            notes.append(text)
 
 
 def allan_deviation(
@@ -457,7 +601,9 @@ def allan_deviation(
 
     AVAR(tau) = sum_k (x_{k+2m} - 2 x_{k+m} + x_k)^2 / (2 tau^2 (N - 2m + 1)), x the integrated
     rate (NIST SP 1065 eq. 14; IEEE Std 952 annex C). The bounds use the chi-squared interval
-    with Greenhall & Riley's edf for the noise type found by Riley's lag-1 ACF method.
+    with Greenhall & Riley's edf for the noise type found by Riley's lag-1 ACF method. The
+    variance, the noise identification and the edf run in C; the slow numpy twins
+    (:func:`identify_noise`, :func:`edf_greenhall`) are their test oracles.
 
     Parameters
     ----------
@@ -467,7 +613,7 @@ def allan_deviation(
         converted to rate as diff(x) * fs (n - 1 rate samples).
     fs : float
         Sample rate in Hz (> 0).
-    taus : "octave" | "decade" | "dense" | array of seconds
+    taus : "octave" | "decade" | "dense" | "all" | array of seconds
         The tau grid (see :func:`tau_grid`); m <= (n - 1) / 2 always.
     data_type : "rate" | "phase"
         What the samples are.
@@ -481,50 +627,175 @@ def allan_deviation(
     InputError
         Too few samples, NaN or inf, fs <= 0, a wrong shape, or taus out of range.
     """
-    y, fs_f = _validate(samples, fs)
+    fs_f = _check_fs(fs)
+    y = _as_samples(samples)
     if data_type == "phase":
         if y.shape[0] < MIN_SAMPLES + 1:
             raise InputError(
                 f"samples: too few phase points for an Allan deviation: {y.shape[0]} "
                 f"(need at least {MIN_SAMPLES + 1})"
             )
+        err = _find_bad_sample(y)
+        if err is not None:
+            raise err
         y = np.ascontiguousarray(np.diff(y, axis=0) * fs_f)
     elif data_type != "rate":
         raise InputError(f"data_type: expected 'rate' or 'phase', got {data_type!r}")
     n = int(y.shape[0])
     m = tau_grid(n, fs_f, taus)
     avar, terms, phase = _c_avar(y, m)
-    y2 = y[:, None] if y.ndim == 1 else y
     avar2 = avar[:, None] if avar.ndim == 1 else avar
-    k = y2.shape[1]
+    k = avar2.shape[1]
     alpha = np.zeros((m.size, k), dtype=np.int64)
-    edf = np.zeros((m.size, k))
     notes: list[str] = []
     for c in range(k):
-        alpha[:, c], axis_notes = identify_noise(phase[c], m)
-        for note in axis_notes:
-            text = note if k == 1 else f"axis {c}: {note}"
-            if text not in notes:
-                notes.append(text)
-        edf[:, c] = [
-            edf_greenhall(int(a), int(mj), n + 1) for a, mj in zip(alpha[:, c], m, strict=True)
-        ]
-    lo, hi = chi2_bounds(avar2, edf)
-    squeeze = y.ndim == 1
+        alpha[:, c], axis_notes = identify_noise_c(phase[c], m)
+        _axis_notes(notes, axis_notes, c, k)
+    return _result(m, fs_f, n, avar2, terms, alpha, notes, squeeze=y.ndim == 1)
 
-    def shape(a: np.ndarray) -> np.ndarray:
-        return a[:, 0] if squeeze else a
 
-    return AllanResult(
-        tau=m / fs_f,
-        m=m,
-        adev=shape(np.sqrt(avar2)),
-        lo=shape(lo),
-        hi=shape(hi),
-        n_terms=terms,
-        edf=shape(edf),
-        alpha=shape(alpha),
-        fs=fs_f,
-        n=n,
-        notes=tuple(notes),
-    )
+# --- out of core ---------------------------------------------------------------------------
+
+#: A callable returning a fresh iterator over the samples of one channel, in order, as 1-d
+#: float64 chunks of any lengths (it is called twice: the C stream makes two passes).
+ChunkSource = Callable[[], Iterable[np.ndarray]]
+#: progress(done, total): samples processed so far over both passes (total = 2 n).
+Progress = Callable[[int, int], None]
+
+
+class _Decimator:
+    """The noise identification's points X[0], X[m], ... (at most NOISE_ID_MAX_POINTS per tau)
+    gathered from the phase chunks of a stream, so the streamed alpha equals the in-memory one.
+    """
+
+    def __init__(self, n: int, m: np.ndarray) -> None:
+        self.m = m
+        count = np.minimum(-(-(n + 1) // m), NOISE_ID_MAX_POINTS)
+        self.points = [np.zeros(int(c)) for c in count]  # X[0] = 0
+        self.last = (count - 1) * m  # largest phase index wanted per tau
+
+    def take(self, x: np.ndarray, first: int) -> None:
+        """Gather from x = X[first .. first + len(x))."""
+        end = first + x.size - 1
+        for j, mj in enumerate(self.m):
+            lo = -(-first // int(mj)) * int(mj)
+            hi = min(end, int(self.last[j]))
+            if lo <= hi:
+                idx = np.arange(lo, hi + 1, int(mj))
+                self.points[j][idx // mj] = x[idx - first]
+
+    def alpha(self) -> tuple[np.ndarray, list[str]]:
+        """alpha (n_tau,) and notes, as :func:`identify_noise_c` on the whole phase."""
+        raw = np.empty(self.m.size)
+        one = np.ones(1)
+        for j, pts in enumerate(self.points):
+            _core.allan_noise_id(pts, one, raw[j : j + 1], NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS)
+        return _carry_over(raw)
+
+
+def stream_ring_bytes(n: int, m_max: int) -> int:
+    """Bytes of the ring buffer an out-of-core AVAR over n samples up to m_max holds."""
+    return 8 * int(_core.allan_stream_ring_len(int(n), int(m_max)))
+
+
+def _stream_channel(
+    chunks: ChunkSource, n: int, m: np.ndarray, report: Callable[[int], None]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """AVAR (n_tau,), terms, alpha and notes of one channel over two passes of chunks;
+    report(done) after every chunk, done = samples of both passes so far (0 .. 2 n)."""
+    mf = m.astype(np.float64)
+    state = np.zeros(int(_core.ALLAN_STREAM_WORDS))
+    ring = np.empty(int(_core.allan_stream_ring_len(n, int(m.max()))))
+    sums = np.empty((2, m.size))
+    _core.allan_stream_init(state, n, mf, ring, sums)
+    seen = 0
+    for chunk in chunks():
+        y = np.ascontiguousarray(chunk, dtype=np.float64)
+        if y.ndim != 1 or seen + y.size > n:
+            raise InputError(f"samples: the chunks hold more than the {n:,} samples announced")
+        try:
+            _core.allan_stream_mean(state, y)
+        except ValueError:
+            raise _find_bad_sample(y, seen) or InputError("samples: bad chunk") from None
+        seen += y.size
+        report(seen)
+    if seen != n:
+        raise InputError(f"samples: the chunks hold {seen:,} samples, {n:,} announced")
+    try:
+        _core.allan_stream_begin_phase(state, ring)
+    except ValueError as exc:
+        raise InputError(f"samples: {exc}") from None
+    dec = _Decimator(n, m)
+    seen = 0
+    for chunk in chunks():
+        y = np.ascontiguousarray(chunk, dtype=np.float64)
+        if seen + y.size > n:
+            raise InputError("samples: the second pass gave more samples than the first")
+        x = np.empty(y.size)
+        _core.allan_stream_feed(state, mf, ring, sums, y, out_x=x)
+        dec.take(x, seen + 1)
+        seen += y.size
+        report(n + seen)
+    if seen != n:
+        raise InputError("samples: the second pass gave fewer samples than the first")
+    avar = np.empty(m.size)
+    terms = np.empty(m.size)
+    _core.allan_stream_finish(state, mf, sums, avar, terms)
+    alpha, notes = dec.alpha()
+    return avar, terms.astype(np.int64), alpha, notes
+
+
+def allan_deviation_chunked(
+    channels: list[ChunkSource],
+    n: int,
+    fs: float,
+    taus: TauSpec = "octave",
+    *,
+    progress: Progress | None = None,
+) -> AllanResult:
+    """:func:`allan_deviation` of rate samples read in chunks, in bounded memory.
+
+    Every channel is streamed twice through the C core (the mean, then the phase and the
+    second-difference sums block by block); the memory held is one chunk, the ring buffer of
+    2 m_max + 4096 phase points (:func:`stream_ring_bytes`) and the noise identification's
+    decimated points. The result equals :func:`allan_deviation` on the whole (n, k) array bit
+    for bit (AVAR, alpha, edf, bounds).
+
+    Parameters
+    ----------
+    channels : list of k ChunkSource
+        One callable per axis, each returning a fresh iterator of 1-d chunks [unit of y].
+    n : int
+        Number of samples of every channel.
+    fs : float
+        Sample rate in Hz.
+    taus : as :func:`allan_deviation`
+    progress : callable(done, total) or None
+        Called after every chunk; total = 2 n k (two passes per channel).
+
+    Returns
+    -------
+    AllanResult, adev (n_tau,) for one channel, (n_tau, k) for several.
+    """
+    fs_f = _check_fs(fs)
+    if not channels:
+        raise InputError("samples: expected at least one channel")
+    if n < MIN_SAMPLES:
+        raise InputError(
+            f"samples: too few samples for an Allan deviation: {n} (need at least {MIN_SAMPLES})"
+        )
+    m = tau_grid(int(n), fs_f, taus)
+    k = len(channels)
+    avar = np.empty((m.size, k))
+    alpha = np.empty((m.size, k), dtype=np.int64)
+    terms = np.zeros(m.size, dtype=np.int64)
+    notes: list[str] = []
+    for c, source in enumerate(channels):
+
+        def report(done: int, c: int = c) -> None:
+            if progress is not None:
+                progress(2 * n * c + done, 2 * n * k)
+
+        avar[:, c], terms, alpha[:, c], axis_notes = _stream_channel(source, int(n), m, report)
+        _axis_notes(notes, axis_notes, c, k)
+    return _result(m, fs_f, int(n), avar, terms, alpha, notes, squeeze=k == 1)

@@ -85,6 +85,95 @@ imu_status imu_allan_overlapping(const double *y, size_t n, size_t stride, const
                                  size_t n_m, double *work, int blocked, double *out_avar,
                                  size_t *out_terms);
 
+/* --- out-of-core: the same AVAR over consecutive chunks of the samples -------------------------
+ *
+ * Two passes over the samples, each in chunks of any length (1 included): pass 1 gives the mean
+ * c (the same four accumulators as imu_allan_phase, so the same c), pass 2 builds the phase X
+ * sample by sample (the same blocks of 64 as imu_allan_phase) into a caller-owned ring buffer and
+ * serves every cluster size block by block of IMU_ALLAN_SUM_BLOCK indices k, as soon as the
+ * block's last window X[k1 - 1 + 2 m_max] has arrived. The result is bit for bit that of
+ * imu_allan_from_phase on the whole array.
+ *
+ * All state lives in caller memory: the POD struct below (sizes and doubles, no pointers), the
+ * ring (imu_allan_stream_ring_len doubles: 2 m_max + 2 IMU_ALLAN_SUM_BLOCK), and the running
+ * sums and compensations of every cluster size (n_m doubles each). The cluster sizes m must be
+ * passed unchanged to every call. */
+typedef struct imu_allan_stream {
+  size_t n;         /* total rate samples the stream receives */
+  size_t n_m;       /* number of cluster sizes */
+  size_t m_max;     /* largest cluster size */
+  size_t cap;       /* ring period: X[i] lives at ring[i % cap] (and ring[cap + i % cap] if < B) */
+  size_t seen1;     /* samples seen by pass 1 */
+  size_t seen2;     /* samples seen by pass 2 */
+  size_t wpos;      /* seen2 + 1 modulo cap: where X[seen2 + 1] goes */
+  size_t k0;        /* first k of the next block to serve */
+  size_t max_terms; /* n - 2 min(m) + 1: the k range of the smallest cluster size */
+  size_t bad_row;   /* first NaN / inf sample of pass 1, or n when none */
+  double s[4];      /* pass 1 sums */
+  double a[4];      /* pass 1 largest magnitudes */
+  double c;         /* the mean removed from y (set by imu_allan_stream_begin_phase) */
+  double sum;       /* phase: compensated total of the closed 64-sample blocks */
+  double comp;
+  double base;  /* sum + comp at the start of the current 64-sample block */
+  double local; /* running sum within the current 64-sample block */
+  int phase;    /* 0: pass 1, 1: pass 2, 2: finished */
+} imu_allan_stream;
+
+/* Doubles of ring a stream over n samples with largest cluster size m_max needs. */
+size_t imu_allan_stream_ring_len(size_t n, size_t m_max);
+
+/* Start a stream over n rate samples with the cluster sizes m (as imu_allan_from_phase).
+ *   ring:     (ring_len,) caller-owned, ring_len >= imu_allan_stream_ring_len(n, max(m))
+ *   sum, comp:(n_m,) caller-owned running sums
+ * Returns IMU_ERR_NULL, IMU_ERR_SIZE (n < 3, n_m == 0, an m out of range, ring too short) or
+ * IMU_OK. */
+imu_status imu_allan_stream_init(imu_allan_stream *st, size_t n, const size_t *m, size_t n_m,
+                                 size_t ring_len, double *sum, double *comp);
+
+/* Pass 1: feed the next len samples y[i * stride]. IMU_ERR_SIZE when more than n samples in
+ * all or stride 0, IMU_ERR_VALUE when called after pass 1 ended. */
+imu_status imu_allan_stream_mean(imu_allan_stream *st, const double *y, size_t len, size_t stride);
+
+/* End pass 1 (all n samples seen): the same checks as imu_allan_phase (IMU_ERR_NONFINITE with
+ * st->bad_row the first bad sample, IMU_ERR_VALUE), then the mean c. IMU_ERR_SIZE when fewer
+ * than n samples were fed. */
+imu_status imu_allan_stream_begin_phase(imu_allan_stream *st, double *ring);
+
+/* Pass 2: feed the next len samples (the same as pass 1, in the same order, any chunking).
+ *   out_x: (len,) or NULL: the phase X[i + 1] after each sample [unit of y times samples]
+ * Serves every block whose windows are complete. IMU_ERR_SIZE when more than n samples. */
+imu_status imu_allan_stream_feed(imu_allan_stream *st, const size_t *m, double *ring, double *sum,
+                                 double *comp, const double *y, size_t len, size_t stride,
+                                 double *out_x);
+
+/* After all n samples of pass 2: out_avar (n_m,) and out_terms (n_m,) or NULL, bit for bit
+ * imu_allan_from_phase's. IMU_ERR_SIZE when samples are missing. */
+imu_status imu_allan_stream_finish(imu_allan_stream *st, const size_t *m, const double *sum,
+                                   const double *comp, double *out_avar, size_t *out_terms);
+
+/* --- noise identification and equivalent degrees of freedom ------------------------------- */
+
+/* Returned in *out_alpha when fewer than min_points decimated phase points are left. */
+#define IMU_ALLAN_ALPHA_NONE 99
+
+/* Power-law exponent alpha (-2..2) of S_y(f) at cluster size m by Riley and Greenhall's lag-1
+ * autocorrelation method: the phase decimated by m (x[0], x[m], ..., at most max_points), less
+ * its least-squares quadratic, differenced until rho = r1 / (1 + r1) < 0.25 or dmax differences;
+ * alpha = 2 - round(2 rho) - 2 d (ties to even), clipped to -2..2.
+ *   x:        (n_x,) phase [any unit]
+ *   work:     (max_points,) caller-owned scratch
+ *   out_alpha: alpha, or IMU_ALLAN_ALPHA_NONE when fewer than min_points points (min >= 3)
+ * Returns IMU_ERR_NULL, IMU_ERR_SIZE (m == 0, min_points < 3, max_points < min_points) or
+ * IMU_OK. */
+imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_points,
+                              size_t min_points, int dmax, double *work, int *out_alpha);
+
+/* Equivalent degrees of freedom of the overlapping (or not) Allan variance at cluster size m
+ * over n_phase phase points for the noise exponent alpha (-2..2), by Greenhall and Riley's
+ * algorithm (PTTI 2003; unmodified variance, d = 2, F = m, S = m or 1). Returns NaN for an alpha
+ * out of range or m == 0. */
+double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping);
+
 #ifdef __cplusplus
 }
 #endif
