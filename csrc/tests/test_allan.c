@@ -178,12 +178,122 @@ static void test_status(void) {
         "largest allowed sample");
 }
 
+/* The sixteen-partial-sum order of the kernel written out in plain scalar code: term i of a
+ * block goes to partial i % 16 (the tail after the last full group of 16 to partial 0), the
+ * partials combined pairwise. Whatever path the CPU takes (AVX2, SSE2, scalar) must give these
+ * bits. */
+static double twin_avar(const double *x, size_t n, size_t m) {
+  size_t terms = n - 2 * m + 1;
+  double sum = 0.0, comp = 0.0;
+  for (size_t k0 = 0; k0 < terms; k0 += IMU_ALLAN_SUM_BLOCK) {
+    size_t k1 = k0 + IMU_ALLAN_SUM_BLOCK < terms ? k0 + IMU_ALLAN_SUM_BLOCK : terms;
+    size_t len = k1 - k0, full = len - len % 16;
+    double p[16] = {0.0};
+    for (size_t i = 0; i < len; ++i) {
+      size_t k = k0 + i;
+      double d = (x[k + 2 * m] - (x[k + m] + x[k + m])) + x[k];
+      p[i < full ? i % 16 : 0] += d * d;
+    }
+    double h[8];
+    for (int q = 0; q < 8; ++q) {
+      h[q] = p[q] + p[q + 8];
+    }
+    double b = ((h[0] + h[1]) + (h[2] + h[3])) + ((h[4] + h[5]) + (h[6] + h[7]));
+    double t = sum + b; /* Neumaier */
+    comp += fabs(sum) >= fabs(b) ? (sum - t) + b : (b - t) + sum;
+    sum = t;
+  }
+  return (sum + comp) / (2.0 * (double)m * (double)m * (double)terms);
+}
+
+static double sbuf_ring[2 * 4096 + 2 * IMU_ALLAN_SUM_BLOCK + 16];
+static double sbuf_x[NBIG];
+
+/* Stream ybig (column 1 of the (NBIG, 3) array) in chunks of `chunk`; 0 when the AVAR equals the
+ * in-memory one bit for bit. */
+static int stream_matches(size_t chunk, const size_t *m, size_t n_m, const double *ref) {
+  imu_allan_stream st;
+  double sum[8], comp[8], avar[8];
+  size_t ring_len = imu_allan_stream_ring_len(NBIG, 4096);
+  if (ring_len > sizeof sbuf_ring / sizeof sbuf_ring[0] ||
+      imu_allan_stream_init(&st, NBIG, m, n_m, ring_len, sum, comp) != IMU_OK) {
+    return -1;
+  }
+  for (size_t i = 0; i < NBIG; i += chunk) {
+    size_t len = i + chunk <= NBIG ? chunk : NBIG - i;
+    if (imu_allan_stream_mean(&st, ybig + 3 * i + 1, len, 3) != IMU_OK) {
+      return -1;
+    }
+  }
+  if (imu_allan_stream_begin_phase(&st, sbuf_ring) != IMU_OK) {
+    return -1;
+  }
+  for (size_t i = 0; i < NBIG; i += chunk) {
+    size_t len = i + chunk <= NBIG ? chunk : NBIG - i;
+    if (imu_allan_stream_feed(&st, m, sbuf_ring, sum, comp, ybig + 3 * i + 1, len, 3, sbuf_x + i) !=
+        IMU_OK) {
+      return -1;
+    }
+  }
+  if (imu_allan_stream_finish(&st, m, sum, comp, avar, NULL) != IMU_OK) {
+    return -1;
+  }
+  for (size_t j = 0; j < n_m; ++j) {
+    if (memcmp(&avar[j], &ref[j], sizeof(double)) != 0) {
+      return -1;
+    }
+  }
+  /* the phase handed back equals imu_allan_phase's */
+  return memcmp(sbuf_x, work + 1, NBIG * sizeof(double)) == 0 ? 0 : -1;
+}
+
+static void test_stream_and_twin(void) {
+  /* ybig holds the signal of test_invariants (column 1: uniform noise + 9.81) */
+  const size_t m[6] = {1, 7, 16, 100, 2049, 4096};
+  double ref[6];
+  check(imu_allan_overlapping(ybig + 1, NBIG, 3, m, 6, work, 1, ref, NULL) == IMU_OK, "ref ok");
+  int twin_ok = 1;
+  for (size_t j = 0; j < 6; ++j) {
+    double t = twin_avar(work, NBIG, m[j]);
+    twin_ok &= memcmp(&t, &ref[j], sizeof t) == 0;
+  }
+  check(twin_ok, "kernel equals its sixteen-partial-sum scalar twin bit for bit");
+  const size_t chunks[5] = {1, 3, 2048, 5001, NBIG};
+  for (size_t c = 0; c < 5; ++c) {
+    check(stream_matches(chunks[c], m, 6, ref) == 0, "stream equals in-memory bit for bit");
+  }
+  /* status codes */
+  imu_allan_stream st;
+  double sum[1], comp[1];
+  size_t big[1] = {NBIG};
+  check(imu_allan_stream_init(&st, NBIG, big, 1, 1u << 20, sum, comp) == IMU_ERR_SIZE, "m range");
+  check(imu_allan_stream_init(&st, NBIG, m, 1, 10, sum, comp) == IMU_ERR_SIZE, "short ring");
+  check(imu_allan_stream_init(&st, NBIG, m, 1, imu_allan_stream_ring_len(NBIG, 1), sum, comp) ==
+            IMU_OK,
+        "init");
+  check(imu_allan_stream_begin_phase(&st, sbuf_ring) == IMU_ERR_SIZE, "pass 1 incomplete");
+  check(imu_allan_stream_feed(&st, m, sbuf_ring, sum, comp, ybig, 1, 1, NULL) == IMU_ERR_VALUE,
+        "feed before begin_phase");
+  double nan_y[3] = {1.0, NAN, 2.0};
+  size_t m1[1] = {1};
+  check(imu_allan_stream_init(&st, 3, m1, 1, imu_allan_stream_ring_len(3, 1), sum, comp) == IMU_OK,
+        "init 3");
+  check(imu_allan_stream_mean(&st, nan_y, 3, 1) == IMU_OK, "mean with nan");
+  check(imu_allan_stream_begin_phase(&st, sbuf_ring) == IMU_ERR_NONFINITE && st.bad_row == 1,
+        "nan row");
+  /* edf: Stable32's figures for white FM on 1001 phase points (as the Python test) */
+  check(fabs(imu_allan_edf(0, 1, 1001, 1) - 782.03) < 0.01, "edf m 1");
+  check(fabs(imu_allan_edf(0, 128, 1001, 1) - 9.551) < 0.001, "edf m 128");
+  check(isnan(imu_allan_edf(3, 1, 1001, 1)), "edf alpha out of range");
+}
+
 int main(void) {
   test_nbs14_9();
   test_nbs14_1000();
   test_invariants();
   test_drift_closed_form();
   test_status();
+  test_stream_and_twin();
   printf("%d passed, %d failed\n", passed, failed);
   return failed != 0;
 }

@@ -4,6 +4,11 @@ For each sensor (accelerometer, gyroscope) and axis: the ADEV table with its 68.
 the fitted noise terms in continuous units (densities, as Kalibr wants them), in discrete
 per-sample units, and for gyros in deg/sqrt(h) and deg/h. ``--json`` prints one object;
 ``--kalibr OUT.yaml`` writes a Kalibr imu.yaml.
+
+A Parquet file (columns acc_x .. gyr_z, as the dashboard's store writes them) is read column by
+column in batches and streamed through the C core twice, so a log larger than memory works; its
+sample rate comes from --rate, the schema metadata key ``rate`` or the ``t`` column [s]. Long
+runs show a progress bar on stderr (off with --quiet, --json, or when stderr is not a tty).
 """
 
 from __future__ import annotations
@@ -11,12 +16,31 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
+import pyarrow.parquet as pq
 
+from imulab.core.allan import (
+    AllanResult,
+    ChunkSource,
+    allan_deviation,
+    allan_deviation_chunked,
+)
+from imulab.core.noise import (
+    arw_deg_per_sqrt_h,
+    bias_deg_per_h,
+    fit_noise,
+    kalibr_yaml,
+    motion_note,
+)
 from imulab.errors import InputError
+from imulab.io.loader import load
 
 #: Sensors analysed, with the SI unit of their samples.
 SENSOR_UNITS = {"acc": "m/s^2", "gyr": "rad/s"}
@@ -51,13 +75,20 @@ def register(sub: Any) -> None:
         "terms fitted to it (quantization, white noise N, bias instability B, rate random walk "
         "K, rate ramp R) in continuous and discrete units.",
     )
-    p.add_argument("file", help="IMU log (CSV or CSV.gz; see `imulab.io.loader`)")
+    p.add_argument(
+        "file", help="IMU log (CSV or CSV.gz, see `imulab.io.loader`; or Parquet, streamed)"
+    )
     p.add_argument(
         "--taus",
         default="octave",
-        help="octave (default), decade, dense, or comma-separated averaging times in s",
+        help="octave (default), decade, dense, all (logs up to 1e6 samples), or "
+        "comma-separated averaging times in s",
+    )
+    p.add_argument(
+        "--rate", type=float, default=None, help="sample rate in Hz of a Parquet log without t"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     p.add_argument("--kalibr", metavar="OUT.yaml", help="write a Kalibr imu.yaml here")
     p.set_defaults(func=run)
 
@@ -65,7 +96,7 @@ def register(sub: Any) -> None:
 def parse_taus(text: str) -> str | np.ndarray:
     """'octave' | 'decade' | 'dense' or an array of seconds from '0.1,1,10'."""
     key = text.strip().lower()
-    if key in ("octave", "decade", "dense"):
+    if key in ("octave", "decade", "dense", "all"):
         return key
     try:
         values = np.array([float(v) for v in text.split(",") if v.strip()], dtype=np.float64)
@@ -87,53 +118,204 @@ def _per_axis(value: Any, k: int) -> list[float | None]:
     return [_num(v) for v in vals][:k]
 
 
+def sensor_entry(name: str, result: AllanResult, motion: str | None) -> dict[str, Any]:
+    """The JSON-ready entry of one sensor: ADEV table, noise fit, notes (and ``_params``)."""
+    params = fit_noise(result)
+    k = result.n_axes
+    noise: dict[str, Any] = {
+        term: _per_axis(getattr(params, term), k)
+        for term in (
+            "quantization",
+            "white",
+            "bias_instability",
+            "random_walk",
+            "rate_ramp",
+            "white_discrete",
+            "random_walk_discrete",
+        )
+    }
+    if name == "gyr":
+        noise["arw_deg_sqrt_h"] = _per_axis(arw_deg_per_sqrt_h(params.white), k)
+        noise["bias_deg_h"] = _per_axis(bias_deg_per_h(params.bias_instability), k)
+    noise["reasons"] = {t: list(r) for t, r in params.reasons.items()}
+    noise["relative_error"] = {t: list(r) for t, r in params.relative_error.items()}
+    adev2 = result.adev[:, None] if result.adev.ndim == 1 else result.adev
+
+    def axes(a: np.ndarray) -> list[list[Any]]:
+        return (a[:, None] if a.ndim == 1 else a).T.tolist()
+
+    return {
+        "unit": SENSOR_UNITS[name],
+        "tau": result.tau.tolist(),
+        "adev": adev2.T.tolist(),
+        "lo": axes(result.lo),
+        "hi": axes(result.hi),
+        "n_terms": result.n_terms.tolist(),
+        "edf": axes(result.edf),
+        "alpha": axes(result.alpha),
+        "noise": noise,
+        "notes": [n for n in (motion,) if n] + list(result.notes) + list(params.notes),
+        "_params": params,
+    }
+
+
 def analyse(log: Any, taus: str | np.ndarray) -> dict[str, Any]:
     """Allan deviation and noise fit of every sensor of ``log``; plain-Python JSON-ready dict."""
-    from imulab.core.allan import allan_deviation
-    from imulab.core.noise import arw_deg_per_sqrt_h, bias_deg_per_h, fit_noise, motion_note
-
     sensors: dict[str, Any] = {}
-    for name, unit in SENSOR_UNITS.items():
+    for name in SENSOR_UNITS:
         samples = log.sensor(name)
         if samples is None:
             continue
         result = allan_deviation(samples, log.rate, taus=taus)
-        params = fit_noise(result)
-        k = result.n_axes
-        noise: dict[str, Any] = {
-            term: _per_axis(getattr(params, term), k)
-            for term in (
-                "quantization",
-                "white",
-                "bias_instability",
-                "random_walk",
-                "rate_ramp",
-                "white_discrete",
-                "random_walk_discrete",
-            )
-        }
-        if name == "gyr":
-            noise["arw_deg_sqrt_h"] = _per_axis(arw_deg_per_sqrt_h(params.white), k)
-            noise["bias_deg_h"] = _per_axis(bias_deg_per_h(params.bias_instability), k)
-        noise["reasons"] = {t: list(r) for t, r in params.reasons.items()}
-        noise["relative_error"] = {t: list(r) for t, r in params.relative_error.items()}
-        sensors[name] = {
-            "unit": unit,
-            "tau": result.tau.tolist(),
-            "adev": result.adev.T.tolist(),
-            "lo": result.lo.T.tolist(),
-            "hi": result.hi.T.tolist(),
-            "n_terms": result.n_terms.tolist(),
-            "edf": result.edf.T.tolist(),
-            "alpha": result.alpha.T.tolist(),
-            "noise": noise,
-            "notes": [n for n in (motion_note(samples),) if n]
-            + list(result.notes)
-            + list(params.notes),
-            "_params": params,
-        }
+        sensors[name] = sensor_entry(name, result, motion_note(samples))
     if not sensors:
         raise InputError("allan: the log has no accelerometer or gyroscope columns")
+    return sensors
+
+
+# --- Parquet, streamed ------------------------------------------------------------------------
+
+#: Rows per batch read from a Parquet column (8 MiB of float64).
+BATCH_ROWS = 1 << 20
+#: The progress bar appears only for runs over this many samples (both passes, all columns).
+PROGRESS_MIN_SAMPLES = 20_000_000
+
+
+@dataclass(frozen=True)
+class ParquetLog:
+    """What `imulab allan` needs of a Parquet log: its size, rate and sensor columns."""
+
+    path: Path
+    n: int
+    rate: float
+    columns: dict[str, list[str]]  # sensor -> its column names, in axis order
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def duration(self) -> float:
+        """Seconds covered by the samples, n / rate."""
+        return self.n / self.rate
+
+
+def is_parquet(path: str | Path) -> bool:
+    """True when the file starts with the Parquet magic ``PAR1``."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(4) == b"PAR1"
+    except OSError:
+        return False
+
+
+def _open(path: Path) -> pq.ParquetFile:
+    try:
+        return pq.ParquetFile(path, buffer_size=BATCH_ROWS * 8, pre_buffer=False)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable Parquet file ({exc})") from None
+
+
+def _batches(path: Path, column: str) -> Iterator[np.ndarray]:
+    """The float64 values of one column, BATCH_ROWS at a time (only that column is read)."""
+    pf = _open(path)
+    for batch in pf.iter_batches(batch_size=BATCH_ROWS, columns=[column], use_threads=False):
+        col = batch.column(0)
+        if col.null_count:
+            raise InputError(f"{path}: column {column} has {col.null_count} missing values")
+        yield np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+
+
+def _rate_from_t(path: Path, pf: pq.ParquetFile, n: int) -> float:
+    """(n - 1) / (t_last - t_first) from the row-group statistics of t (or a pass over t)."""
+    meta = pf.metadata
+    j = pf.schema_arrow.get_field_index("t")
+    first = meta.row_group(0).column(j).statistics
+    last = meta.row_group(meta.num_row_groups - 1).column(j).statistics
+    if first is not None and last is not None and first.has_min_max and last.has_min_max:
+        t0, t1 = float(first.min), float(last.max)
+    else:
+        t0 = t1 = math.nan
+        for chunk in _batches(path, "t"):
+            if math.isnan(t0):
+                t0 = float(chunk[0])
+            t1 = float(chunk[-1])
+    span = t1 - t0
+    if not math.isfinite(span) or span <= 0.0:
+        raise InputError(f"{path}: column t does not increase (t from {t0} to {t1} s)")
+    return (n - 1) / span
+
+
+def open_parquet(path: str | Path, rate: float | None) -> ParquetLog:
+    """Size, sample rate and sensor columns of a Parquet log (its metadata only, and t's
+    statistics); InputError naming what is missing."""
+    p = Path(path)
+    pf = _open(p)
+    names = pf.schema_arrow.names
+    n = int(pf.metadata.num_rows)
+    columns = {
+        sensor: [f"{sensor}_{a}" for a in _AXES if f"{sensor}_{a}" in names]
+        for sensor in SENSOR_UNITS
+    }
+    columns = {s: c for s, c in columns.items() if c}
+    if not columns:
+        raise InputError(
+            f"{p}: no accelerometer or gyroscope columns (expected acc_x..acc_z, gyr_x..gyr_z; "
+            f"found {', '.join(names[:12])})"
+        )
+    if rate is None:
+        meta = pf.schema_arrow.metadata or {}
+        if b"rate" in meta:
+            try:
+                rate = float(meta[b"rate"])
+            except ValueError:
+                raise InputError(f"{p}: metadata rate {meta[b'rate']!r} is not a number") from None
+        elif "t" in names and n >= 2:
+            rate = _rate_from_t(p, pf, n)
+        else:
+            raise InputError(f"{p}: no t column and no rate metadata: give --rate HZ")
+    return ParquetLog(path=p, n=n, rate=float(rate), columns=columns)
+
+
+class ProgressBar:
+    """A one-line progress bar on a stream (stderr), redrawn at most every 0.2 s."""
+
+    def __init__(self, label: str, stream: TextIO | None = None) -> None:
+        self.label = label
+        self.stream = sys.stderr if stream is None else stream
+        self.t0 = time.monotonic()
+        self.last = 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.monotonic()
+        if now - self.last < 0.2 and done < total:
+            return
+        self.last = now
+        frac = done / total if total else 1.0
+        bar = "#" * int(30 * frac)
+        self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f} % {now - self.t0:6.1f} s")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the line."""
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def analyse_parquet(log: ParquetLog, taus: str | np.ndarray, show_progress: bool) -> dict[str, Any]:
+    """:func:`analyse` of a Parquet log, streamed column by column in bounded memory."""
+    sensors: dict[str, Any] = {}
+    for name, cols in log.columns.items():
+
+        def source(col: str) -> ChunkSource:
+            return lambda: _batches(log.path, col)
+
+        bar = ProgressBar(f"allan {name}") if show_progress else None
+        try:
+            result = allan_deviation_chunked(
+                [source(c) for c in cols], log.n, log.rate, taus, progress=bar
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+        sensors[name] = sensor_entry(name, result, None)
     return sensors
 
 
@@ -179,14 +361,21 @@ def _print_sensor(name: str, s: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Load the log, print the tables (or JSON), write the Kalibr file when asked."""
-    from imulab.io.loader import load
-
     taus = parse_taus(args.taus)
-    log = load(args.file)
-    sensors = analyse(log, taus)
+    log: Any
+    if is_parquet(args.file):
+        log = open_parquet(args.file, args.rate)
+        show = (
+            not args.quiet
+            and not args.json
+            and sys.stderr.isatty()
+            and 2 * log.n * sum(len(c) for c in log.columns.values()) >= PROGRESS_MIN_SAMPLES
+        )
+        sensors = analyse_parquet(log, taus, show)
+    else:
+        log = load(args.file)
+        sensors = analyse(log, taus)
     if args.kalibr:
-        from imulab.core.noise import kalibr_yaml
-
         if "acc" not in sensors or "gyr" not in sensors:
             raise InputError("--kalibr: needs both accelerometer and gyroscope columns")
         text = kalibr_yaml(sensors["acc"]["_params"], sensors["gyr"]["_params"], log.rate)
