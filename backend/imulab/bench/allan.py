@@ -1,31 +1,47 @@
-"""Allan deviation benchmark: the C core against allantools.oadev in the same run.
+"""Allan deviation benchmark: ours against allantools.oadev in the same run, and memory.
 
-Rows (median of a few repeats, white noise input, octave taus):
-- the C core's two variants (cache-blocked, one pass per tau) against ``allantools.oadev``
-  (``data_type="freq"``, ``taus="octave"``): target >= 10x;
-- a memory-bandwidth floor: a plain numpy sum (read) and copy (read + write) of the same array
-  measured in the same run give the streaming rate; the bytes the blocked algorithm must move
-  (the phase build plus one stream of the phase array per distinct window offset that does not
-  fall inside the current block) over that rate is the floor: target within 2x of it;
-- the whole ``allan_deviation`` (noise identification, edf and bounds included) for reference.
+Rows (median of a few repeats, white noise input):
+- the public ``allan_deviation`` (validation, C OADEV, lag-1 ACF noise identification, Greenhall
+  edf and the 68.3 % chi-squared bounds) against ``allantools.oadev`` (``data_type="freq"``, the
+  same cluster sizes, no confidence intervals) on 190,001 and 10,000,000 samples (quick:
+  1,000,000), octave and dense taus: target >= 10x (quick runs: >= 5x, so the CI's check holds
+  on a loaded machine);
+- the C kernel alone (cache-blocked variant, caller-owned phase) against the same anchor, and
+  against the memory-streaming floor: a numpy sum of the array measured in the same run gives
+  the read bandwidth, the bytes the blocked algorithm must move over it is the floor: target
+  within 1.5x (quick: 3x, the 1e6-sample arrays sit in cache);
+- ``imulab allan FILE.parquet`` on a single-channel Parquet log of 100,000,000 samples (quick:
+  2,000,000), peak RSS of the process measured by scripts/peak_rss.py (wait4's ru_maxrss): target
+  <= 1 GB (quick: <= 600 MB); the quick row also checks the streamed ADEV equals the in-memory
+  one bit for bit.
 """
 
 from __future__ import annotations
 
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
+import imulab
+from imulab import _core
 from imulab.bench import BenchRow, median_time
+from imulab.core.allan import allan_deviation, stream_ring_bytes, tau_grid
 
 #: Indices per cache block of the blocked variant (IMU_ALLAN_SUM_BLOCK in csrc/allan.h).
 BLOCK = 2048
-
-
-def octave_m(n: int) -> np.ndarray:
-    """Octave cluster sizes 1, 2, 4, ... <= (n - 1) / 2 (float64, as the binding takes them)."""
-    m_max = (n - 1) // 2
-    return np.array([2.0**j for j in range(64) if 2**j <= m_max])
+#: scripts/peak_rss.py of the source tree (the benches run from a checkout).
+PEAK_RSS = Path(__file__).resolve().parents[3] / "scripts" / "peak_rss.py"
+#: Parquet rows per row group of the generated log.
+ROW_GROUP = 1 << 20
 
 
 def streamed_bytes(n: int, m: np.ndarray) -> int:
@@ -44,100 +60,141 @@ def streamed_bytes(n: int, m: np.ndarray) -> int:
     return build + 8 * (base + sum(lengths.values()))
 
 
-def _bandwidth(y: np.ndarray, repeats: int) -> tuple[float, float]:
-    """Streaming rates in bytes/s of a numpy sum (read) and copy (read + write) of y."""
-    dst = np.empty_like(y)
-    np.copyto(dst, y)  # touch the pages first
-    t_sum = median_time(lambda: float(y.sum()), repeats)
-    t_copy = median_time(lambda: np.copyto(dst, y), repeats)
-    return y.nbytes / t_sum, 2 * y.nbytes / t_copy
+def _read_bandwidth(y: np.ndarray, repeats: int) -> float:
+    """Streaming read rate in bytes/s of a numpy sum of y."""
+    float(y.sum())
+    return y.nbytes / median_time(lambda: float(y.sum()), repeats)
 
 
-def _rows_for(n: int, repeats: int, anchor_repeats: int, floor: bool) -> list[BenchRow]:
+def _speed_rows(
+    n: int, taus: str, repeats: int, anchor_repeats: int, quick: bool
+) -> list[BenchRow]:
     import allantools
 
-    from imulab import _core
-    from imulab.core.allan import allan_deviation
-
-    rng = np.random.default_rng(0)
-    y = rng.standard_normal(n)
-    m = octave_m(n)
+    y = np.random.default_rng(0).standard_normal(n)
+    m = tau_grid(n, 1.0, taus)
+    mf = m.astype(np.float64)
     out = np.empty(m.size)
-    phase = np.empty((1, n + 1))  # caller-owned, touched once: no page faults in the timing
-    phase.fill(0.0)
+    phase = np.zeros((1, n + 1))  # caller-owned, touched once: no page faults in the timing
 
-    def ours(blocked: bool) -> None:
-        _core.allan_overlapping(y, m, out, None, blocked=blocked, out_phase=phase)
+    def kernel() -> None:
+        _core.allan_overlapping(y, mf, out, None, blocked=True, out_phase=phase)
 
-    ours(True)  # warm up
-    t_blk = median_time(lambda: ours(True), repeats)
-    avar_blk = out.copy()
-    t_tau = median_time(lambda: ours(False), repeats)
-    anchor = f"allantools {allantools.__version__} oadev"
+    def public() -> Any:
+        return allan_deviation(y, 1.0, taus)
 
     def theirs() -> Any:
-        return allantools.oadev(y, rate=1.0, data_type="freq", taus="octave")
+        return allantools.oadev(y, rate=1.0, data_type="freq", taus=mf)
 
-    res = theirs()
+    kernel()
+    t_kernel = median_time(kernel, repeats)
+    res = public()
+    t_public = median_time(public, repeats)
+    ref = theirs()
     t_anchor = median_time(theirs, anchor_repeats)
-    # accuracy cross-check on the same run (allantools loses ~1e-7 to its plain cumsum)
-    k = min(len(res[1]), m.size)
-    rel = float(np.max(np.abs(np.sqrt(avar_blk[:k]) / res[1][:k] - 1.0)))
-    label = f"{n:,} samples, octave taus"
-    rows = []
-    for variant, t in (("C cache-blocked", t_blk), ("C one pass per tau", t_tau)):
-        ratio = t_anchor / t
-        rows.append(
-            BenchRow(
-                name=f"oadev {label} ({variant})",
-                ours_s=t,
-                anchor=anchor,
-                anchor_s=t_anchor,
-                ratio=ratio,
-                target=">= 10x",
-                ok=ratio >= 10.0,
-                note=f"max |ours/allantools - 1| = {rel:.1e}",
-            )
-        )
-    if floor:
-        bw_read, bw_copy = _bandwidth(y, repeats)
-        nbytes = streamed_bytes(n, m)
-        t_floor = nbytes / bw_read
-        rows.append(
-            BenchRow(
-                name=f"oadev {label} vs memory floor (blocked)",
-                ours_s=t_blk,
-                anchor="streaming floor",
-                anchor_s=t_floor,
-                ratio=t_floor / t_blk,
-                target="<= 2x floor",
-                ok=t_blk <= 2.0 * t_floor,
-                note=(
-                    f"{nbytes / 1e9:.2f} GB streamed at numpy-sum {bw_read / 1e9:.1f} GB/s "
-                    f"(copy {bw_copy / 1e9:.1f} GB/s); ours / floor = {t_blk / t_floor:.2f}"
-                ),
-            )
-        )
-    t_full = median_time(lambda: allan_deviation(y, 1.0, taus="octave"), max(1, repeats - 2))
-    rows.append(
+    k = min(len(ref[1]), m.size)
+    rel = float(np.max(np.abs(res.adev[:k] / ref[1][:k] - 1.0)))
+    anchor = f"allantools {allantools.__version__} oadev"
+    label = f"{n:,} samples, {taus} taus ({m.size})"
+    goal = 5.0 if quick else 10.0
+    rows = [
         BenchRow(
-            name=f"allan_deviation {label} (+ noise id, edf, bounds)",
-            ours_s=t_full,
+            name=f"allan_deviation + CI, {label}",
+            ours_s=t_public,
             anchor=anchor,
             anchor_s=t_anchor,
-            ratio=t_anchor / t_full,
-            target="faster",
-            ok=t_full < t_anchor,
-            note="whole facade: validation, C OADEV, lag-1 ACF noise id, Greenhall edf",
+            ratio=t_anchor / t_public,
+            target=f">= {goal:g}x",
+            ok=t_anchor / t_public >= goal,
+            note=f"noise id, edf, bounds; kernel {t_kernel * 1e3:.2f} ms; "
+            f"max |ours/allantools - 1| = {rel:.1e}",
+        ),
+        BenchRow(
+            name=f"C kernel, {label}",
+            ours_s=t_kernel,
+            anchor=anchor,
+            anchor_s=t_anchor,
+            ratio=t_anchor / t_kernel,
+            target=f">= {goal:g}x",
+            ok=t_anchor / t_kernel >= goal,
+            note="cache-blocked, caller-owned phase",
+        ),
+    ]
+    if taus == "octave" and n >= 1_000_000:
+        bw = _read_bandwidth(y, repeats)
+        nbytes = streamed_bytes(n, m)
+        t_floor = nbytes / bw
+        limit = 3.0 if quick else 1.5
+        rows.append(
+            BenchRow(
+                name=f"C kernel vs memory floor, {label}",
+                ours_s=t_kernel,
+                anchor="streaming floor",
+                anchor_s=t_floor,
+                ratio=t_floor / t_kernel,
+                target=f"<= {limit:g}x floor",
+                ok=t_kernel <= limit * t_floor,
+                note=f"{nbytes / 1e9:.2f} GB at numpy-sum {bw / 1e9:.1f} GB/s; "
+                f"ours / floor = {t_kernel / t_floor:.2f}",
+            )
         )
-    )
     return rows
 
 
+def write_log(path: Path, n: int, rate: float) -> None:
+    """A single-channel (gyr_x) Parquet log of n white-noise samples, written row group by row
+    group (the bench's own memory stays small), the rate in the schema metadata."""
+    schema = pa.schema([("gyr_x", pa.float64())]).with_metadata({"rate": str(rate)})
+    rng = np.random.default_rng(1)
+    with pq.ParquetWriter(path, schema, compression="none") as writer:
+        for i in range(0, n, ROW_GROUP):
+            k = min(ROW_GROUP, n - i)
+            col = pa.array(1e-3 * rng.standard_normal(k))
+            writer.write_table(pa.table({"gyr_x": col}, schema=schema), row_group_size=ROW_GROUP)
+
+
+def _rss_row(n: int, quick: bool) -> BenchRow:
+    """Peak RSS of `imulab allan FILE.parquet --json --quiet` on an n-sample log."""
+    limit_mb = 600.0 if quick else 1000.0
+    name = f"imulab allan {n:,}-sample Parquet, peak RSS"
+    if not PEAK_RSS.exists():
+        return BenchRow(name, math.nan, "", math.nan, math.nan, f"<= {limit_mb:g} MB", False,
+                        note=f"{PEAK_RSS} not found (run from a checkout)", unit="MB")  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="imulab-bench-") as tmp:
+        path = Path(tmp) / "log.parquet"
+        write_log(path, n, 100.0)
+        cmd = [sys.executable, str(PEAK_RSS), "--json", "--", sys.executable, "-m", "imulab"]
+        cmd += ["allan", str(path), "--json", "--quiet"]
+        env = dict(os.environ, PYTHONPATH=str(Path(imulab.__file__).resolve().parents[1]))
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        lines = proc.stdout.strip().splitlines()
+        measured = json.loads(lines[-1]) if lines else {}
+        doc = json.loads(lines[0]) if len(lines) > 1 else None
+        equal = "-"
+        if quick and doc is not None:  # the log fits: compare with the in-memory computation
+            y = pq.read_table(path).column("gyr_x").to_numpy()
+            ref = allan_deviation(y, 100.0)
+            equal = str(np.array_equal(np.array(doc["sensors"]["gyr"]["adev"][0]), ref.adev))
+    ok_run = proc.returncode == 0 and doc is not None
+    mb = measured.get("peak_rss_bytes", math.nan) / 1e6
+    ring_mb = stream_ring_bytes(n, tau_grid(n, 100.0, "octave")[-1]) / 1e6
+    note = (
+        f"octave taus; {measured.get('wall_s', math.nan):.1f} s; ring {ring_mb:.0f} MB; "
+        f"file {8 * n / 1e6:.0f} MB of float64"
+        + (f"; equal to in-memory bit for bit: {equal}" if quick else "")
+        + ("" if ok_run else f"; FAILED: {proc.stderr.strip()[-200:]}")
+    )
+    ok = ok_run and mb <= limit_mb and (not quick or equal == "True")
+    return BenchRow(name, mb, "", math.nan, math.nan, f"<= {limit_mb:g} MB", ok, note, unit="MB")
+
+
 def run(quick: bool) -> list[BenchRow]:
-    """OADEV of 10,000,000 samples (quick: 1,000,000) and of 190,001 samples, ours vs
-    allantools in the same run, plus the memory-bandwidth floor of the big one."""
+    """Public call and kernel vs allantools on 190,001 and 10,000,000 samples (quick:
+    1,000,000), octave and dense; the kernel vs the memory floor; the Parquet peak RSS."""
     big = 1_000_000 if quick else 10_000_000
-    rows = _rows_for(big, repeats=5, anchor_repeats=1 if not quick else 3, floor=True)
-    rows += _rows_for(190_001, repeats=21, anchor_repeats=11, floor=False)
+    rows: list[BenchRow] = []
+    for taus in ("octave", "dense"):
+        rows += _speed_rows(190_001, taus, repeats=11, anchor_repeats=5, quick=quick)
+        rows += _speed_rows(big, taus, repeats=3 if quick else 5, anchor_repeats=1, quick=quick)
+    rows.append(_rss_row(2_000_000 if quick else 100_000_000, quick))
     return rows
