@@ -528,36 +528,50 @@ out:
 
 /* --- noise identification and edf of every cluster size ---------------------------------- */
 
-static PyObject *py_allan_noise_id(PyObject *self, PyObject *args) {
-  PyObject *x_obj, *m_obj, *out_obj;
+static PyObject *py_allan_noise_id(PyObject *self, PyObject *args, PyObject *kwargs) {
+  static char *kwlist[] = {"x", "m", "out_alpha", "max_points", "min_points", "work", NULL};
+  PyObject *x_obj, *m_obj, *out_obj, *work_obj = Py_None;
   Py_ssize_t max_points, min_points;
   (void)self;
-  if (!PyArg_ParseTuple(args, "OOOnn:allan_noise_id", &x_obj, &m_obj, &out_obj, &max_points,
-                        &min_points)) {
+  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOOnn|O:allan_noise_id", kwlist, &x_obj, &m_obj,
+                                   &out_obj, &max_points, &min_points, &work_obj)) {
     return NULL;
   }
   if (min_points < 3 || max_points < min_points) {
     PyErr_SetString(PyExc_ValueError, "expected 3 <= min_points <= max_points");
     return NULL;
   }
-  imu_py_array x, out;
+  imu_py_array x, out, work_arr;
+  x.held = out.held = work_arr.held = 0;
   size_t *m = NULL, n_m = 0;
+  double *work = NULL;
   PyObject *ret = NULL;
-  if (imu_py_get_array(x_obj, "x", 1, 1, 0, &x) != 0) {
-    return NULL;
-  }
-  if (imu_py_get_array(out_obj, "out_alpha", 1, 1, 1, &out) != 0) {
-    imu_py_release(&x);
-    return NULL;
+  if (imu_py_get_array(x_obj, "x", 1, 1, 0, &x) != 0 ||
+      imu_py_get_array(out_obj, "out_alpha", 1, 1, 1, &out) != 0) {
+    goto out;
   }
   if (get_cluster_sizes(m_obj, &m, &n_m) != 0 ||
       imu_py_check_shape(&out, "out_alpha", n_m, 0) != 0) {
     goto out;
   }
-  double *work = PyMem_RawMalloc((size_t)max_points * sizeof(double));
-  if (work == NULL) {
-    PyErr_NoMemory();
-    goto out;
+  /* scratch: the decimated points of one tau, at most max_points (or fewer when x is short) */
+  size_t need = x.rows < (size_t)max_points ? x.rows : (size_t)max_points;
+  if (work_obj != Py_None) {
+    if (imu_py_get_array(work_obj, "work", 1, 1, 1, &work_arr) != 0) {
+      goto out;
+    }
+    if (work_arr.rows < need) {
+      PyErr_Format(PyExc_ValueError, "work: expected at least %zu doubles, got %zu", need,
+                   work_arr.rows);
+      goto out;
+    }
+    work = work_arr.data;
+  } else {
+    work = PyMem_RawMalloc((need > 0 ? need : 1) * sizeof(double));
+    if (work == NULL) {
+      PyErr_NoMemory();
+      goto out;
+    }
   }
   Py_BEGIN_ALLOW_THREADS;
   for (size_t j = 0; j < n_m; ++j) {
@@ -567,11 +581,14 @@ static PyObject *py_allan_noise_id(PyObject *self, PyObject *args) {
     out.data[j] = alpha == IMU_ALLAN_ALPHA_NONE ? NAN : (double)alpha;
   }
   Py_END_ALLOW_THREADS;
-  PyMem_RawFree(work);
   ret = Py_None;
   Py_INCREF(ret);
 out:
+  if (!work_arr.held) {
+    PyMem_RawFree(work);
+  }
   PyMem_RawFree(m);
+  imu_py_release(&work_arr);
   imu_py_release(&out);
   imu_py_release(&x);
   return ret;
@@ -651,9 +668,10 @@ static PyMethodDef allan_methods[] = {
      "out_x (len(y),) receives the phase X[i + 1] after each sample. GIL released."},
     {"allan_stream_finish", py_allan_stream_finish, METH_VARARGS,
      "allan_stream_finish(state, m, sums, out_avar, out_terms): AVAR (n_m,), terms (n_m,)."},
-    {"allan_noise_id", py_allan_noise_id, METH_VARARGS,
-     "allan_noise_id(x, m, out_alpha, max_points, min_points): lag-1 ACF noise exponent of\n"
-     "the phase x at every cluster size m into out_alpha (float64, NaN: too few points)."},
+    {"allan_noise_id", (PyCFunction)(void (*)(void))py_allan_noise_id, METH_VARARGS | METH_KEYWORDS,
+     "allan_noise_id(x, m, out_alpha, max_points, min_points, work=None): lag-1 ACF noise\n"
+     "exponent of the phase x at every cluster size m into out_alpha (float64, NaN: too few\n"
+     "points); work: optional float64 scratch of min(len(x), max_points) doubles."},
     {"allan_edf", py_allan_edf, METH_VARARGS,
      "allan_edf(alpha, m, n_phase, out_edf): Greenhall-Riley edf of the overlapping AVAR."},
     {NULL, NULL, 0, NULL}};

@@ -485,67 +485,116 @@ imu_status imu_allan_stream_finish(imu_allan_stream *st, const size_t *m, const 
 
 /* --- noise identification (Riley & Greenhall's lag-1 autocorrelation) ----------------------- */
 
-/* x (n,) less its least-squares quadratic in t = linspace(-1, 1, n), in place. Sums with two
- * interleaved accumulators each (the loop is latency bound otherwise). */
-static void detrend_quadratic(double *x, size_t n) {
+/* The abscissa of point i of n: t = linspace(-1, 1, n)[i] (numpy's formula, last point exact). */
+static double lin_t(size_t i, size_t n, double step) {
+  return i + 1 == n ? 1.0 : (double)i * step + -1.0;
+}
+
+/* Gather the n points x[0], x[m], ... into w, minus their least-squares quadratic in
+ * t = linspace(-1, 1, n); returns the sum of the residuals (for their mean). Two passes; the
+ * sums run over even and odd points separately (two independent chains: the loops are latency
+ * bound otherwise), in scalar variables the compiler keeps in registers. */
+static double gather_detrended(const double *x, size_t m, size_t n, double *w) {
   double step = 2.0 / (double)(n - 1);
-  double s2[2] = {0.0, 0.0}, s4[2] = {0.0, 0.0}, b0[2] = {0.0, 0.0}, b1[2] = {0.0, 0.0},
-         b2[2] = {0.0, 0.0};
-  for (size_t i = 0; i < n; ++i) {
-    double t = i + 1 == n ? 1.0 : (double)i * step + -1.0;
-    double t2 = t * t;
-    size_t q = i & 1u;
-    s2[q] += t2;
-    s4[q] += t2 * t2;
-    b0[q] += x[i];
-    b1[q] += t * x[i];
-    b2[q] += t2 * x[i];
+  double s2a = 0.0, s4a = 0.0, b0a = 0.0, b1a = 0.0, b2a = 0.0;
+  double s2b = 0.0, s4b = 0.0, b0b = 0.0, b1b = 0.0, b2b = 0.0;
+  size_t i = 0;
+  for (; i + 2 <= n; i += 2) {
+    double v = x[i * m], u = x[(i + 1) * m];
+    double t = lin_t(i, n, step), r = lin_t(i + 1, n, step);
+    double t2 = t * t, r2 = r * r;
+    w[i] = v;
+    w[i + 1] = u;
+    s2a += t2;
+    s4a += t2 * t2;
+    b0a += v;
+    b1a += t * v;
+    b2a += t2 * v;
+    s2b += r2;
+    s4b += r2 * r2;
+    b0b += u;
+    b1b += r * u;
+    b2b += r2 * u;
   }
-  double nd = (double)n, S2 = s2[0] + s2[1], S4 = s4[0] + s4[1];
-  double B0 = b0[0] + b0[1], B1 = b1[0] + b1[1], B2 = b2[0] + b2[1];
+  for (; i < n; ++i) {
+    double v = x[i * m], t = lin_t(i, n, step), t2 = t * t;
+    w[i] = v;
+    s2a += t2;
+    s4a += t2 * t2;
+    b0a += v;
+    b1a += t * v;
+    b2a += t2 * v;
+  }
+  double nd = (double)n, S2 = s2a + s2b, S4 = s4a + s4b;
+  double B0 = b0a + b0b, B1 = b1a + b1b, B2 = b2a + b2b;
   double c1 = B1 / S2;
   double det = nd * S4 - S2 * S2;
   double c0 = (B0 * S4 - S2 * B2) / det;
   double c2 = (nd * B2 - S2 * B0) / det;
-  for (size_t i = 0; i < n; ++i) {
-    double t = i + 1 == n ? 1.0 : (double)i * step + -1.0;
-    x[i] = ((x[i] - c0) - c1 * t) - c2 * (t * t);
+  double ra = 0.0, rb = 0.0;
+  for (i = 0; i + 2 <= n; i += 2) {
+    double t = lin_t(i, n, step), r = lin_t(i + 1, n, step);
+    double v = ((w[i] - c0) - c1 * t) - c2 * (t * t);
+    double u = ((w[i + 1] - c0) - c1 * r) - c2 * (r * r);
+    w[i] = v;
+    w[i + 1] = u;
+    ra += v;
+    rb += u;
   }
+  for (; i < n; ++i) {
+    double t = lin_t(i, n, step);
+    double v = ((w[i] - c0) - c1 * t) - c2 * (t * t);
+    w[i] = v;
+    ra += v;
+  }
+  return ra + rb;
 }
 
-/* Lag-1 autocorrelation of x (n,) about its mean; 0 for a constant x. Four accumulators per sum
- * (combined in a fixed order). */
-static double lag1_acf(const double *x, size_t n) {
-  double s[4] = {0.0, 0.0, 0.0, 0.0};
+/* Lag-1 autocorrelation of w (n,) about its mean mu; 0 for a constant w. Two chains per sum
+ * (even and odd points). */
+static double lag1_acf(const double *w, size_t n, double mu) {
+  double dena = 0.0, denb = 0.0, numa = 0.0, numb = 0.0;
   size_t i = 0;
-  for (; i + 4 <= n; i += 4) {
-    for (size_t q = 0; q < 4; ++q) {
-      s[q] += x[i + q];
-    }
+  double d = w[0] - mu;
+  for (; i + 3 <= n; i += 2) {
+    double e = w[i + 1] - mu, f = w[i + 2] - mu;
+    dena += d * d;
+    numa += d * e;
+    denb += e * e;
+    numb += e * f;
+    d = f;
   }
-  for (; i < n; ++i) {
-    s[0] += x[i];
-  }
-  double mu = ((s[0] + s[1]) + (s[2] + s[3])) / (double)n;
-  double den[4] = {0.0, 0.0, 0.0, 0.0}, num[4] = {0.0, 0.0, 0.0, 0.0};
-  i = 0;
-  for (; i + 5 <= n; i += 4) {
-    for (size_t q = 0; q < 4; ++q) {
-      double d = x[i + q] - mu;
-      den[q] += d * d;
-      num[q] += d * (x[i + q + 1] - mu);
-    }
-  }
-  for (; i < n; ++i) {
-    double d = x[i] - mu;
-    den[0] += d * d;
+  for (; i < n; ++i) { /* one or two points left; d = w[i] - mu */
+    dena += d * d;
     if (i + 1 < n) {
-      num[0] += d * (x[i + 1] - mu);
+      double e = w[i + 1] - mu;
+      numa += d * e;
+      d = e;
     }
   }
-  double dsum = (den[0] + den[1]) + (den[2] + den[3]);
-  double nsum = (num[0] + num[1]) + (num[2] + num[3]);
+  double dsum = dena + denb, nsum = numa + numb;
   return dsum == 0.0 ? 0.0 : nsum / dsum;
+}
+
+/* First difference of w (n,) in place (n - 1 values); returns their sum (telescoped: the sum of
+ * differences is w[n - 1] - w[0], but summed as the values are, to match the twin's rounding
+ * closely). */
+static double diff_in_place(double *w, size_t n) {
+  double sa = 0.0, sb = 0.0;
+  size_t i = 0;
+  for (; i + 2 < n; i += 2) {
+    double v = w[i + 1] - w[i], u = w[i + 2] - w[i + 1];
+    w[i] = v;
+    w[i + 1] = u;
+    sa += v;
+    sb += u;
+  }
+  for (; i + 1 < n; ++i) {
+    double v = w[i + 1] - w[i];
+    w[i] = v;
+    sa += v;
+  }
+  return sa + sb;
 }
 
 imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_points,
@@ -562,12 +611,9 @@ imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_
     *out_alpha = IMU_ALLAN_ALPHA_NONE;
     return IMU_OK;
   }
-  for (size_t i = 0; i < count; ++i) {
-    work[i] = x[i * m];
-  }
-  detrend_quadratic(work, count);
+  double total = gather_detrended(x, m, count, work);
   for (int d = 0;; ++d) {
-    double r1 = lag1_acf(work, count);
+    double r1 = lag1_acf(work, count, total / (double)count);
     if (!(r1 > -1.0)) {
       *out_alpha = 2; /* rho = -inf: the most negative correlation, clipped */
       return IMU_OK;
@@ -578,9 +624,7 @@ imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_
       *out_alpha = alpha < -2 ? -2 : (alpha > 2 ? 2 : alpha);
       return IMU_OK;
     }
-    for (size_t i = 0; i + 1 < count; ++i) {
-      work[i] = work[i + 1] - work[i];
-    }
+    total = diff_in_place(work, count);
     count -= 1;
   }
 }

@@ -1,6 +1,7 @@
 """Allan deviation benchmark: ours against allantools.oadev in the same run, and memory.
 
-Rows (median of a few repeats, white noise input):
+Rows (best of a few repeats for ours and the anchor alike: on a loaded shared machine the noise
+only adds time, so the minimum is the stable estimate; white noise input):
 - the public ``allan_deviation`` (validation, C OADEV, lag-1 ACF noise identification, Greenhall
   edf and the 68.3 % chi-squared bounds) against ``allantools.oadev`` (``data_type="freq"``, the
   same cluster sizes, no confidence intervals) on 190,001 and 10,000,000 samples (quick:
@@ -24,6 +25,8 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +36,7 @@ import pyarrow.parquet as pq
 
 import imulab
 from imulab import _core
-from imulab.bench import BenchRow, median_time
+from imulab.bench import BenchRow
 from imulab.core.allan import allan_deviation, stream_ring_bytes, tau_grid
 
 #: Indices per cache block of the blocked variant (IMU_ALLAN_SUM_BLOCK in csrc/allan.h).
@@ -42,6 +45,16 @@ BLOCK = 2048
 PEAK_RSS = Path(__file__).resolve().parents[3] / "scripts" / "peak_rss.py"
 #: Parquet rows per row group of the generated log.
 ROW_GROUP = 1 << 20
+
+
+def best_time(fn: Callable[[], Any], repeats: int) -> float:
+    """Shortest wall time in seconds of ``repeats`` calls of ``fn`` (no warm-up call)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
 
 
 def streamed_bytes(n: int, m: np.ndarray) -> int:
@@ -63,7 +76,7 @@ def streamed_bytes(n: int, m: np.ndarray) -> int:
 def _read_bandwidth(y: np.ndarray, repeats: int) -> float:
     """Streaming read rate in bytes/s of a numpy sum of y."""
     float(y.sum())
-    return y.nbytes / median_time(lambda: float(y.sum()), repeats)
+    return y.nbytes / best_time(lambda: float(y.sum()), repeats)
 
 
 def _speed_rows(
@@ -87,11 +100,11 @@ def _speed_rows(
         return allantools.oadev(y, rate=1.0, data_type="freq", taus=mf)
 
     kernel()
-    t_kernel = median_time(kernel, repeats)
+    t_kernel = best_time(kernel, repeats)
     res = public()
-    t_public = median_time(public, repeats)
+    t_public = best_time(public, repeats)
     ref = theirs()
-    t_anchor = median_time(theirs, anchor_repeats)
+    t_anchor = best_time(theirs, anchor_repeats)
     k = min(len(ref[1]), m.size)
     rel = float(np.max(np.abs(res.adev[:k] / ref[1][:k] - 1.0)))
     anchor = f"allantools {allantools.__version__} oadev"

@@ -12,6 +12,7 @@ differences", PTTI 2003), the one Stable32 uses, for the 68.3 % chi-squared inte
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -43,6 +44,10 @@ FS_MIN = 1e-6
 FS_MAX = 1e9
 #: Largest |sample| accepted (IMU_ALLAN_MAX_ABS in csrc/include/imucore/allan.h).
 MAX_ABS_SAMPLE = 1e100
+#: Scratch buffers up to this many doubles (4 MiB) are kept per thread and reused: a fresh
+#: buffer costs a page fault per 4 KiB page on first touch, as much as the 190,001-sample OADEV
+#: itself; larger arrays get transparent huge pages from numpy and are allocated per call.
+SCRATCH_MAX_DOUBLES = 1 << 19
 #: Largest log for taus="all" (every m = 1 .. (n - 1) / 2: about n^2 / 4 second differences).
 ALL_TAUS_MAX_SAMPLES = 1_000_000
 
@@ -473,6 +478,21 @@ def chi2_bounds(avar: np.ndarray, edf: np.ndarray) -> tuple[np.ndarray, np.ndarr
 # --- the same in C, for every tau at once (the facade's path) ---------------------------------
 
 
+_scratch = threading.local()
+
+
+def _scratch_array(name: str, size: int) -> np.ndarray:
+    """A float64 (size,) scratch array of this thread, reused across calls while it is at most
+    SCRATCH_MAX_DOUBLES long (the caller must not keep it)."""
+    if size > SCRATCH_MAX_DOUBLES:
+        return np.empty(size)
+    buf = getattr(_scratch, name, None)
+    if buf is None or buf.size < size:
+        buf = np.zeros(max(size, 1 << 12))
+        setattr(_scratch, name, buf)
+    return np.asarray(buf[:size])
+
+
 def identify_noise_c(phase: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, list[str]]:
     """:func:`identify_noise` with the lag-1 ACF of every tau in C (csrc imu_allan_noise_id).
 
@@ -488,7 +508,10 @@ def identify_noise_c(phase: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, list
     alpha : (n_tau,) int64, and the notes of :func:`identify_noise`.
     """
     raw = np.empty(m.size)
-    _core.allan_noise_id(phase, m.astype(np.float64), raw, NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS)
+    work = _scratch_array("noise", min(phase.size, NOISE_ID_MAX_POINTS))
+    _core.allan_noise_id(
+        phase, m.astype(np.float64), raw, NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS, work=work
+    )
     return _carry_over(raw)
 
 
@@ -530,7 +553,8 @@ def edf_c(alpha: np.ndarray, m: np.ndarray, n_phase: int) -> np.ndarray:
 def _c_avar(
     y: np.ndarray, m: np.ndarray, blocked: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """AVAR (n_m,) or (n_m, k), terms (n_m,) and the phase (k, n + 1) from the C core.
+    """AVAR (n_m,) or (n_m, k), terms (n_m,) and the phase (k, n + 1) from the C core (the
+    phase may be this thread's scratch buffer: use it before the next call).
 
     A NaN / inf or beyond-MAX_ABS_SAMPLE sample (found by the C phase build) raises the
     InputError of :func:`_find_bad_sample`.
@@ -538,7 +562,7 @@ def _c_avar(
     k = 1 if y.ndim == 1 else y.shape[1]
     out = np.empty((m.size,) if y.ndim == 1 else (m.size, k))
     terms = np.empty(m.size)
-    phase = np.empty((k, y.shape[0] + 1))
+    phase = _scratch_array("phase", k * (y.shape[0] + 1)).reshape(k, y.shape[0] + 1)
     try:
         _core.allan_overlapping(
             y, m.astype(np.float64), out, terms, blocked=blocked, out_phase=phase
