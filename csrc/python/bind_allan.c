@@ -543,7 +543,8 @@ static PyObject *py_allan_noise_id(PyObject *self, PyObject *args, PyObject *kwa
   }
   imu_py_array x, out, work_arr;
   x.held = out.held = work_arr.held = 0;
-  size_t *m = NULL, n_m = 0;
+  size_t *m = NULL, n_m = 0, *next = NULL;
+  int *alpha = NULL;
   double *work = NULL;
   PyObject *ret = NULL;
   if (imu_py_get_array(x_obj, "x", 1, 1, 0, &x) != 0 ||
@@ -554,39 +555,52 @@ static PyObject *py_allan_noise_id(PyObject *self, PyObject *args, PyObject *kwa
       imu_py_check_shape(&out, "out_alpha", n_m, 0) != 0) {
     goto out;
   }
-  /* scratch: the decimated points of one tau, at most max_points (or fewer when x is short) */
-  size_t need = x.rows < (size_t)max_points ? x.rows : (size_t)max_points;
+  /* scratch: the decimated points of a group of taus, at least max_points */
+  size_t need = (size_t)max_points, have = need;
   if (work_obj != Py_None) {
     if (imu_py_get_array(work_obj, "work", 1, 1, 1, &work_arr) != 0) {
       goto out;
     }
     if (work_arr.rows < need) {
-      PyErr_Format(PyExc_ValueError, "work: expected at least %zu doubles, got %zu", need,
-                   work_arr.rows);
+      PyErr_Format(PyExc_ValueError, "work: expected at least max_points = %zu doubles, got %zu",
+                   need, work_arr.rows);
       goto out;
     }
     work = work_arr.data;
+    have = work_arr.rows;
   } else {
-    work = PyMem_RawMalloc((need > 0 ? need : 1) * sizeof(double));
+    work = PyMem_RawMalloc(need * sizeof(double));
     if (work == NULL) {
       PyErr_NoMemory();
       goto out;
     }
   }
-  Py_BEGIN_ALLOW_THREADS;
-  for (size_t j = 0; j < n_m; ++j) {
-    int alpha = IMU_ALLAN_ALPHA_NONE;
-    imu_allan_noise_id(x.data, x.rows, m[j], (size_t)max_points, (size_t)min_points, 2, work,
-                       &alpha);
-    out.data[j] = alpha == IMU_ALLAN_ALPHA_NONE ? NAN : (double)alpha;
+  next = PyMem_RawMalloc(n_m * sizeof(size_t));
+  alpha = PyMem_RawMalloc(n_m * sizeof(int));
+  if (next == NULL || alpha == NULL) {
+    PyErr_NoMemory();
+    goto out;
   }
+  imu_status st;
+  Py_BEGIN_ALLOW_THREADS;
+  st = imu_allan_noise_id_all(x.data, x.rows, m, n_m, (size_t)max_points, (size_t)min_points, 2,
+                              work, have, next, alpha);
   Py_END_ALLOW_THREADS;
+  if (st != IMU_OK) {
+    imu_py_status_error(st, "imu_allan_noise_id_all");
+    goto out;
+  }
+  for (size_t j = 0; j < n_m; ++j) {
+    out.data[j] = alpha[j] == IMU_ALLAN_ALPHA_NONE ? NAN : (double)alpha[j];
+  }
   ret = Py_None;
   Py_INCREF(ret);
 out:
   if (!work_arr.held) {
     PyMem_RawFree(work);
   }
+  PyMem_RawFree(next);
+  PyMem_RawFree(alpha);
   PyMem_RawFree(m);
   imu_py_release(&work_arr);
   imu_py_release(&out);
@@ -671,7 +685,8 @@ static PyMethodDef allan_methods[] = {
     {"allan_noise_id", (PyCFunction)(void (*)(void))py_allan_noise_id, METH_VARARGS | METH_KEYWORDS,
      "allan_noise_id(x, m, out_alpha, max_points, min_points, work=None): lag-1 ACF noise\n"
      "exponent of the phase x at every cluster size m into out_alpha (float64, NaN: too few\n"
-     "points); work: optional float64 scratch of min(len(x), max_points) doubles."},
+     "points); work: optional float64 scratch of >= max_points doubles (more: larger groups of\n"
+     "taus per sweep of x)."},
     {"allan_edf", py_allan_edf, METH_VARARGS,
      "allan_edf(alpha, m, n_phase, out_edf): Greenhall-Riley edf of the overlapping AVAR."},
     {NULL, NULL, 0, NULL}};

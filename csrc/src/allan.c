@@ -487,7 +487,8 @@ imu_status imu_allan_stream_finish(imu_allan_stream *st, const size_t *m, const 
 
 /* The abscissa of point i of n: t = linspace(-1, 1, n)[i] (numpy's formula, last point exact). */
 static double lin_t(size_t i, size_t n, double step) {
-  return i + 1 == n ? 1.0 : (double)i * step + -1.0;
+  /* through a signed integer: x86-64 converts int64 to double in one instruction */
+  return i + 1 == n ? 1.0 : (double)(long long)i * step + -1.0;
 }
 
 /* Gather the n points x[0], x[m], ... into w, minus their least-squares quadratic in
@@ -597,6 +598,30 @@ static double diff_in_place(double *w, size_t n) {
   return sa + sb;
 }
 
+/* Points of the phase decimated by m that the identification uses: min(ceil(n_x / m), max). */
+static size_t decimated_count(size_t n_x, size_t m, size_t max_points) {
+  size_t count = n_x / m + (n_x % m != 0);
+  return count < max_points ? count : max_points;
+}
+
+/* alpha from the detrended points w (count,) whose sum is total: difference until rho < 0.25 or
+ * dmax differences (w is overwritten). */
+static int alpha_of(double *w, size_t count, double total, int dmax) {
+  for (int d = 0;; ++d) {
+    double r1 = lag1_acf(w, count, total / (double)count);
+    if (!(r1 > -1.0)) {
+      return 2; /* rho = -inf: the most negative correlation, clipped */
+    }
+    double rho = r1 / (1.0 + r1);
+    if (rho < 0.25 || d >= dmax) {
+      int alpha = (int)(-nearbyint(2.0 * rho)) - 2 * d + 2;
+      return alpha < -2 ? -2 : (alpha > 2 ? 2 : alpha);
+    }
+    total = diff_in_place(w, count);
+    count -= 1;
+  }
+}
+
 imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_points,
                               size_t min_points, int dmax, double *work, int *out_alpha) {
   if (x == NULL || work == NULL || out_alpha == NULL) {
@@ -605,28 +630,77 @@ imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_
   if (m == 0 || min_points < 3 || max_points < min_points || dmax < 0) {
     return IMU_ERR_SIZE;
   }
-  size_t count = n_x / m + (n_x % m != 0);
-  count = count < max_points ? count : max_points;
+  size_t count = decimated_count(n_x, m, max_points);
   if (count < min_points) {
     *out_alpha = IMU_ALLAN_ALPHA_NONE;
     return IMU_OK;
   }
-  double total = gather_detrended(x, m, count, work);
-  for (int d = 0;; ++d) {
-    double r1 = lag1_acf(work, count, total / (double)count);
-    if (!(r1 > -1.0)) {
-      *out_alpha = 2; /* rho = -inf: the most negative correlation, clipped */
-      return IMU_OK;
-    }
-    double rho = r1 / (1.0 + r1);
-    if (rho < 0.25 || d >= dmax) {
-      int alpha = (int)(-nearbyint(2.0 * rho)) - 2 * d + 2;
-      *out_alpha = alpha < -2 ? -2 : (alpha > 2 ? 2 : alpha);
-      return IMU_OK;
-    }
-    total = diff_in_place(work, count);
-    count -= 1;
+  *out_alpha = alpha_of(work, count, gather_detrended(x, m, count, work), dmax);
+  return IMU_OK;
+}
+
+/* Phase points per sweep chunk of imu_allan_noise_id_all: 64 KiB, resident in L2 while every
+ * tau of a group takes its points from it. */
+#define NOISE_SWEEP 8192u
+
+imu_status imu_allan_noise_id_all(const double *x, size_t n_x, const size_t *m, size_t n_m,
+                                  size_t max_points, size_t min_points, int dmax, double *work,
+                                  size_t work_len, size_t *next, int *out_alpha) {
+  if (x == NULL || m == NULL || work == NULL || next == NULL || out_alpha == NULL) {
+    return IMU_ERR_NULL;
   }
+  if (min_points < 3 || max_points < min_points || dmax < 0 || work_len < max_points) {
+    return IMU_ERR_SIZE;
+  }
+  for (size_t j = 0; j < n_m; ++j) {
+    if (m[j] == 0) {
+      return IMU_ERR_SIZE;
+    }
+  }
+  size_t j0 = 0;
+  while (j0 < n_m) {
+    /* a group of taus whose points fit in work together */
+    size_t j1 = j0, used = 0, hi = 0;
+    while (j1 < n_m) {
+      size_t c = decimated_count(n_x, m[j1], max_points);
+      c = c < min_points ? 0 : c;
+      if (used + c > work_len) {
+        break;
+      }
+      next[j1] = 0;
+      used += c;
+      hi = c > 0 && (c - 1) * m[j1] > hi ? (c - 1) * m[j1] : hi;
+      ++j1;
+    }
+    /* one sweep over x in chunks: every tau takes its points x[i m] inside the chunk */
+    for (size_t p0 = 0; p0 <= hi; p0 += NOISE_SWEEP) {
+      size_t p1 = p0 + NOISE_SWEEP;
+      double *w = work;
+      for (size_t j = j0; j < j1; ++j) {
+        size_t c = decimated_count(n_x, m[j], max_points);
+        c = c < min_points ? 0 : c;
+        size_t i = next[j];
+        while (i < c && i * m[j] < p1) {
+          w[i] = x[i * m[j]];
+          ++i;
+        }
+        next[j] = i;
+        w += c;
+      }
+    }
+    double *w = work;
+    for (size_t j = j0; j < j1; ++j) {
+      size_t c = decimated_count(n_x, m[j], max_points);
+      if (c < min_points) {
+        out_alpha[j] = IMU_ALLAN_ALPHA_NONE;
+        continue;
+      }
+      out_alpha[j] = alpha_of(w, c, gather_detrended(w, 1, c, w), dmax);
+      w += c;
+    }
+    j0 = j1;
+  }
+  return IMU_OK;
 }
 
 /* --- equivalent degrees of freedom (Greenhall & Riley 2003, d = 2) ------------------------- */

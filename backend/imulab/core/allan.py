@@ -508,7 +508,8 @@ def identify_noise_c(phase: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, list
     alpha : (n_tau,) int64, and the notes of :func:`identify_noise`.
     """
     raw = np.empty(m.size)
-    work = _scratch_array("noise", min(phase.size, NOISE_ID_MAX_POINTS))
+    points = int(np.minimum(-(-phase.size // m), NOISE_ID_MAX_POINTS).sum())
+    work = _scratch_array("noise", max(NOISE_ID_MAX_POINTS, min(points, SCRATCH_MAX_DOUBLES)))
     _core.allan_noise_id(
         phase, m.astype(np.float64), raw, NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS, work=work
     )

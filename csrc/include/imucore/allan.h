@@ -168,6 +168,17 @@ imu_status imu_allan_stream_finish(imu_allan_stream *st, const size_t *m, const 
 imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_points,
                               size_t min_points, int dmax, double *work, int *out_alpha);
 
+/* imu_allan_noise_id for every cluster size m[j] into out_alpha[j] (bit for bit the same), the
+ * taus in groups whose decimated points fit in work together, each group's points gathered in
+ * one sweep over x in L2-sized chunks (the phase is read once per group, not once per tau).
+ *   work:  (work_len,) caller-owned scratch, work_len >= max_points
+ *   next:  (n_m,) caller-owned scratch
+ * Returns IMU_ERR_NULL, IMU_ERR_SIZE (an m == 0, min_points < 3, max_points < min_points,
+ * work_len < max_points) or IMU_OK. */
+imu_status imu_allan_noise_id_all(const double *x, size_t n_x, const size_t *m, size_t n_m,
+                                  size_t max_points, size_t min_points, int dmax, double *work,
+                                  size_t work_len, size_t *next, int *out_alpha);
+
 /* Equivalent degrees of freedom of the overlapping (or not) Allan variance at cluster size m
  * over n_phase phase points for the noise exponent alpha (-2..2), by Greenhall and Riley's
  * algorithm (PTTI 2003; unmodified variance, d = 2, F = m, S = m or 1). Returns NaN for an alpha
