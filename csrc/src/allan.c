@@ -604,6 +604,16 @@ static size_t decimated_count(size_t n_x, size_t m, size_t max_points) {
   return count < max_points ? count : max_points;
 }
 
+/* v rounded to the nearest integer, ties to even (Python's round; nearbyint is not on every
+ * bare-metal libm). */
+static double round_half_even(double v) {
+  double f = floor(v), frac = v - f;
+  if (frac != 0.5) {
+    return frac > 0.5 ? f + 1.0 : f;
+  }
+  return f * 0.5 == floor(f * 0.5) ? f : f + 1.0;
+}
+
 /* alpha from the detrended points w (count,) whose sum is total: difference until rho < 0.25 or
  * dmax differences (w is overwritten). */
 static int alpha_of(double *w, size_t count, double total, int dmax) {
@@ -614,8 +624,8 @@ static int alpha_of(double *w, size_t count, double total, int dmax) {
     }
     double rho = r1 / (1.0 + r1);
     if (rho < 0.25 || d >= dmax) {
-      int alpha = (int)(-nearbyint(2.0 * rho)) - 2 * d + 2;
-      return alpha < -2 ? -2 : (alpha > 2 ? 2 : alpha);
+      double alpha = -round_half_even(2.0 * rho) - 2.0 * (double)d + 2.0;
+      return alpha < -2.0 ? -2 : (alpha > 2.0 ? 2 : (int)alpha);
     }
     total = diff_in_place(w, count);
     count -= 1;
