@@ -227,3 +227,44 @@ def test_progress_bar_draws_on_its_stream(tmp_path: Path) -> None:
     assert "100.0 %" in buf.getvalue() and buf.getvalue().endswith("\n")
     out = analyse_parquet(open_parquet(path, None), "octave", show_progress=False)
     assert np.array_equal(np.array(out["acc"]["adev"][0]), allan_deviation(y, 10.0).adev)
+
+
+def test_noise_id_binding_checks_its_scratch() -> None:
+    phase = np.cumsum(np.random.default_rng(0).standard_normal(1001))
+    out = np.empty(2)
+    with pytest.raises(ValueError, match="work: expected at least max_points"):
+        _core.allan_noise_id(phase, [1, 2], out, 1000, 30, work=np.empty(999))
+    _core.allan_noise_id(phase, [1, 2], out, 1000, 30, work=np.empty(1000))
+    assert np.array_equal(out, identify_noise(phase, np.array([1, 2]))[0].astype(float))
+
+
+# --- scripts/peak_rss.py ------------------------------------------------------------------------
+
+PEAK_RSS = Path(__file__).resolve().parents[2] / "scripts" / "peak_rss.py"
+
+
+def test_peak_rss_of_a_command_and_of_a_running_process() -> None:
+    import subprocess
+    import sys
+
+    grab = "import numpy as np, time; a = np.ones(40_000_000); time.sleep(0.3)"  # 320 MB touched
+    done = subprocess.run(
+        [sys.executable, str(PEAK_RSS), "--json", "--", sys.executable, "-c", grab],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    peak = json.loads(done.stdout)["peak_rss_bytes"]
+    assert 320e6 <= peak < 1.5e9
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.5); " + grab])
+    try:
+        done = subprocess.run(
+            [sys.executable, str(PEAK_RSS), "--json", "--pid", str(child.pid), "--until-exit"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    finally:
+        child.wait()
+    watched = json.loads(done.stdout)
+    assert 320e6 <= watched["peak_rss_bytes"] < 1.5e9 and watched["method"] in ("VmHWM", "poll")
