@@ -491,26 +491,33 @@ static double lin_t(size_t i, size_t n, double step) {
   return i + 1 == n ? 1.0 : (double)(long long)i * step + -1.0;
 }
 
-/* Gather the n points x[0], x[m], ... into w, minus their least-squares quadratic in
- * t = linspace(-1, 1, n); returns the sum of the residuals (for their mean). Two passes; the
- * sums run over even and odd points separately (two independent chains: the loops are latency
- * bound otherwise), in scalar variables the compiler keeps in registers. */
-static double gather_detrended(const double *x, size_t m, size_t n, double *w) {
-  double step = 2.0 / (double)(n - 1);
-  double s2a = 0.0, s4a = 0.0, b0a = 0.0, b1a = 0.0, b2a = 0.0;
-  double s2b = 0.0, s4b = 0.0, b0b = 0.0, b1b = 0.0, b2b = 0.0;
+/* Least-squares quadratic c0 + c1 t + c2 t^2 in t = linspace(-1, 1, n) of the n points
+ * x[0], x[m], ... (gathered into w), and the sum of its residuals (analytic: B0 - n c0 - S1 c1 -
+ * S2 c2). Sums over even and odd points separately (two independent chains: the loop is latency
+ * bound otherwise), in scalars the compiler keeps in registers. */
+typedef struct {
+  double c0, c1, c2, step, sum_r;
+} quad_fit;
+
+static quad_fit gather_fit(const double *x, size_t m, size_t n, double *w) {
+  quad_fit q;
+  q.step = 2.0 / (double)(n - 1);
+  double s1a = 0.0, s2a = 0.0, s4a = 0.0, b0a = 0.0, b1a = 0.0, b2a = 0.0;
+  double s1b = 0.0, s2b = 0.0, s4b = 0.0, b0b = 0.0, b1b = 0.0, b2b = 0.0;
   size_t i = 0;
   for (; i + 2 <= n; i += 2) {
     double v = x[i * m], u = x[(i + 1) * m];
-    double t = lin_t(i, n, step), r = lin_t(i + 1, n, step);
+    double t = lin_t(i, n, q.step), r = lin_t(i + 1, n, q.step);
     double t2 = t * t, r2 = r * r;
     w[i] = v;
     w[i + 1] = u;
+    s1a += t;
     s2a += t2;
     s4a += t2 * t2;
     b0a += v;
     b1a += t * v;
     b2a += t2 * v;
+    s1b += r;
     s2b += r2;
     s4b += r2 * r2;
     b0b += u;
@@ -518,84 +525,76 @@ static double gather_detrended(const double *x, size_t m, size_t n, double *w) {
     b2b += r2 * u;
   }
   for (; i < n; ++i) {
-    double v = x[i * m], t = lin_t(i, n, step), t2 = t * t;
+    double v = x[i * m], t = lin_t(i, n, q.step), t2 = t * t;
     w[i] = v;
+    s1a += t;
     s2a += t2;
     s4a += t2 * t2;
     b0a += v;
     b1a += t * v;
     b2a += t2 * v;
   }
-  double nd = (double)n, S2 = s2a + s2b, S4 = s4a + s4b;
+  double nd = (double)n, S1 = s1a + s1b, S2 = s2a + s2b, S4 = s4a + s4b;
   double B0 = b0a + b0b, B1 = b1a + b1b, B2 = b2a + b2b;
-  double c1 = B1 / S2;
   double det = nd * S4 - S2 * S2;
-  double c0 = (B0 * S4 - S2 * B2) / det;
-  double c2 = (nd * B2 - S2 * B0) / det;
-  double ra = 0.0, rb = 0.0;
-  for (i = 0; i + 2 <= n; i += 2) {
-    double t = lin_t(i, n, step), r = lin_t(i + 1, n, step);
-    double v = ((w[i] - c0) - c1 * t) - c2 * (t * t);
-    double u = ((w[i + 1] - c0) - c1 * r) - c2 * (r * r);
-    w[i] = v;
-    w[i + 1] = u;
-    ra += v;
-    rb += u;
-  }
-  for (; i < n; ++i) {
-    double t = lin_t(i, n, step);
-    double v = ((w[i] - c0) - c1 * t) - c2 * (t * t);
-    w[i] = v;
-    ra += v;
-  }
-  return ra + rb;
+  q.c1 = B1 / S2;
+  q.c0 = (B0 * S4 - S2 * B2) / det;
+  q.c2 = (nd * B2 - S2 * B0) / det;
+  q.sum_r = ((B0 - nd * q.c0) - S1 * q.c1) - S2 * q.c2;
+  return q;
 }
 
-/* Lag-1 autocorrelation of w (n,) about its mean mu; 0 for a constant w. Two chains per sum
- * (even and odd points). */
-static double lag1_acf(const double *w, size_t n, double mu) {
-  double dena = 0.0, denb = 0.0, numa = 0.0, numb = 0.0;
-  size_t i = 0;
-  double d = w[0] - mu;
-  for (; i + 3 <= n; i += 2) {
-    double e = w[i + 1] - mu, f = w[i + 2] - mu;
-    dena += d * d;
-    numa += d * e;
-    denb += e * e;
-    numb += e * f;
-    d = f;
-  }
-  for (; i < n; ++i) { /* one or two points left; d = w[i] - mu */
-    dena += d * d;
-    if (i + 1 < n) {
-      double e = w[i + 1] - mu;
-      numa += d * e;
-      d = e;
+/* Residual of point i of w about the fit. */
+static double resid(const quad_fit *q, const double *w, size_t i, size_t n) {
+  double t = lin_t(i, n, q->step);
+  return ((w[i] - q->c0) - q->c1 * t) - q->c2 * (t * t);
+}
+
+/* Lag-1 autocorrelations r1[d] of the residuals (d = 0), their first (d = 1) and second (d = 2)
+ * differences, in one pass over w: the means are known beforehand (the fit's residual sum, and
+ * the telescoped sums of the differences), so every sum runs about its mean directly. Needs
+ * n >= 4. */
+static void lag1_all(const quad_fit *q, const double *w, size_t n, double r1[3]) {
+  double ra = resid(q, w, 0, n), rb = resid(q, w, 1, n);
+  double ry = resid(q, w, n - 2, n), rz = resid(q, w, n - 1, n);
+  double mu0 = q->sum_r / (double)n;
+  double mu1 = (rz - ra) / (double)(n - 1);
+  double mu2 = ((rz - ry) - (rb - ra)) / (double)(n - 2);
+  double den0 = 0.0, num0 = 0.0, den1 = 0.0, num1 = 0.0, den2 = 0.0, num2 = 0.0;
+  /* i = 0 and 1 by hand: the first point of each series */
+  double r_prev = ra, dev0_prev = ra - mu0;
+  den0 += dev0_prev * dev0_prev;
+  double e_prev = rb - ra, dev1_prev = e_prev - mu1;
+  double dev0 = rb - mu0;
+  den0 += dev0 * dev0;
+  num0 += dev0_prev * dev0;
+  den1 += dev1_prev * dev1_prev;
+  dev0_prev = dev0;
+  r_prev = rb;
+  double dev2_prev = 0.0;
+  for (size_t i = 2; i < n; ++i) {
+    double r = resid(q, w, i, n);
+    double d0 = r - mu0;
+    double e = r - r_prev;
+    double d1 = e - mu1;
+    double d2 = (e - e_prev) - mu2;
+    den0 += d0 * d0;
+    num0 += dev0_prev * d0;
+    den1 += d1 * d1;
+    num1 += dev1_prev * d1;
+    den2 += d2 * d2;
+    if (i >= 3) {
+      num2 += dev2_prev * d2;
     }
+    dev0_prev = d0;
+    dev1_prev = d1;
+    dev2_prev = d2;
+    e_prev = e;
+    r_prev = r;
   }
-  double dsum = dena + denb, nsum = numa + numb;
-  return dsum == 0.0 ? 0.0 : nsum / dsum;
-}
-
-/* First difference of w (n,) in place (n - 1 values); returns their sum (telescoped: the sum of
- * differences is w[n - 1] - w[0], but summed as the values are, to match the twin's rounding
- * closely). */
-static double diff_in_place(double *w, size_t n) {
-  double sa = 0.0, sb = 0.0;
-  size_t i = 0;
-  for (; i + 2 < n; i += 2) {
-    double v = w[i + 1] - w[i], u = w[i + 2] - w[i + 1];
-    w[i] = v;
-    w[i + 1] = u;
-    sa += v;
-    sb += u;
-  }
-  for (; i + 1 < n; ++i) {
-    double v = w[i + 1] - w[i];
-    w[i] = v;
-    sa += v;
-  }
-  return sa + sb;
+  r1[0] = den0 == 0.0 ? 0.0 : num0 / den0;
+  r1[1] = den1 == 0.0 ? 0.0 : num1 / den1;
+  r1[2] = den2 == 0.0 ? 0.0 : num2 / den2;
 }
 
 /* Points of the phase decimated by m that the identification uses: min(ceil(n_x / m), max). */
@@ -614,21 +613,23 @@ static double round_half_even(double v) {
   return f * 0.5 == floor(f * 0.5) ? f : f + 1.0;
 }
 
-/* alpha from the detrended points w (count,) whose sum is total: difference until rho < 0.25 or
- * dmax differences (w is overwritten). */
-static int alpha_of(double *w, size_t count, double total, int dmax) {
+/* alpha of the n points x[0], x[m], ... (w: (n,) scratch): Riley's rule on the lag-1
+ * autocorrelations of the detrended points and their differences, the first d with
+ * rho = r1 / (1 + r1) < 0.25 (or d = dmax) deciding. */
+static int alpha_of(const double *x, size_t m, size_t n, double *w, int dmax) {
+  quad_fit q = gather_fit(x, m, n, w);
+  double r1[3];
+  lag1_all(&q, w, n, r1);
+  int dlim = dmax < 2 ? dmax : 2;
   for (int d = 0;; ++d) {
-    double r1 = lag1_acf(w, count, total / (double)count);
-    if (!(r1 > -1.0)) {
+    if (!(r1[d] > -1.0)) {
       return 2; /* rho = -inf: the most negative correlation, clipped */
     }
-    double rho = r1 / (1.0 + r1);
-    if (rho < 0.25 || d >= dmax) {
+    double rho = r1[d] / (1.0 + r1[d]);
+    if (rho < 0.25 || d >= dlim) {
       double alpha = -round_half_even(2.0 * rho) - 2.0 * (double)d + 2.0;
       return alpha < -2.0 ? -2 : (alpha > 2.0 ? 2 : (int)alpha);
     }
-    total = diff_in_place(w, count);
-    count -= 1;
   }
 }
 
@@ -645,7 +646,7 @@ imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_
     *out_alpha = IMU_ALLAN_ALPHA_NONE;
     return IMU_OK;
   }
-  *out_alpha = alpha_of(work, count, gather_detrended(x, m, count, work), dmax);
+  *out_alpha = alpha_of(x, m, count, work, dmax);
   return IMU_OK;
 }
 
@@ -705,7 +706,7 @@ imu_status imu_allan_noise_id_all(const double *x, size_t n_x, const size_t *m, 
         out_alpha[j] = IMU_ALLAN_ALPHA_NONE;
         continue;
       }
-      out_alpha[j] = alpha_of(w, c, gather_detrended(w, 1, c, w), dmax);
+      out_alpha[j] = alpha_of(w, 1, c, w, dmax);
       w += c;
     }
     j0 = j1;

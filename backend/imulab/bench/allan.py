@@ -8,9 +8,10 @@ only adds time, so the minimum is the stable estimate; white noise input):
   1,000,000), octave and dense taus: target >= 10x (quick runs: >= 5x, so the CI's check holds
   on a loaded machine);
 - the C kernel alone (cache-blocked variant, caller-owned phase) against the same anchor, and
-  against the memory-streaming floor: a numpy sum of the array measured in the same run gives
-  the read bandwidth, the bytes the blocked algorithm must move over it is the floor: target
-  within 1.5x (quick: 3x, the 1e6-sample arrays sit in cache);
+  against the memory-streaming floor: a numpy sum of the array, timed alternately with the
+  kernel, gives the read bandwidth, the bytes the blocked algorithm must move over it is the
+  floor (10,000,000 samples, octave taus, in quick runs too: smaller arrays sit in cache):
+  target within 1.5x (quick: 2x);
 - ``imulab allan FILE.parquet`` on a single-channel Parquet log of 100,000,000 samples (quick:
   2,000,000), peak RSS of the process measured by scripts/peak_rss.py (wait4's ru_maxrss): target
   <= 1 GB (quick: <= 600 MB); the quick row also checks the streamed ADEV equals the in-memory
@@ -73,10 +74,17 @@ def streamed_bytes(n: int, m: np.ndarray) -> int:
     return build + 8 * (base + sum(lengths.values()))
 
 
-def _read_bandwidth(y: np.ndarray, repeats: int) -> float:
-    """Streaming read rate in bytes/s of a numpy sum of y."""
+def _kernel_and_floor(
+    kernel: Callable[[], Any], y: np.ndarray, repeats: int
+) -> tuple[float, float]:
+    """Best kernel time and best numpy-sum read bandwidth (bytes/s) of y, the two measured
+    alternately so a load burst on the shared machine hits both alike."""
+    t_kernel, t_sum = math.inf, math.inf
     float(y.sum())
-    return y.nbytes / best_time(lambda: float(y.sum()), repeats)
+    for _ in range(repeats):
+        t_kernel = min(t_kernel, best_time(kernel, 1))
+        t_sum = min(t_sum, best_time(lambda: float(y.sum()), 1))
+    return t_kernel, y.nbytes / t_sum
 
 
 def _speed_rows(
@@ -133,25 +141,36 @@ def _speed_rows(
             note="cache-blocked, caller-owned phase",
         ),
     ]
-    if taus == "octave" and n >= 1_000_000:
-        bw = _read_bandwidth(y, repeats)
-        nbytes = streamed_bytes(n, m)
-        t_floor = nbytes / bw
-        limit = 3.0 if quick else 1.5
-        rows.append(
-            BenchRow(
-                name=f"C kernel vs memory floor, {label}",
-                ours_s=t_kernel,
-                anchor="streaming floor",
-                anchor_s=t_floor,
-                ratio=t_floor / t_kernel,
-                target=f"<= {limit:g}x floor",
-                ok=t_kernel <= limit * t_floor,
-                note=f"{nbytes / 1e9:.2f} GB at numpy-sum {bw / 1e9:.1f} GB/s; "
-                f"ours / floor = {t_kernel / t_floor:.2f}",
-            )
-        )
     return rows
+
+
+def _floor_row(n: int, repeats: int, quick: bool) -> BenchRow:
+    """The blocked kernel on n samples (octave taus) against the memory-streaming floor."""
+    y = np.random.default_rng(0).standard_normal(n)
+    m = tau_grid(n, 1.0, "octave")
+    mf = m.astype(np.float64)
+    out = np.empty(m.size)
+    phase = np.zeros((1, n + 1))
+
+    def kernel() -> None:
+        _core.allan_overlapping(y, mf, out, None, blocked=True, out_phase=phase)
+
+    kernel()
+    t_kernel, bw = _kernel_and_floor(kernel, y, repeats)
+    nbytes = streamed_bytes(n, m)
+    t_floor = nbytes / bw
+    limit = 2.0 if quick else 1.5
+    return BenchRow(
+        name=f"C kernel vs memory floor, {n:,} samples, octave taus ({m.size})",
+        ours_s=t_kernel,
+        anchor="streaming floor",
+        anchor_s=t_floor,
+        ratio=t_floor / t_kernel,
+        target=f"<= {limit:g}x floor",
+        ok=t_kernel <= limit * t_floor,
+        note=f"{nbytes / 1e9:.2f} GB at numpy-sum {bw / 1e9:.1f} GB/s (timed alternately); "
+        f"ours / floor = {t_kernel / t_floor:.2f}",
+    )
 
 
 def write_log(path: Path, n: int, rate: float) -> None:
@@ -203,11 +222,13 @@ def _rss_row(n: int, quick: bool) -> BenchRow:
 
 def run(quick: bool) -> list[BenchRow]:
     """Public call and kernel vs allantools on 190,001 and 10,000,000 samples (quick:
-    1,000,000), octave and dense; the kernel vs the memory floor; the Parquet peak RSS."""
+    1,000,000), octave and dense; the kernel vs the memory floor (1e7 samples); the Parquet
+    peak RSS."""
     big = 1_000_000 if quick else 10_000_000
     rows: list[BenchRow] = []
     for taus in ("octave", "dense"):
         rows += _speed_rows(190_001, taus, repeats=11, anchor_repeats=5, quick=quick)
         rows += _speed_rows(big, taus, repeats=3 if quick else 5, anchor_repeats=1, quick=quick)
+    rows.append(_floor_row(10_000_000, repeats=5, quick=quick))
     rows.append(_rss_row(2_000_000 if quick else 100_000_000, quick))
     return rows
