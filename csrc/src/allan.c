@@ -492,109 +492,172 @@ static double lin_t(size_t i, size_t n, double step) {
 }
 
 /* Least-squares quadratic c0 + c1 t + c2 t^2 in t = linspace(-1, 1, n) of the n points
- * x[0], x[m], ... (gathered into w), and the sum of its residuals (analytic: B0 - n c0 - S1 c1 -
- * S2 c2). Sums over even and odd points separately (two independent chains: the loop is latency
- * bound otherwise), in scalars the compiler keeps in registers. */
+ * x[0], x[m], ... (gathered into w), and the sum of its residuals (analytic: B0 - n c0 - S2 c2,
+ * as sum t = 0). The moments of t are closed forms: with u_i = 2 i - (n - 1),
+ * sum u^2 = n (n^2 - 1) / 3 and sum u^4 = n (n^2 - 1) (3 n^2 - 7) / 15. */
 typedef struct {
   double c0, c1, c2, step, sum_r;
 } quad_fit;
 
+/* B0, B1, B2 = sum v, sum t v, sum t^2 v over the gathered points, SSE2 two points at a time
+ * (two vectors of accumulators), the last point (t = 1) and any odd one in scalar code. */
+static void gather_moments(const double *x, size_t m, size_t n, double step, double *w,
+                           double b[3]) {
+  double b0 = 0.0, b1 = 0.0, b2 = 0.0;
+  size_t i = 0;
+#if defined(__SSE2__)
+  __m128d v0 = _mm_setzero_pd(), v1 = v0, v2 = v0;
+  __m128d idx = _mm_set_pd(1.0, 0.0);
+  const __m128d two = _mm_set1_pd(2.0), st = _mm_set1_pd(step), one = _mm_set1_pd(1.0);
+  for (; i + 3 <= n; i += 2) { /* i + 1 < n - 1: both points before the last */
+    __m128d v = _mm_set_pd(x[(i + 1) * m], x[i * m]);
+    _mm_storeu_pd(w + i, v);
+    __m128d t = _mm_sub_pd(_mm_mul_pd(idx, st), one);
+    __m128d tv = _mm_mul_pd(t, v);
+    v0 = _mm_add_pd(v0, v);
+    v1 = _mm_add_pd(v1, tv);
+    v2 = _mm_add_pd(v2, _mm_mul_pd(t, tv));
+    idx = _mm_add_pd(idx, two);
+  }
+  double lanes[2];
+  _mm_storeu_pd(lanes, v0);
+  b0 = lanes[0] + lanes[1];
+  _mm_storeu_pd(lanes, v1);
+  b1 = lanes[0] + lanes[1];
+  _mm_storeu_pd(lanes, v2);
+  b2 = lanes[0] + lanes[1];
+#endif
+  for (; i < n; ++i) {
+    double v = x[i * m], t = lin_t(i, n, step);
+    w[i] = v;
+    b0 += v;
+    b1 += t * v;
+    b2 += t * (t * v);
+  }
+  b[0] = b0;
+  b[1] = b1;
+  b[2] = b2;
+}
+
 static quad_fit gather_fit(const double *x, size_t m, size_t n, double *w) {
   quad_fit q;
   q.step = 2.0 / (double)(n - 1);
-  double s1a = 0.0, s2a = 0.0, s4a = 0.0, b0a = 0.0, b1a = 0.0, b2a = 0.0;
-  double s1b = 0.0, s2b = 0.0, s4b = 0.0, b0b = 0.0, b1b = 0.0, b2b = 0.0;
-  size_t i = 0;
-  for (; i + 2 <= n; i += 2) {
-    double v = x[i * m], u = x[(i + 1) * m];
-    double t = lin_t(i, n, q.step), r = lin_t(i + 1, n, q.step);
-    double t2 = t * t, r2 = r * r;
-    w[i] = v;
-    w[i + 1] = u;
-    s1a += t;
-    s2a += t2;
-    s4a += t2 * t2;
-    b0a += v;
-    b1a += t * v;
-    b2a += t2 * v;
-    s1b += r;
-    s2b += r2;
-    s4b += r2 * r2;
-    b0b += u;
-    b1b += r * u;
-    b2b += r2 * u;
-  }
-  for (; i < n; ++i) {
-    double v = x[i * m], t = lin_t(i, n, q.step), t2 = t * t;
-    w[i] = v;
-    s1a += t;
-    s2a += t2;
-    s4a += t2 * t2;
-    b0a += v;
-    b1a += t * v;
-    b2a += t2 * v;
-  }
-  double nd = (double)n, S1 = s1a + s1b, S2 = s2a + s2b, S4 = s4a + s4b;
-  double B0 = b0a + b0b, B1 = b1a + b1b, B2 = b2a + b2b;
+  double b[3];
+  gather_moments(x, m, n, q.step, w, b);
+  double nd = (double)n, h = nd - 1.0;
+  double S2 = nd * (nd * nd - 1.0) / (3.0 * h * h);
+  double S4 = nd * (nd * nd - 1.0) * (3.0 * nd * nd - 7.0) / (15.0 * h * h * h * h);
   double det = nd * S4 - S2 * S2;
-  q.c1 = B1 / S2;
-  q.c0 = (B0 * S4 - S2 * B2) / det;
-  q.c2 = (nd * B2 - S2 * B0) / det;
-  q.sum_r = ((B0 - nd * q.c0) - S1 * q.c1) - S2 * q.c2;
+  q.c1 = b[1] / S2;
+  q.c0 = (b[0] * S4 - S2 * b[2]) / det;
+  q.c2 = (nd * b[2] - S2 * b[0]) / det;
+  q.sum_r = (b[0] - nd * q.c0) - S2 * q.c2;
   return q;
 }
 
-/* Residual of point i of w about the fit. */
-static double resid(const quad_fit *q, const double *w, size_t i, size_t n) {
-  double t = lin_t(i, n, q->step);
-  return ((w[i] - q->c0) - q->c1 * t) - q->c2 * (t * t);
+/* w (n,) replaced by its residuals about the fit (an element-wise loop the compiler
+ * vectorizes; the last point, t = 1 exactly, apart). */
+static void to_residuals(const quad_fit *q, double *w, size_t n) {
+  const double c0 = q->c0, c1 = q->c1, c2 = q->c2, step = q->step;
+  for (size_t i = 0; i + 1 < n; ++i) {
+    double t = (double)(long long)i * step + -1.0;
+    w[i] = ((w[i] - c0) - c1 * t) - c2 * (t * t);
+  }
+  w[n - 1] = ((w[n - 1] - c0) - c1) - c2;
 }
 
-/* Lag-1 autocorrelations r1[d] of the residuals (d = 0), their first (d = 1) and second (d = 2)
- * differences, in one pass over w: the means are known beforehand (the fit's residual sum, and
- * the telescoped sums of the differences), so every sum runs about its mean directly. Needs
- * n >= 4. */
-static void lag1_all(const quad_fit *q, const double *w, size_t n, double r1[3]) {
-  double ra = resid(q, w, 0, n), rb = resid(q, w, 1, n);
-  double ry = resid(q, w, n - 2, n), rz = resid(q, w, n - 1, n);
-  double mu0 = q->sum_r / (double)n;
-  double mu1 = (rz - ra) / (double)(n - 1);
-  double mu2 = ((rz - ry) - (rb - ra)) / (double)(n - 2);
-  double den0 = 0.0, num0 = 0.0, den1 = 0.0, num1 = 0.0, den2 = 0.0, num2 = 0.0;
-  /* i = 0 and 1 by hand: the first point of each series */
-  double r_prev = ra, dev0_prev = ra - mu0;
-  den0 += dev0_prev * dev0_prev;
-  double e_prev = rb - ra, dev1_prev = e_prev - mu1;
-  double dev0 = rb - mu0;
-  den0 += dev0 * dev0;
-  num0 += dev0_prev * dev0;
-  den1 += dev1_prev * dev1_prev;
-  dev0_prev = dev0;
-  r_prev = rb;
-  double dev2_prev = 0.0;
-  for (size_t i = 2; i < n; ++i) {
-    double r = resid(q, w, i, n);
-    double d0 = r - mu0;
-    double e = r - r_prev;
-    double d1 = e - mu1;
-    double d2 = (e - e_prev) - mu2;
-    den0 += d0 * d0;
-    num0 += dev0_prev * d0;
-    den1 += d1 * d1;
-    num1 += dev1_prev * d1;
-    den2 += d2 * d2;
-    if (i >= 3) {
-      num2 += dev2_prev * d2;
-    }
-    dev0_prev = d0;
-    dev1_prev = d1;
-    dev2_prev = d2;
-    e_prev = e;
-    r_prev = r;
+/* The six sums of lag1_all over the terms whose later index is i (i >= 3), for r (n,):
+ * den0 (r_i - mu0)^2, num0 (r_{i-1} - mu0)(r_i - mu0), and the same for the first differences
+ * e_i = r_i - r_{i-1} about mu1 and the second differences f_i = e_i - e_{i-1} about mu2. */
+typedef struct {
+  double den[3], num[3];
+} acf_sums;
+
+static void stencil_scalar(const double *r, size_t i0, size_t n, const double mu[3],
+                           acf_sums *acc) {
+  for (size_t i = i0; i < n; ++i) {
+    double e = r[i] - r[i - 1], ep = r[i - 1] - r[i - 2], epp = r[i - 2] - r[i - 3];
+    double d0 = r[i] - mu[0], p0 = r[i - 1] - mu[0];
+    double d1 = e - mu[1], p1 = ep - mu[1];
+    double d2 = (e - ep) - mu[2], p2 = (ep - epp) - mu[2];
+    acc->den[0] += d0 * d0;
+    acc->num[0] += p0 * d0;
+    acc->den[1] += d1 * d1;
+    acc->num[1] += p1 * d1;
+    acc->den[2] += d2 * d2;
+    acc->num[2] += p2 * d2;
   }
-  r1[0] = den0 == 0.0 ? 0.0 : num0 / den0;
-  r1[1] = den1 == 0.0 ? 0.0 : num1 / den1;
-  r1[2] = den2 == 0.0 ? 0.0 : num2 / den2;
+}
+
+/* stencil_scalar over [3, n), two lanes at a time on SSE2. Returns the first i not done. */
+static size_t stencil_sse2(const double *r, size_t n, const double mu[3], acf_sums *acc) {
+  size_t i = 3;
+#if defined(__SSE2__)
+  const __m128d m0 = _mm_set1_pd(mu[0]), m1 = _mm_set1_pd(mu[1]), m2 = _mm_set1_pd(mu[2]);
+  __m128d den0 = _mm_setzero_pd(), num0 = den0, den1 = den0, num1 = den0, den2 = den0, num2 = den0;
+  for (; i + 2 <= n; i += 2) {
+    __m128d r0 = _mm_loadu_pd(r + i), r1 = _mm_loadu_pd(r + i - 1);
+    __m128d r2 = _mm_loadu_pd(r + i - 2), r3 = _mm_loadu_pd(r + i - 3);
+    __m128d e = _mm_sub_pd(r0, r1), ep = _mm_sub_pd(r1, r2), epp = _mm_sub_pd(r2, r3);
+    __m128d d0 = _mm_sub_pd(r0, m0), p0 = _mm_sub_pd(r1, m0);
+    __m128d d1 = _mm_sub_pd(e, m1), p1 = _mm_sub_pd(ep, m1);
+    __m128d d2 = _mm_sub_pd(_mm_sub_pd(e, ep), m2), p2 = _mm_sub_pd(_mm_sub_pd(ep, epp), m2);
+    den0 = _mm_add_pd(den0, _mm_mul_pd(d0, d0));
+    num0 = _mm_add_pd(num0, _mm_mul_pd(p0, d0));
+    den1 = _mm_add_pd(den1, _mm_mul_pd(d1, d1));
+    num1 = _mm_add_pd(num1, _mm_mul_pd(p1, d1));
+    den2 = _mm_add_pd(den2, _mm_mul_pd(d2, d2));
+    num2 = _mm_add_pd(num2, _mm_mul_pd(p2, d2));
+  }
+  double lanes[2];
+  __m128d v[6] = {den0, num0, den1, num1, den2, num2};
+  for (int k = 0; k < 6; ++k) {
+    _mm_storeu_pd(lanes, v[k]);
+    double sum = lanes[0] + lanes[1];
+    if (k % 2 == 0) {
+      acc->den[k / 2] += sum;
+    } else {
+      acc->num[k / 2] += sum;
+    }
+  }
+#else
+  (void)r;
+  (void)n;
+  (void)mu;
+  (void)acc;
+#endif
+  return i;
+}
+
+/* Lag-1 autocorrelations r1[d] of the residuals r (n,) (d = 0), their first (d = 1) and second
+ * (d = 2) differences, in one pass: the means are known beforehand (the fit's residual sum, and
+ * the telescoped sums of the differences), so every sum runs about its mean directly. n >= 4. */
+static void lag1_all(const quad_fit *q, const double *r, size_t n, double r1[3]) {
+  double mu[3];
+  mu[0] = q->sum_r / (double)n;
+  mu[1] = (r[n - 1] - r[0]) / (double)(n - 1);
+  mu[2] = ((r[n - 1] - r[n - 2]) - (r[1] - r[0])) / (double)(n - 2);
+  acf_sums acc = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}};
+  /* the terms with later index 0, 1, 2 */
+  for (size_t i = 0; i < 3 && i < n; ++i) {
+    double d0 = r[i] - mu[0];
+    acc.den[0] += d0 * d0;
+    if (i >= 1) {
+      double d1 = (r[i] - r[i - 1]) - mu[1];
+      acc.num[0] += (r[i - 1] - mu[0]) * d0;
+      acc.den[1] += d1 * d1;
+    }
+    if (i >= 2) {
+      double e = r[i] - r[i - 1], ep = r[i - 1] - r[i - 2];
+      double d2 = (e - ep) - mu[2];
+      acc.num[1] += (ep - mu[1]) * (e - mu[1]);
+      acc.den[2] += d2 * d2;
+    }
+  }
+  stencil_scalar(r, stencil_sse2(r, n, mu, &acc), n, mu, &acc);
+  for (int d = 0; d < 3; ++d) {
+    r1[d] = acc.den[d] == 0.0 ? 0.0 : acc.num[d] / acc.den[d];
+  }
 }
 
 /* Points of the phase decimated by m that the identification uses: min(ceil(n_x / m), max). */
@@ -619,6 +682,7 @@ static double round_half_even(double v) {
 static int alpha_of(const double *x, size_t m, size_t n, double *w, int dmax) {
   quad_fit q = gather_fit(x, m, n, w);
   double r1[3];
+  to_residuals(&q, w, n);
   lag1_all(&q, w, n, r1);
   int dlim = dmax < 2 ? dmax : 2;
   for (int d = 0;; ++d) {
