@@ -1,12 +1,16 @@
 """Overlapping Allan deviation of IMU rate signals with chi-squared confidence bounds.
 
-The variance itself runs in C (csrc/src/allan.c, the phase / cumulative-sum form of IEEE Std 952
-and NIST SP 1065 eq. 14; docs ALGORITHMS.md section 2). This module validates the input, builds
-the tau grid, identifies the power-law noise type at every tau (Riley's lag-1 autocorrelation
-method, W. Riley and C. Greenhall, "Power law noise identification using the lag 1
-autocorrelation", EFTF 2004) and computes the equivalent degrees of freedom by Greenhall and
-Riley's algorithm (C. Greenhall and W. Riley, "Uncertainty of stability variances based on finite
-differences", PTTI 2003), the one Stable32 uses, for the 68.3 % chi-squared interval.
+The variance runs in C (csrc/src/allan.c, the phase / cumulative-sum form of IEEE Std 952 and
+NIST SP 1065 eq. 14; docs ALGORITHMS.md section 2), and so do the identification of the
+power-law noise type at every tau (Riley's lag-1 autocorrelation method, W. Riley and
+C. Greenhall, "Power law noise identification using the lag 1 autocorrelation", EFTF 2004) and
+the equivalent degrees of freedom by Greenhall and Riley's algorithm (C. Greenhall and W. Riley,
+"Uncertainty of stability variances based on finite differences", PTTI 2003), the one Stable32
+uses, for the 68.3 % chi-squared interval. This module validates the input, builds the tau grid
+and assembles the result; its numpy versions of the identification and the edf
+(:func:`identify_noise`, :func:`edf_greenhall`) are the C code's test oracles.
+:func:`allan_deviation_chunked` gives the same result bit for bit from chunks of samples read
+in order (a log larger than memory), through the C core's out-of-core stream.
 """
 
 from __future__ import annotations
