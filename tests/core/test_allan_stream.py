@@ -18,6 +18,7 @@ from imulab import _core
 from imulab.cli.allan import ProgressBar, analyse_parquet, open_parquet
 from imulab.core.allan import (
     ALL_TAUS_MAX_SAMPLES,
+    AllanResult,
     ChunkSource,
     allan_deviation,
     allan_deviation_chunked,
@@ -268,3 +269,26 @@ def test_peak_rss_of_a_command_and_of_a_running_process() -> None:
         child.wait()
     watched = json.loads(done.stdout)
     assert 320e6 <= watched["peak_rss_bytes"] < 1.5e9 and watched["method"] in ("VmHWM", "poll")
+
+
+def test_per_thread_scratch_keeps_concurrent_calls_apart() -> None:
+    import threading
+
+    logs = [static_signal(n, 2, seed=n) for n in (5_000, 20_001, 60_000, 150_000)]
+    serial = [allan_deviation(y, 10.0, "dense") for y in logs]
+    first = serial[0].adev.copy()
+    got: dict[int, list[AllanResult]] = {}
+
+    def work(i: int) -> None:
+        got[i] = [allan_deviation(logs[j % 4], 10.0, "dense") for j in range(i, i + 8)]
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for i, results in got.items():
+        for j, res in zip(range(i, i + 8), results, strict=True):
+            ref = serial[j % 4]
+            assert np.array_equal(res.adev, ref.adev) and np.array_equal(res.alpha, ref.alpha)
+    assert np.array_equal(serial[0].adev, first)  # results never alias the scratch buffers
