@@ -559,7 +559,20 @@ static quad_fit gather_fit(const double *x, size_t m, size_t n, double *w) {
  * vectorizes; the last point, t = 1 exactly, apart). */
 static void to_residuals(const quad_fit *q, double *w, size_t n) {
   const double c0 = q->c0, c1 = q->c1, c2 = q->c2, step = q->step;
-  for (size_t i = 0; i + 1 < n; ++i) {
+  size_t i = 0;
+#if defined(__SSE2__)
+  const __m128d v0 = _mm_set1_pd(c0), v1 = _mm_set1_pd(c1), v2 = _mm_set1_pd(c2);
+  const __m128d st = _mm_set1_pd(step), one = _mm_set1_pd(1.0), two = _mm_set1_pd(2.0);
+  __m128d idx = _mm_set_pd(1.0, 0.0);
+  for (; i + 3 <= n; i += 2) { /* both points before the last */
+    __m128d t = _mm_sub_pd(_mm_mul_pd(idx, st), one);
+    __m128d r = _mm_sub_pd(_mm_sub_pd(_mm_sub_pd(_mm_loadu_pd(w + i), v0), _mm_mul_pd(v1, t)),
+                           _mm_mul_pd(v2, _mm_mul_pd(t, t)));
+    _mm_storeu_pd(w + i, r);
+    idx = _mm_add_pd(idx, two);
+  }
+#endif
+  for (; i + 1 < n; ++i) {
     double t = (double)(long long)i * step + -1.0;
     w[i] = ((w[i] - c0) - c1 * t) - c2 * (t * t);
   }
@@ -754,10 +767,17 @@ imu_status imu_allan_noise_id_all(const double *x, size_t n_x, const size_t *m, 
       for (size_t j = j0; j < j1; ++j) {
         size_t c = decimated_count(n_x, m[j], max_points);
         c = c < min_points ? 0 : c;
-        size_t i = next[j];
-        while (i < c && i * m[j] < p1) {
-          w[i] = x[i * m[j]];
-          ++i;
+        size_t i = next[j], mj = m[j];
+        size_t end = p1 / mj + (p1 % mj != 0); /* points with i m < p1 */
+        end = end < c ? end : c;
+        if (mj == 1) {
+          if (end > i) {
+            memcpy(w + i, x + i, (end - i) * sizeof(double));
+          }
+          i = end > i ? end : i;
+        }
+        for (; i < end; ++i) {
+          w[i] = x[i * mj];
         }
         next[j] = i;
         w += c;
