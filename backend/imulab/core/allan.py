@@ -52,6 +52,8 @@ MAX_ABS_SAMPLE = 1e100
 #: buffer costs a page fault per 4 KiB page on first touch, as much as the 190,001-sample OADEV
 #: itself; larger arrays get transparent huge pages from numpy and are allocated per call.
 SCRATCH_MAX_DOUBLES = 1 << 19
+#: Scratch of the noise identification: the decimated points of a group of taus (1 MiB).
+NOISE_GROUP_DOUBLES = 1 << 17
 #: Largest log for taus="all" (every m = 1 .. (n - 1) / 2: about n^2 / 4 second differences).
 ALL_TAUS_MAX_SAMPLES = 1_000_000
 
@@ -513,7 +515,8 @@ def identify_noise_c(phase: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, list
     """
     raw = np.empty(m.size)
     points = int(np.minimum(-(-phase.size // m), NOISE_ID_MAX_POINTS).sum())
-    work = _scratch_array("noise", max(NOISE_ID_MAX_POINTS, min(points, SCRATCH_MAX_DOUBLES)))
+    # groups of taus of about 1 MiB of points: written and read back while still in cache
+    work = _scratch_array("noise", max(NOISE_ID_MAX_POINTS, min(points, NOISE_GROUP_DOUBLES)))
     _core.allan_noise_id(
         phase, m.astype(np.float64), raw, NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS, work=work
     )
