@@ -505,13 +505,16 @@ static void gather_moments(const double *x, size_t m, size_t n, double step, dou
                            double b[3]) {
   double b0 = 0.0, b1 = 0.0, b2 = 0.0;
   size_t i = 0;
+  const int copy = x != w || m != 1; /* imu_allan_noise_id_all has gathered into w already */
 #if defined(__SSE2__)
   __m128d v0 = _mm_setzero_pd(), v1 = v0, v2 = v0;
   __m128d idx = _mm_set_pd(1.0, 0.0);
   const __m128d two = _mm_set1_pd(2.0), st = _mm_set1_pd(step), one = _mm_set1_pd(1.0);
   for (; i + 3 <= n; i += 2) { /* i + 1 < n - 1: both points before the last */
     __m128d v = _mm_set_pd(x[(i + 1) * m], x[i * m]);
-    _mm_storeu_pd(w + i, v);
+    if (copy) {
+      _mm_storeu_pd(w + i, v);
+    }
     __m128d t = _mm_sub_pd(_mm_mul_pd(idx, st), one);
     __m128d tv = _mm_mul_pd(t, v);
     v0 = _mm_add_pd(v0, v);
@@ -529,7 +532,9 @@ static void gather_moments(const double *x, size_t m, size_t n, double step, dou
 #endif
   for (; i < n; ++i) {
     double v = x[i * m], t = lin_t(i, n, step);
-    w[i] = v;
+    if (copy) {
+      w[i] = v;
+    }
     b0 += v;
     b1 += t * v;
     b2 += t * (t * v);
