@@ -737,7 +737,14 @@ def _stream_channel(
     report(done) after every chunk, done = samples of both passes so far (0 .. 2 n)."""
     mf = m.astype(np.float64)
     state = np.zeros(int(_core.ALLAN_STREAM_WORDS))
-    ring = np.empty(int(_core.allan_stream_ring_len(n, int(m.max()))))
+    ring_len = int(_core.allan_stream_ring_len(n, int(m.max())))
+    try:
+        ring = np.empty(ring_len)
+    except MemoryError:
+        raise InputError(
+            f"taus: the longest tau ({int(m.max()):,} samples) needs a {8 * ring_len / 1e9:.1f} GB "
+            "window of the phase in memory, more than is available: ask for shorter taus"
+        ) from None
     sums = np.empty((2, m.size))
     _core.allan_stream_init(state, n, mf, ring, sums)
     seen = 0
