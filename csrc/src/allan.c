@@ -139,6 +139,40 @@ __attribute__((target("avx2"))) static double sum3_avx2(const double *a, const d
   s[0] = tail_sum(a, b, c, i, len, s[0]);
   return combine16(s);
 }
+
+/* sum3_avx2 of two cluster sizes over the same k range, sharing the loads of a = x[k] (the same
+ * partial sums per cluster size, so the same bits as two sum3_avx2 calls). */
+__attribute__((target("avx2"))) static void sum3x2_avx2(const double *a, const double *b1,
+                                                        const double *c1, const double *b2,
+                                                        const double *c2, size_t len,
+                                                        double out[2]) {
+  __m256d v[4], w[4];
+  for (int r = 0; r < 4; ++r) {
+    v[r] = _mm256_setzero_pd();
+    w[r] = _mm256_setzero_pd();
+  }
+  size_t i = 0;
+  for (; i + 16 <= len; i += 16) {
+    for (int r = 0; r < 4; ++r) {
+      size_t o = i + 4 * (size_t)r;
+      __m256d aa = _mm256_loadu_pd(a + o);
+      __m256d p = _mm256_loadu_pd(b1 + o), q = _mm256_loadu_pd(b2 + o);
+      __m256d d = _mm256_add_pd(_mm256_sub_pd(_mm256_loadu_pd(c1 + o), _mm256_add_pd(p, p)), aa);
+      __m256d e = _mm256_add_pd(_mm256_sub_pd(_mm256_loadu_pd(c2 + o), _mm256_add_pd(q, q)), aa);
+      v[r] = _mm256_add_pd(v[r], _mm256_mul_pd(d, d));
+      w[r] = _mm256_add_pd(w[r], _mm256_mul_pd(e, e));
+    }
+  }
+  double s[16], t[16];
+  for (int r = 0; r < 4; ++r) {
+    _mm256_storeu_pd(s + 4 * r, v[r]);
+    _mm256_storeu_pd(t + 4 * r, w[r]);
+  }
+  s[0] = tail_sum(a, b1, c1, i, len, s[0]);
+  t[0] = tail_sum(a, b2, c2, i, len, t[0]);
+  out[0] = combine16(s);
+  out[1] = combine16(t);
+}
 #endif
 
 static double sum3_portable(const double *a, const double *b, const double *c, size_t len) {
@@ -183,6 +217,19 @@ static double sum3(const double *a, const double *b, const double *c, size_t len
   }
 #endif
   return sum3_portable(a, b, c, len);
+}
+
+/* sum3 of cluster sizes m1 and m2 over the same k range [k0, k0 + len) of x, into out[2]. */
+static void sum3_pair(const double *x, size_t k0, size_t len, size_t m1, size_t m2, double out[2]) {
+  const double *a = x + k0;
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (__builtin_cpu_supports("avx2")) {
+    sum3x2_avx2(a, a + m1, a + 2 * m1, a + m2, a + 2 * m2, len, out);
+    return;
+  }
+#endif
+  out[0] = sum3(a, a + m1, a + 2 * m1, len);
+  out[1] = sum3(a, a + m2, a + 2 * m2, len);
 }
 
 /* Sum of (x[k + 2m] - 2 x[k + m] + x[k])^2 for k in [k0, k1). */
@@ -265,6 +312,18 @@ imu_status imu_allan_from_phase_blocked(const double *x, size_t n, const size_t 
           continue;
         }
         size_t k1 = k0 + IMU_ALLAN_SUM_BLOCK < terms ? k0 + IMU_ALLAN_SUM_BLOCK : terms;
+        if (j + 1 < j1) { /* the next cluster size over the same k range: share x[k] */
+          size_t terms2 = n - 2 * m[j + 1] + 1;
+          size_t k2 = k0 + IMU_ALLAN_SUM_BLOCK < terms2 ? k0 + IMU_ALLAN_SUM_BLOCK : terms2;
+          if (k0 < terms2 && k2 == k1) {
+            double pair[2];
+            sum3_pair(x, k0, k1 - k0, m[j], m[j + 1], pair);
+            neumaier_add(&sum[j - j0], &comp[j - j0], pair[0]);
+            neumaier_add(&sum[j + 1 - j0], &comp[j + 1 - j0], pair[1]);
+            ++j;
+            continue;
+          }
+        }
         neumaier_add(&sum[j - j0], &comp[j - j0], second_diff_sq_sum(x, k0, k1, m[j]));
       }
     }
