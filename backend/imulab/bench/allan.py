@@ -13,7 +13,8 @@ only adds time, so the minimum is the stable estimate; white noise input):
   floor (10,000,000 samples, octave taus, in quick runs too: smaller arrays sit in cache):
   target within 1.5x (quick: 2x);
 - ``imulab allan FILE.parquet`` on a single-channel Parquet log of 100,000,000 samples (quick:
-  2,000,000), peak RSS of the process measured by scripts/peak_rss.py (wait4's ru_maxrss): target
+  2,000,000), peak RSS of the process measured by scripts/peak_rss.py (wait4's ru_maxrss; from
+  an installed wheel, without the script, the same wait4 measurement inline): target
   <= 1 GB (quick: <= 600 MB); the quick row also checks the streamed ADEV equals the in-memory
   one bit for bit.
 """
@@ -188,20 +189,37 @@ def write_log(path: Path, n: int, rate: float) -> None:
             writer.write_table(pa.table({"gyr_x": col}, schema=schema), row_group_size=ROW_GROUP)
 
 
+def _run_measured(argv: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    """Run argv as scripts/peak_rss.py does (peak RSS from wait4's ru_maxrss); its stdout
+    gets the peak_rss.py JSON line appended, so both paths parse alike."""
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        t0 = time.perf_counter()
+        child = subprocess.Popen(argv, stdout=out, stderr=err, text=True, env=env)
+        _, status, usage = os.wait4(child.pid, 0)
+        child.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.perf_counter() - t0
+        out.seek(0)
+        err.seek(0)
+        line = json.dumps({"peak_rss_bytes": usage.ru_maxrss * 1024, "wall_s": wall})
+        return subprocess.CompletedProcess(
+            argv, child.returncode, out.read().rstrip("\n") + "\n" + line + "\n", err.read()
+        )
+
+
 def _rss_row(n: int, quick: bool) -> BenchRow:
     """Peak RSS of `imulab allan FILE.parquet --json --quiet` on an n-sample log."""
     limit_mb = 600.0 if quick else 1000.0
     name = f"imulab allan {n:,}-sample Parquet, peak RSS"
-    if not PEAK_RSS.exists():
-        return BenchRow(name, math.nan, "", math.nan, math.nan, f"<= {limit_mb:g} MB", False,
-                        note=f"{PEAK_RSS} not found (run from a checkout)", unit="MB")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="imulab-bench-") as tmp:
         path = Path(tmp) / "log.parquet"
         write_log(path, n, 100.0)
-        cmd = [sys.executable, str(PEAK_RSS), "--json", "--", sys.executable, "-m", "imulab"]
-        cmd += ["allan", str(path), "--json", "--quiet"]
+        run = [sys.executable, "-m", "imulab", "allan", str(path), "--json", "--quiet"]
         env = dict(os.environ, PYTHONPATH=str(Path(imulab.__file__).resolve().parents[1]))
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        if PEAK_RSS.exists():  # a checkout: the repository's script
+            cmd = [sys.executable, str(PEAK_RSS), "--json", "--", *run]
+            proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        else:  # an installed wheel: the script's method (wait4's ru_maxrss) inline
+            proc = _run_measured(run, env)
         lines = proc.stdout.strip().splitlines()
         measured = json.loads(lines[-1]) if lines else {}
         doc = json.loads(lines[0]) if len(lines) > 1 else None
