@@ -2,6 +2,7 @@
 #include "imucore/allan.h"
 
 #include <math.h>
+#include <string.h>
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -89,53 +90,151 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
   return IMU_OK;
 }
 
-/* Sum of (x[k + 2m] - 2 x[k + m] + x[k])^2 for k in [k0, k1), eight partial sums combined in a
- * fixed order so both variants give the same bits. On x86-64 the partial sums are four SSE2
- * registers of two lanes (SSE2 is part of the x86-64 baseline); elsewhere (a Cortex-M, say) the
- * same eight partial sums in scalar code, so the result does not depend on the target. */
-static double second_diff_sq_sum(const double *x, size_t k0, size_t k1, size_t m) {
-  const double *a = x;
-  const double *b = x + m;
-  const double *c = x + 2 * m;
-  size_t k = k0;
-  double s[8] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-#if defined(__SSE2__)
-  __m128d v0 = _mm_setzero_pd(), v1 = v0, v2 = v0, v3 = v0;
-  const __m128d two = _mm_set1_pd(2.0);
-  for (; k + 8 <= k1; k += 8) {
-    __m128d d0 = _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + k), _mm_mul_pd(two, _mm_loadu_pd(b + k))),
-                            _mm_loadu_pd(a + k));
-    __m128d d1 =
-        _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + k + 2), _mm_mul_pd(two, _mm_loadu_pd(b + k + 2))),
-                   _mm_loadu_pd(a + k + 2));
-    __m128d d2 =
-        _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + k + 4), _mm_mul_pd(two, _mm_loadu_pd(b + k + 4))),
-                   _mm_loadu_pd(a + k + 4));
-    __m128d d3 =
-        _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + k + 6), _mm_mul_pd(two, _mm_loadu_pd(b + k + 6))),
-                   _mm_loadu_pd(a + k + 6));
-    v0 = _mm_add_pd(v0, _mm_mul_pd(d0, d0));
-    v1 = _mm_add_pd(v1, _mm_mul_pd(d1, d1));
-    v2 = _mm_add_pd(v2, _mm_mul_pd(d2, d2));
-    v3 = _mm_add_pd(v3, _mm_mul_pd(d3, d3));
+/* Sum of (c[i] - 2 b[i] + a[i])^2 for i in [0, len): sixteen partial sums (term i goes to
+ * partial i mod 16, the tail after the last full group of sixteen to partial 0), combined in a
+ * fixed tree, so every code path gives the same bits. Three paths: AVX2 (four registers of four
+ * lanes, chosen at run time on x86-64 CPUs that have it; no FMA, so the roundings are those of
+ * the scalar code), SSE2 (eight registers of two lanes, the x86-64 baseline) and scalar (a
+ * Cortex-M, say). 2 b is computed as b + b (exact, same bits as 2.0 * b). */
+static double combine16(const double s[16]) {
+  double h[8];
+  for (int i = 0; i < 8; ++i) {
+    h[i] = s[i] + s[i + 8];
   }
-  _mm_storeu_pd(s, v0);
-  _mm_storeu_pd(s + 2, v1);
-  _mm_storeu_pd(s + 4, v2);
-  _mm_storeu_pd(s + 6, v3);
+  return ((h[0] + h[1]) + (h[2] + h[3])) + ((h[4] + h[5]) + (h[6] + h[7]));
+}
+
+static double tail_sum(const double *a, const double *b, const double *c, size_t i, size_t len,
+                       double s0) {
+  for (; i < len; ++i) {
+    double d = (c[i] - (b[i] + b[i])) + a[i];
+    s0 += d * d;
+  }
+  return s0;
+}
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define IMU_ALLAN_HAVE_AVX2 1
+__attribute__((target("avx2"))) static double sum3_avx2(const double *a, const double *b,
+                                                        const double *c, size_t len) {
+  __m256d v[4];
+  for (int r = 0; r < 4; ++r) {
+    v[r] = _mm256_setzero_pd();
+  }
+  size_t i = 0;
+  for (; i + 16 <= len; i += 16) {
+    for (int r = 0; r < 4; ++r) {
+      size_t o = i + 4 * (size_t)r;
+      __m256d bb = _mm256_loadu_pd(b + o);
+      __m256d d = _mm256_add_pd(_mm256_sub_pd(_mm256_loadu_pd(c + o), _mm256_add_pd(bb, bb)),
+                                _mm256_loadu_pd(a + o));
+      v[r] = _mm256_add_pd(v[r], _mm256_mul_pd(d, d));
+    }
+  }
+  double s[16];
+  for (int r = 0; r < 4; ++r) {
+    _mm256_storeu_pd(s + 4 * r, v[r]);
+  }
+  s[0] = tail_sum(a, b, c, i, len, s[0]);
+  return combine16(s);
+}
+
+/* sum3_avx2 of two cluster sizes over the same k range, sharing the loads of a = x[k] (the same
+ * partial sums per cluster size, so the same bits as two sum3_avx2 calls). */
+__attribute__((target("avx2"))) static void sum3x2_avx2(const double *a, const double *b1,
+                                                        const double *c1, const double *b2,
+                                                        const double *c2, size_t len,
+                                                        double out[2]) {
+  __m256d v[4], w[4];
+  for (int r = 0; r < 4; ++r) {
+    v[r] = _mm256_setzero_pd();
+    w[r] = _mm256_setzero_pd();
+  }
+  size_t i = 0;
+  for (; i + 16 <= len; i += 16) {
+    for (int r = 0; r < 4; ++r) {
+      size_t o = i + 4 * (size_t)r;
+      __m256d aa = _mm256_loadu_pd(a + o);
+      __m256d p = _mm256_loadu_pd(b1 + o), q = _mm256_loadu_pd(b2 + o);
+      __m256d d = _mm256_add_pd(_mm256_sub_pd(_mm256_loadu_pd(c1 + o), _mm256_add_pd(p, p)), aa);
+      __m256d e = _mm256_add_pd(_mm256_sub_pd(_mm256_loadu_pd(c2 + o), _mm256_add_pd(q, q)), aa);
+      v[r] = _mm256_add_pd(v[r], _mm256_mul_pd(d, d));
+      w[r] = _mm256_add_pd(w[r], _mm256_mul_pd(e, e));
+    }
+  }
+  double s[16], t[16];
+  for (int r = 0; r < 4; ++r) {
+    _mm256_storeu_pd(s + 4 * r, v[r]);
+    _mm256_storeu_pd(t + 4 * r, w[r]);
+  }
+  s[0] = tail_sum(a, b1, c1, i, len, s[0]);
+  t[0] = tail_sum(a, b2, c2, i, len, t[0]);
+  out[0] = combine16(s);
+  out[1] = combine16(t);
+}
+#endif
+
+static double sum3_portable(const double *a, const double *b, const double *c, size_t len) {
+  double s[16];
+  size_t i = 0;
+#if defined(__SSE2__)
+  __m128d v[8];
+  for (int r = 0; r < 8; ++r) {
+    v[r] = _mm_setzero_pd();
+  }
+  for (; i + 16 <= len; i += 16) {
+    for (int r = 0; r < 8; ++r) {
+      size_t o = i + 2 * (size_t)r;
+      __m128d bb = _mm_loadu_pd(b + o);
+      __m128d d =
+          _mm_add_pd(_mm_sub_pd(_mm_loadu_pd(c + o), _mm_add_pd(bb, bb)), _mm_loadu_pd(a + o));
+      v[r] = _mm_add_pd(v[r], _mm_mul_pd(d, d));
+    }
+  }
+  for (int r = 0; r < 8; ++r) {
+    _mm_storeu_pd(s + 2 * r, v[r]);
+  }
 #else
-  for (; k + 8 <= k1; k += 8) {
-    for (size_t i = 0; i < 8; ++i) {
-      double d = c[k + i] - 2.0 * b[k + i] + a[k + i];
-      s[i] += d * d;
+  for (int r = 0; r < 16; ++r) {
+    s[r] = 0.0;
+  }
+  for (; i + 16 <= len; i += 16) {
+    for (size_t r = 0; r < 16; ++r) {
+      double d = (c[i + r] - (b[i + r] + b[i + r])) + a[i + r];
+      s[r] += d * d;
     }
   }
 #endif
-  for (; k < k1; ++k) {
-    double d = c[k] - 2.0 * b[k] + a[k];
-    s[0] += d * d;
+  s[0] = tail_sum(a, b, c, i, len, s[0]);
+  return combine16(s);
+}
+
+static double sum3(const double *a, const double *b, const double *c, size_t len) {
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (__builtin_cpu_supports("avx2")) {
+    return sum3_avx2(a, b, c, len);
   }
-  return ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]));
+#endif
+  return sum3_portable(a, b, c, len);
+}
+
+/* sum3 of cluster sizes m1 and m2 over the same k range [k0, k0 + len) of x, into out[2]. */
+static void sum3_pair(const double *x, size_t k0, size_t len, size_t m1, size_t m2, double out[2]) {
+  const double *a = x + k0;
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (__builtin_cpu_supports("avx2")) {
+    sum3x2_avx2(a, a + m1, a + 2 * m1, a + m2, a + 2 * m2, len, out);
+    return;
+  }
+#endif
+  out[0] = sum3(a, a + m1, a + 2 * m1, len);
+  out[1] = sum3(a, a + m2, a + 2 * m2, len);
+}
+
+/* Sum of (x[k + 2m] - 2 x[k + m] + x[k])^2 for k in [k0, k1). */
+static double second_diff_sq_sum(const double *x, size_t k0, size_t k1, size_t m) {
+  return sum3(x + k0, x + k0 + m, x + k0 + 2 * m, k1 - k0);
 }
 
 /* Check every cluster size; 0 when all are valid. */
@@ -213,6 +312,18 @@ imu_status imu_allan_from_phase_blocked(const double *x, size_t n, const size_t 
           continue;
         }
         size_t k1 = k0 + IMU_ALLAN_SUM_BLOCK < terms ? k0 + IMU_ALLAN_SUM_BLOCK : terms;
+        if (j + 1 < j1) { /* the next cluster size over the same k range: share x[k] */
+          size_t terms2 = n - 2 * m[j + 1] + 1;
+          size_t k2 = k0 + IMU_ALLAN_SUM_BLOCK < terms2 ? k0 + IMU_ALLAN_SUM_BLOCK : terms2;
+          if (k0 < terms2 && k2 == k1) {
+            double pair[2];
+            sum3_pair(x, k0, k1 - k0, m[j], m[j + 1], pair);
+            neumaier_add(&sum[j - j0], &comp[j - j0], pair[0]);
+            neumaier_add(&sum[j + 1 - j0], &comp[j + 1 - j0], pair[1]);
+            ++j;
+            continue;
+          }
+        }
         neumaier_add(&sum[j - j0], &comp[j - j0], second_diff_sq_sum(x, k0, k1, m[j]));
       }
     }
@@ -244,4 +355,607 @@ imu_status imu_allan_overlapping(const double *y, size_t n, size_t stride, const
     return imu_allan_from_phase_blocked(work, n, m, n_m, out_avar, out_terms);
   }
   return imu_allan_from_phase(work, n, m, n_m, out_avar, out_terms);
+}
+
+/* --- out-of-core ------------------------------------------------------------------------- */
+
+size_t imu_allan_stream_ring_len(size_t n, size_t m_max) {
+  size_t cap = 2 * m_max + IMU_ALLAN_SUM_BLOCK;
+  cap = cap < n + 1 ? cap : n + 1;
+  return cap + IMU_ALLAN_SUM_BLOCK;
+}
+
+imu_status imu_allan_stream_init(imu_allan_stream *st, size_t n, const size_t *m, size_t n_m,
+                                 size_t ring_len, double *sum, double *comp) {
+  if (st == NULL || m == NULL || sum == NULL || comp == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (n < 3 || n_m == 0 || check_m(n, m, n_m) != 0) {
+    return IMU_ERR_SIZE;
+  }
+  size_t m_max = 0, m_min = m[0];
+  for (size_t j = 0; j < n_m; ++j) {
+    m_max = m[j] > m_max ? m[j] : m_max;
+    m_min = m[j] < m_min ? m[j] : m_min;
+    sum[j] = 0.0;
+    comp[j] = 0.0;
+  }
+  size_t need = imu_allan_stream_ring_len(n, m_max);
+  if (ring_len < need) {
+    return IMU_ERR_SIZE;
+  }
+  memset(st, 0, sizeof *st);
+  st->n = n;
+  st->n_m = n_m;
+  st->m_max = m_max;
+  st->cap = need - IMU_ALLAN_SUM_BLOCK;
+  st->max_terms = n - 2 * m_min + 1;
+  st->bad_row = n;
+  return IMU_OK;
+}
+
+imu_status imu_allan_stream_mean(imu_allan_stream *st, const double *y, size_t len, size_t stride) {
+  if (st == NULL || (y == NULL && len > 0)) {
+    return IMU_ERR_NULL;
+  }
+  if (st->phase != 0) {
+    return IMU_ERR_VALUE;
+  }
+  if (stride == 0 || len > st->n - st->seen1) {
+    return IMU_ERR_SIZE;
+  }
+  /* imu_allan_phase's pass 1: sample i goes to accumulator i % 4 while i < 4 floor(n / 4), the
+   * tail to accumulator 0. */
+  size_t main_end = st->n - st->n % 4;
+  for (size_t r = 0; r < len; ++r) {
+    double v = y[r * stride];
+    size_t i = st->seen1 + r;
+    size_t q = i < main_end ? i % 4 : 0;
+    st->s[q] += v;
+    st->a[q] = fabs(v) > st->a[q] ? fabs(v) : st->a[q];
+    if (!isfinite(v) && st->bad_row == st->n) {
+      st->bad_row = i;
+    }
+  }
+  st->seen1 += len;
+  return IMU_OK;
+}
+
+static void ring_put(const imu_allan_stream *st, double *ring, size_t pos, double v) {
+  ring[pos] = v;
+  if (pos < IMU_ALLAN_SUM_BLOCK) {
+    ring[st->cap + pos] = v; /* mirror: a window of <= B doubles never wraps */
+  }
+}
+
+imu_status imu_allan_stream_begin_phase(imu_allan_stream *st, double *ring) {
+  if (st == NULL || ring == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (st->phase != 0) {
+    return IMU_ERR_VALUE;
+  }
+  if (st->seen1 != st->n) {
+    return IMU_ERR_SIZE;
+  }
+  double total = (st->s[0] + st->s[1]) + (st->s[2] + st->s[3]);
+  if (!isfinite(total)) {
+    return st->bad_row < st->n ? IMU_ERR_NONFINITE : IMU_ERR_VALUE;
+  }
+  if (fmax(fmax(st->a[0], st->a[1]), fmax(st->a[2], st->a[3])) > IMU_ALLAN_MAX_ABS) {
+    return IMU_ERR_VALUE;
+  }
+  st->c = total / (double)st->n;
+  ring_put(st, ring, 0, 0.0);
+  st->wpos = 1 % st->cap;
+  st->phase = 1;
+  return IMU_OK;
+}
+
+/* Serve block [k0, k1) of every cluster size whose k range reaches it (imu_allan_from_phase's
+ * blocks: the same k0, k1 and partial sums). */
+static void serve_block(imu_allan_stream *st, const size_t *m, const double *ring, double *sum,
+                        double *comp, size_t k1) {
+  size_t k0 = st->k0, cap = st->cap;
+  for (size_t j = 0; j < st->n_m; ++j) {
+    size_t terms = st->n - 2 * m[j] + 1;
+    if (k0 >= terms) {
+      continue;
+    }
+    size_t kj = k1 < terms ? k1 : terms;
+    const double *a = ring + k0 % cap;
+    const double *b = ring + (k0 + m[j]) % cap;
+    const double *c = ring + (k0 + 2 * m[j]) % cap;
+    neumaier_add(&sum[j], &comp[j], sum3(a, b, c, kj - k0));
+  }
+  st->k0 = k1;
+}
+
+/* Serve every block whose last window X[k1 - 1 + 2 m_max] (or X[n]) has arrived; x_last is the
+ * index of the newest phase point. */
+static void serve_ready(imu_allan_stream *st, const size_t *m, const double *ring, double *sum,
+                        double *comp, size_t x_last) {
+  while (st->k0 < st->max_terms) {
+    size_t k1 = st->k0 + IMU_ALLAN_SUM_BLOCK;
+    k1 = k1 < st->max_terms ? k1 : st->max_terms;
+    size_t need = k1 - 1 + 2 * st->m_max;
+    need = need < st->n ? need : st->n;
+    if (x_last < need) {
+      return;
+    }
+    serve_block(st, m, ring, sum, comp, k1);
+  }
+}
+
+imu_status imu_allan_stream_feed(imu_allan_stream *st, const size_t *m, double *ring, double *sum,
+                                 double *comp, const double *y, size_t len, size_t stride,
+                                 double *out_x) {
+  if (st == NULL || m == NULL || ring == NULL || sum == NULL || comp == NULL ||
+      (y == NULL && len > 0)) {
+    return IMU_ERR_NULL;
+  }
+  if (st->phase != 1) {
+    return IMU_ERR_VALUE;
+  }
+  if (stride == 0 || len > st->n - st->seen2) {
+    return IMU_ERR_SIZE;
+  }
+  const double c = st->c;
+  for (size_t r = 0; r < len; ++r) {
+    size_t i = st->seen2; /* sample index; X[i + 1] is built */
+    if (i % IMU_ALLAN_PHASE_BLOCK == 0) {
+      st->base = st->sum + st->comp;
+      st->local = 0.0;
+    }
+    st->local += y[r * stride] - c;
+    double x = st->base + st->local;
+    if (i % IMU_ALLAN_PHASE_BLOCK == IMU_ALLAN_PHASE_BLOCK - 1 || i + 1 == st->n) {
+      neumaier_add(&st->sum, &st->comp, st->local);
+    }
+    ring_put(st, ring, st->wpos, x);
+    st->wpos = st->wpos + 1 == st->cap ? 0 : st->wpos + 1;
+    if (out_x != NULL) {
+      out_x[r] = x;
+    }
+    st->seen2 = i + 1;
+    serve_ready(st, m, ring, sum, comp, i + 1);
+  }
+  return IMU_OK;
+}
+
+imu_status imu_allan_stream_finish(imu_allan_stream *st, const size_t *m, const double *sum,
+                                   const double *comp, double *out_avar, size_t *out_terms) {
+  if (st == NULL || m == NULL || sum == NULL || comp == NULL || out_avar == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (st->phase != 1 || st->seen2 != st->n || st->k0 < st->max_terms) {
+    return IMU_ERR_SIZE;
+  }
+  for (size_t j = 0; j < st->n_m; ++j) {
+    size_t terms = st->n - 2 * m[j] + 1;
+    out_avar[j] = finish(sum[j], comp[j], m[j], terms);
+    if (out_terms != NULL) {
+      out_terms[j] = terms;
+    }
+  }
+  st->phase = 2;
+  return IMU_OK;
+}
+
+/* --- noise identification (Riley & Greenhall's lag-1 autocorrelation) ----------------------- */
+
+/* The abscissa of point i of n: t = linspace(-1, 1, n)[i] (numpy's formula, last point exact). */
+static double lin_t(size_t i, size_t n, double step) {
+  /* through a signed integer: x86-64 converts int64 to double in one instruction */
+  return i + 1 == n ? 1.0 : (double)(long long)i * step + -1.0;
+}
+
+/* Least-squares quadratic c0 + c1 t + c2 t^2 in t = linspace(-1, 1, n) of the n points
+ * x[0], x[m], ... (gathered into w), and the sum of its residuals (analytic: B0 - n c0 - S2 c2,
+ * as sum t = 0). The moments of t are closed forms: with u_i = 2 i - (n - 1),
+ * sum u^2 = n (n^2 - 1) / 3 and sum u^4 = n (n^2 - 1) (3 n^2 - 7) / 15. */
+typedef struct {
+  double c0, c1, c2, step, sum_r;
+} quad_fit;
+
+/* B0, B1, B2 = sum v, sum t v, sum t^2 v over the gathered points, SSE2 two points at a time
+ * (two vectors of accumulators), the last point (t = 1) and any odd one in scalar code. */
+static void gather_moments(const double *x, size_t m, size_t n, double step, double *w,
+                           double b[3]) {
+  double b0 = 0.0, b1 = 0.0, b2 = 0.0;
+  size_t i = 0;
+  const int copy = x != w || m != 1; /* imu_allan_noise_id_all has gathered into w already */
+#if defined(__SSE2__)
+  __m128d v0 = _mm_setzero_pd(), v1 = v0, v2 = v0;
+  __m128d idx = _mm_set_pd(1.0, 0.0);
+  const __m128d two = _mm_set1_pd(2.0), st = _mm_set1_pd(step), one = _mm_set1_pd(1.0);
+  for (; i + 3 <= n; i += 2) { /* i + 1 < n - 1: both points before the last */
+    __m128d v = _mm_set_pd(x[(i + 1) * m], x[i * m]);
+    if (copy) {
+      _mm_storeu_pd(w + i, v);
+    }
+    __m128d t = _mm_sub_pd(_mm_mul_pd(idx, st), one);
+    __m128d tv = _mm_mul_pd(t, v);
+    v0 = _mm_add_pd(v0, v);
+    v1 = _mm_add_pd(v1, tv);
+    v2 = _mm_add_pd(v2, _mm_mul_pd(t, tv));
+    idx = _mm_add_pd(idx, two);
+  }
+  double lanes[2];
+  _mm_storeu_pd(lanes, v0);
+  b0 = lanes[0] + lanes[1];
+  _mm_storeu_pd(lanes, v1);
+  b1 = lanes[0] + lanes[1];
+  _mm_storeu_pd(lanes, v2);
+  b2 = lanes[0] + lanes[1];
+#endif
+  for (; i < n; ++i) {
+    double v = x[i * m], t = lin_t(i, n, step);
+    if (copy) {
+      w[i] = v;
+    }
+    b0 += v;
+    b1 += t * v;
+    b2 += t * (t * v);
+  }
+  b[0] = b0;
+  b[1] = b1;
+  b[2] = b2;
+}
+
+static quad_fit gather_fit(const double *x, size_t m, size_t n, double *w) {
+  quad_fit q;
+  q.step = 2.0 / (double)(n - 1);
+  double b[3];
+  gather_moments(x, m, n, q.step, w, b);
+  double nd = (double)n, h = nd - 1.0;
+  double S2 = nd * (nd * nd - 1.0) / (3.0 * h * h);
+  double S4 = nd * (nd * nd - 1.0) * (3.0 * nd * nd - 7.0) / (15.0 * h * h * h * h);
+  double det = nd * S4 - S2 * S2;
+  q.c1 = b[1] / S2;
+  q.c0 = (b[0] * S4 - S2 * b[2]) / det;
+  q.c2 = (nd * b[2] - S2 * b[0]) / det;
+  q.sum_r = (b[0] - nd * q.c0) - S2 * q.c2;
+  return q;
+}
+
+/* w (n,) replaced by its residuals about the fit (an element-wise loop the compiler
+ * vectorizes; the last point, t = 1 exactly, apart). */
+static void to_residuals(const quad_fit *q, double *w, size_t n) {
+  const double c0 = q->c0, c1 = q->c1, c2 = q->c2, step = q->step;
+  size_t i = 0;
+#if defined(__SSE2__)
+  const __m128d v0 = _mm_set1_pd(c0), v1 = _mm_set1_pd(c1), v2 = _mm_set1_pd(c2);
+  const __m128d st = _mm_set1_pd(step), one = _mm_set1_pd(1.0), two = _mm_set1_pd(2.0);
+  __m128d idx = _mm_set_pd(1.0, 0.0);
+  for (; i + 3 <= n; i += 2) { /* both points before the last */
+    __m128d t = _mm_sub_pd(_mm_mul_pd(idx, st), one);
+    __m128d r = _mm_sub_pd(_mm_sub_pd(_mm_sub_pd(_mm_loadu_pd(w + i), v0), _mm_mul_pd(v1, t)),
+                           _mm_mul_pd(v2, _mm_mul_pd(t, t)));
+    _mm_storeu_pd(w + i, r);
+    idx = _mm_add_pd(idx, two);
+  }
+#endif
+  for (; i + 1 < n; ++i) {
+    double t = (double)(long long)i * step + -1.0;
+    w[i] = ((w[i] - c0) - c1 * t) - c2 * (t * t);
+  }
+  w[n - 1] = ((w[n - 1] - c0) - c1) - c2;
+}
+
+/* The six sums of lag1_all over the terms whose later index is i (i >= 3), for r (n,):
+ * den0 (r_i - mu0)^2, num0 (r_{i-1} - mu0)(r_i - mu0), and the same for the first differences
+ * e_i = r_i - r_{i-1} about mu1 and the second differences f_i = e_i - e_{i-1} about mu2. */
+typedef struct {
+  double den[3], num[3];
+} acf_sums;
+
+static void stencil_scalar(const double *r, size_t i0, size_t n, const double mu[3],
+                           acf_sums *acc) {
+  for (size_t i = i0; i < n; ++i) {
+    double e = r[i] - r[i - 1], ep = r[i - 1] - r[i - 2], epp = r[i - 2] - r[i - 3];
+    double d0 = r[i] - mu[0], p0 = r[i - 1] - mu[0];
+    double d1 = e - mu[1], p1 = ep - mu[1];
+    double d2 = (e - ep) - mu[2], p2 = (ep - epp) - mu[2];
+    acc->den[0] += d0 * d0;
+    acc->num[0] += p0 * d0;
+    acc->den[1] += d1 * d1;
+    acc->num[1] += p1 * d1;
+    acc->den[2] += d2 * d2;
+    acc->num[2] += p2 * d2;
+  }
+}
+
+/* stencil_scalar over [3, n), two lanes at a time on SSE2. Returns the first i not done. */
+static size_t stencil_sse2(const double *r, size_t n, const double mu[3], acf_sums *acc) {
+  size_t i = 3;
+#if defined(__SSE2__)
+  const __m128d m0 = _mm_set1_pd(mu[0]), m1 = _mm_set1_pd(mu[1]), m2 = _mm_set1_pd(mu[2]);
+  __m128d den0 = _mm_setzero_pd(), num0 = den0, den1 = den0, num1 = den0, den2 = den0, num2 = den0;
+  for (; i + 2 <= n; i += 2) {
+    __m128d r0 = _mm_loadu_pd(r + i), r1 = _mm_loadu_pd(r + i - 1);
+    __m128d r2 = _mm_loadu_pd(r + i - 2), r3 = _mm_loadu_pd(r + i - 3);
+    __m128d e = _mm_sub_pd(r0, r1), ep = _mm_sub_pd(r1, r2), epp = _mm_sub_pd(r2, r3);
+    __m128d d0 = _mm_sub_pd(r0, m0), p0 = _mm_sub_pd(r1, m0);
+    __m128d d1 = _mm_sub_pd(e, m1), p1 = _mm_sub_pd(ep, m1);
+    __m128d d2 = _mm_sub_pd(_mm_sub_pd(e, ep), m2), p2 = _mm_sub_pd(_mm_sub_pd(ep, epp), m2);
+    den0 = _mm_add_pd(den0, _mm_mul_pd(d0, d0));
+    num0 = _mm_add_pd(num0, _mm_mul_pd(p0, d0));
+    den1 = _mm_add_pd(den1, _mm_mul_pd(d1, d1));
+    num1 = _mm_add_pd(num1, _mm_mul_pd(p1, d1));
+    den2 = _mm_add_pd(den2, _mm_mul_pd(d2, d2));
+    num2 = _mm_add_pd(num2, _mm_mul_pd(p2, d2));
+  }
+  double lanes[2];
+  __m128d v[6] = {den0, num0, den1, num1, den2, num2};
+  for (int k = 0; k < 6; ++k) {
+    _mm_storeu_pd(lanes, v[k]);
+    double sum = lanes[0] + lanes[1];
+    if (k % 2 == 0) {
+      acc->den[k / 2] += sum;
+    } else {
+      acc->num[k / 2] += sum;
+    }
+  }
+#else
+  (void)r;
+  (void)n;
+  (void)mu;
+  (void)acc;
+#endif
+  return i;
+}
+
+/* Lag-1 autocorrelations r1[d] of the residuals r (n,) (d = 0), their first (d = 1) and second
+ * (d = 2) differences, in one pass: the means are known beforehand (the fit's residual sum, and
+ * the telescoped sums of the differences), so every sum runs about its mean directly. n >= 4. */
+static void lag1_all(const quad_fit *q, const double *r, size_t n, double r1[3]) {
+  double mu[3];
+  mu[0] = q->sum_r / (double)n;
+  mu[1] = (r[n - 1] - r[0]) / (double)(n - 1);
+  mu[2] = ((r[n - 1] - r[n - 2]) - (r[1] - r[0])) / (double)(n - 2);
+  acf_sums acc = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}};
+  /* the terms with later index 0, 1, 2 */
+  for (size_t i = 0; i < 3 && i < n; ++i) {
+    double d0 = r[i] - mu[0];
+    acc.den[0] += d0 * d0;
+    if (i >= 1) {
+      double d1 = (r[i] - r[i - 1]) - mu[1];
+      acc.num[0] += (r[i - 1] - mu[0]) * d0;
+      acc.den[1] += d1 * d1;
+    }
+    if (i >= 2) {
+      double e = r[i] - r[i - 1], ep = r[i - 1] - r[i - 2];
+      double d2 = (e - ep) - mu[2];
+      acc.num[1] += (ep - mu[1]) * (e - mu[1]);
+      acc.den[2] += d2 * d2;
+    }
+  }
+  stencil_scalar(r, stencil_sse2(r, n, mu, &acc), n, mu, &acc);
+  for (int d = 0; d < 3; ++d) {
+    r1[d] = acc.den[d] == 0.0 ? 0.0 : acc.num[d] / acc.den[d];
+  }
+}
+
+/* Points of the phase decimated by m that the identification uses: min(ceil(n_x / m), max). */
+static size_t decimated_count(size_t n_x, size_t m, size_t max_points) {
+  size_t count = n_x / m + (n_x % m != 0);
+  return count < max_points ? count : max_points;
+}
+
+/* v rounded to the nearest integer, ties to even (Python's round; nearbyint is not on every
+ * bare-metal libm). */
+static double round_half_even(double v) {
+  double f = floor(v), frac = v - f;
+  if (frac != 0.5) {
+    return frac > 0.5 ? f + 1.0 : f;
+  }
+  return f * 0.5 == floor(f * 0.5) ? f : f + 1.0;
+}
+
+/* alpha of the n points x[0], x[m], ... (w: (n,) scratch): Riley's rule on the lag-1
+ * autocorrelations of the detrended points and their differences, the first d with
+ * rho = r1 / (1 + r1) < 0.25 (or d = dmax) deciding. */
+static int alpha_of(const double *x, size_t m, size_t n, double *w, int dmax) {
+  quad_fit q = gather_fit(x, m, n, w);
+  double r1[3];
+  to_residuals(&q, w, n);
+  lag1_all(&q, w, n, r1);
+  int dlim = dmax < 2 ? dmax : 2;
+  for (int d = 0;; ++d) {
+    if (!(r1[d] > -1.0)) {
+      return 2; /* rho = -inf: the most negative correlation, clipped */
+    }
+    double rho = r1[d] / (1.0 + r1[d]);
+    if (rho < 0.25 || d >= dlim) {
+      double alpha = -round_half_even(2.0 * rho) - 2.0 * (double)d + 2.0;
+      return alpha < -2.0 ? -2 : (alpha > 2.0 ? 2 : (int)alpha);
+    }
+  }
+}
+
+imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_points,
+                              size_t min_points, int dmax, double *work, int *out_alpha) {
+  if (x == NULL || work == NULL || out_alpha == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (m == 0 || min_points < 3 || max_points < min_points || dmax < 0) {
+    return IMU_ERR_SIZE;
+  }
+  size_t count = decimated_count(n_x, m, max_points);
+  if (count < min_points) {
+    *out_alpha = IMU_ALLAN_ALPHA_NONE;
+    return IMU_OK;
+  }
+  *out_alpha = alpha_of(x, m, count, work, dmax);
+  return IMU_OK;
+}
+
+/* Phase points per sweep chunk of imu_allan_noise_id_all: 64 KiB, resident in L2 while every
+ * tau of a group takes its points from it. */
+#define NOISE_SWEEP 8192u
+
+imu_status imu_allan_noise_id_all(const double *x, size_t n_x, const size_t *m, size_t n_m,
+                                  size_t max_points, size_t min_points, int dmax, double *work,
+                                  size_t work_len, size_t *next, int *out_alpha) {
+  if (x == NULL || m == NULL || work == NULL || next == NULL || out_alpha == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (min_points < 3 || max_points < min_points || dmax < 0 || work_len < max_points) {
+    return IMU_ERR_SIZE;
+  }
+  for (size_t j = 0; j < n_m; ++j) {
+    if (m[j] == 0) {
+      return IMU_ERR_SIZE;
+    }
+  }
+  size_t j0 = 0;
+  while (j0 < n_m) {
+    /* a group of taus whose points fit in work together */
+    size_t j1 = j0, used = 0, hi = 0;
+    while (j1 < n_m) {
+      size_t c = decimated_count(n_x, m[j1], max_points);
+      c = c < min_points ? 0 : c;
+      if (used + c > work_len) {
+        break;
+      }
+      next[j1] = 0;
+      used += c;
+      hi = c > 0 && (c - 1) * m[j1] > hi ? (c - 1) * m[j1] : hi;
+      ++j1;
+    }
+    /* one sweep over x in chunks: every tau takes its points x[i m] inside the chunk */
+    for (size_t p0 = 0; p0 <= hi; p0 += NOISE_SWEEP) {
+      size_t p1 = p0 + NOISE_SWEEP;
+      double *w = work;
+      for (size_t j = j0; j < j1; ++j) {
+        size_t c = decimated_count(n_x, m[j], max_points);
+        c = c < min_points ? 0 : c;
+        size_t i = next[j], mj = m[j];
+        size_t end = p1 / mj + (p1 % mj != 0); /* points with i m < p1 */
+        end = end < c ? end : c;
+        if (mj == 1) {
+          if (end > i) {
+            memcpy(w + i, x + i, (end - i) * sizeof(double));
+          }
+          i = end > i ? end : i;
+        }
+        for (; i < end; ++i) {
+          w[i] = x[i * mj];
+        }
+        next[j] = i;
+        w += c;
+      }
+    }
+    double *w = work;
+    for (size_t j = j0; j < j1; ++j) {
+      size_t c = decimated_count(n_x, m[j], max_points);
+      if (c < min_points) {
+        out_alpha[j] = IMU_ALLAN_ALPHA_NONE;
+        continue;
+      }
+      out_alpha[j] = alpha_of(w, 1, c, w, dmax);
+      w += c;
+    }
+    j0 = j1;
+  }
+  return IMU_OK;
+}
+
+/* --- equivalent degrees of freedom (Greenhall & Riley 2003, d = 2) ------------------------- */
+
+#define EDF_J_MAX 100.0
+
+/* Eq. (7): the generalized autocovariance kernel of the phase for exponent alpha. */
+static double edf_sw(double t, int alpha) {
+  double at = fabs(t);
+  double lg = at > 0.0 ? log(at) : 0.0;
+  switch (alpha) {
+  case 2:
+    return -at;
+  case 1:
+    return t * t * lg;
+  case 0:
+    return pow(at, 3.0);
+  case -1:
+    return pow(t, 4.0) * lg;
+  case -2:
+    return pow(at, 5.0);
+  case -3:
+    return pow(t, 6.0) * lg;
+  default: /* -4 */
+    return pow(at, 7.0);
+  }
+}
+
+/* Eq. (8): sw filtered by the rate-averaging filter of length 1/f (f = inf: the limit). */
+static double edf_sx(double t, double f, int alpha) {
+  if (isinf(f)) {
+    return edf_sw(t, alpha + 2);
+  }
+  return f * f * (2.0 * edf_sw(t, alpha) - edf_sw(t - 1.0 / f, alpha) - edf_sw(t + 1.0 / f, alpha));
+}
+
+/* Eq. (9) for the second difference. */
+static double edf_sz(double t, double f, int alpha) {
+  return 6.0 * edf_sx(t, f, alpha) - 4.0 * edf_sx(t - 1.0, f, alpha) -
+         4.0 * edf_sx(t + 1.0, f, alpha) + edf_sx(t - 2.0, f, alpha) + edf_sx(t + 2.0, f, alpha);
+}
+
+/* Eq. (10): sz(0)^2 + (1 - J/M) sz(J/S)^2 + 2 sum_{j=1}^{J-1} (1 - j/M) sz(j/S)^2. */
+static double edf_basic_sum(double jj, double mm, double s, double f, int alpha) {
+  double z0 = edf_sz(0.0, f, alpha);
+  double zj = edf_sz(jj / s, f, alpha);
+  double third = 0.0;
+  for (double j = 1.0; j < floor(jj); j += 1.0) {
+    double z = edf_sz(j / s, f, alpha);
+    third += 2.0 * (1.0 - j / mm) * (z * z);
+  }
+  return z0 * z0 + (1.0 - jj / mm) * (zj * zj) + third;
+}
+
+double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping) {
+  /* Table 2 of Greenhall & Riley (d = 2) for alpha = 2..-2, and table 3 (alpha = 1). */
+  static const double a0_tab[5] = {35.0 / 18.0, 790.0, 2.0 / 3.0, 0.852, 1.079};
+  static const double a1_tab[5] = {1.0, 410.0, 1.0 / 3.0, 0.375, 0.368};
+  const double b0 = 15.23, b1 = 12.0, d = 2.0;
+  if (alpha < -2 || alpha > 2 || m == 0) {
+    return NAN;
+  }
+  double md = (double)m, f = md, s = overlapping ? md : 1.0;
+  double big_l = md / f + md * d;
+  double big_m = 1.0 + floor(s * ((double)n_phase - big_l) / md);
+  double jj = fmin(big_m, (d + 1.0) * s);
+  double r = big_m / s;
+  double inv;
+  if (alpha <= 0) {
+    if (jj <= EDF_J_MAX) {
+      double mp = md * (d + 1.0) <= EDF_J_MAX ? md : INFINITY;
+      double z0 = edf_sz(0.0, mp, alpha);
+      inv = edf_basic_sum(jj, big_m, s, mp, alpha) / (z0 * z0 * big_m);
+    } else if (r > d + 1.0) {
+      inv = (a0_tab[2 - alpha] - a1_tab[2 - alpha] / r) / r;
+    } else {
+      double mp = EDF_J_MAX / r;
+      double z0 = edf_sz(0.0, INFINITY, alpha);
+      inv = edf_basic_sum(EDF_J_MAX, EDF_J_MAX, mp, INFINITY, alpha) / (z0 * z0 * EDF_J_MAX);
+    }
+    return 1.0 / inv;
+  }
+  if (alpha == 1 || ceil(r) <= d) {
+    if (jj <= EDF_J_MAX) {
+      double z0 = edf_sz(0.0, md, alpha);
+      inv = edf_basic_sum(jj, big_m, s, md, alpha) / (z0 * z0 * big_m);
+    } else if (alpha == 1 && r > d + 1.0) {
+      double b = b0 + b1 * log(md);
+      inv = (a0_tab[1] - a1_tab[1] / r) / (b * b * r);
+    } else {
+      double mp = EDF_J_MAX / r;
+      double b = b0 + b1 * log(md);
+      inv = edf_basic_sum(EDF_J_MAX, EDF_J_MAX, mp, mp, 1) / (b * b * EDF_J_MAX);
+    }
+    return 1.0 / inv;
+  }
+  /* alpha = 2, K > d: a0 = C(8, 4) / C(4, 2)^2 */
+  return 1.0 / ((70.0 / 36.0 - (d / 2.0) / r) / big_m);
 }
