@@ -61,13 +61,17 @@ BASELINE = AhrsParams(
 #: mag_lin_ref stays 0 (off): a run with {0, 2, 4} improved the in-sample mean (0.86 of VQF) but
 #: its held-out choice flipped from fold to fold (held-out 1.02 of VQF online, trials 29 and 33
 #: far worse), so it is not offered here.
+#: mag_head_th and mag_hi_tau are fixed on: the previous run of this script offered
+#: {0, 10 deg} and {0, 5 s} and chose them in every fold. tau_mag_offline (0 = tau_mag) only
+#: changes the offline mode.
 GRID: dict[str, tuple[float, ...]] = {
-    "tau_mag": (20.0, 30.0),
+    "tau_mag": (10.0, 20.0, 30.0),
     "mag_gyr_ref": (0.5, 1.0, 2.0),
-    "mag_head_th": (0.0, 10.0 * _DEG),
-    "mag_hi_tau": (0.0, 5.0),
+    "mag_head_th": (10.0 * _DEG,),
+    "mag_hi_tau": (5.0,),
     "rest_kalman": (1.0,),
     "rest_clip": (0.0, 3.0),
+    "tau_mag_offline": (0.0, 40.0, 80.0),
 }
 
 
@@ -116,11 +120,20 @@ def vqf_rmse(log: Log) -> tuple[float, float]:
     return rmse(on, log), rmse(off, log)
 
 
+_ONLINE_CACHE: dict[tuple[AhrsParams, str], float] = {}
+
+
 def ours_rmse(p: AhrsParams, log: Log) -> tuple[float, float]:
-    """(online, offline) total RMSE of the estimator with parameters p."""
-    on = run_ahrs(log.acc, log.gyr, log.mag, log.rate, p)
+    """(online, offline) total RMSE of the estimator with parameters p.
+
+    The online run ignores tau_mag_offline, so it is computed once per other parameters.
+    """
+    key = (replace(p, tau_mag_offline=0.0), log.name)
+    if key not in _ONLINE_CACHE:
+        on = run_ahrs(log.acc, log.gyr, log.mag, log.rate, p)
+        _ONLINE_CACHE[key] = rmse(on, log)
     off = run_ahrs(log.acc, log.gyr, log.mag, log.rate, p, offline=True)
-    return rmse(on, log), rmse(off, log)
+    return _ONLINE_CACHE[key], rmse(off, log)
 
 
 def grid() -> list[AhrsParams]:
@@ -148,7 +161,7 @@ def describe(p: AhrsParams) -> str:
     return (
         f"tau_mag={p.tau_mag:g} s, mag_gyr_ref={p.mag_gyr_ref:g} rad/s, "
         f"mag_head_th={p.mag_head_th / _DEG:g} deg, mag_hi_tau={p.mag_hi_tau:g} s, "
-        f"rest_clip={p.rest_clip:g}"
+        f"rest_clip={p.rest_clip:g}, tau_mag_offline={p.tau_mag_offline:g} s"
     )
 
 

@@ -29,6 +29,7 @@ static const ahrs_field ahrs_fields[] = {
     AHRS_FIELD(mag_head_th),     AHRS_FIELD(mag_head_tau),      AHRS_FIELD(mag_reject_max),
     AHRS_FIELD(rest_bias_th),    AHRS_FIELD(rest_kalman),       AHRS_FIELD(mag_hi_tau),
     AHRS_FIELD(mag_hi_time),     AHRS_FIELD(rest_clip),         AHRS_FIELD(mag_lin_ref),
+    AHRS_FIELD(tau_mag_offline),
 };
 #define AHRS_NFIELDS (sizeof(ahrs_fields) / sizeof(ahrs_fields[0]))
 

@@ -44,6 +44,7 @@ const imu_ahrs_params imu_ahrs_params_default = {
     5.0,                     /* mag_hi_time s */
     3.0,                     /* rest_clip */
     0.0,                     /* mag_lin_ref m/s^2 (off) */
+    40.0,                    /* tau_mag_offline s */
 };
 
 /* ---- quaternion helpers (w, x, y, z): imucore/quat.h, plus a normalize that falls back to
@@ -107,7 +108,7 @@ static imu_status check_params(const imu_ahrs_params *p) {
       !(p->rest_kalman == 0.0 || p->rest_kalman == 1.0) || !(p->mag_hi_tau >= 0.0) ||
       !isfinite(p->mag_hi_tau) || !(p->mag_hi_time > 0.0) || !isfinite(p->mag_hi_time) ||
       !(p->rest_clip >= 0.0) || !isfinite(p->rest_clip) || !(p->mag_lin_ref >= 0.0) ||
-      !isfinite(p->mag_lin_ref)) {
+      !isfinite(p->mag_lin_ref) || !(p->tau_mag_offline >= 0.0) || !isfinite(p->tau_mag_offline)) {
     return IMU_ERR_VALUE;
   }
   if (!isfinite(p->tau_acc) || !isfinite(p->tau_mag) || !isfinite(p->gyr_noise) ||
@@ -872,6 +873,23 @@ imu_status imu_ahrs_mag_delay(const imu_ahrs_state *s, double *delay) {
   return IMU_OK;
 }
 
+/* Before the offline mode's second pass: the lag learnt over the whole first pass, and the
+ * heading time constant tau_mag_offline (the heading variance keeps its ratio to the steady
+ * state). */
+static void offline_second_pass_params(imu_ahrs_state *s) {
+  if (s->p.mag_delay_auto != 0.0) {
+    if (s->dl_valid) {
+      s->p.mag_delay = s->dl_est; /* the whole first pass's estimate for passes 2 and 3 */
+    }
+    s->p.mag_delay_auto = 0.0;
+  }
+  if (s->p.tau_mag_offline > 0.0) {
+    double k = gain_from_tau(s->p.tau_mag_offline, s->dt);
+    s->head_var *= k / s->k_mag;
+    s->k_mag = k;
+  }
+}
+
 imu_status imu_ahrs_offline(const imu_ahrs_params *p, double fs, size_t n, const double *acc,
                             const double *gyr, const double *mag, double *q_out, double *bias_out,
                             uint8_t *flags_out, double *mag_delay_out) {
@@ -898,12 +916,7 @@ imu_status imu_ahrs_offline(const imu_ahrs_params *p, double fs, size_t n, const
   for (k = 0; k < n; ++k) {
     (void)ahrs_step(&s, acc + 3 * k, gyr + 3 * k, mag ? mag + 3 * k : NULL, 1, NULL);
   }
-  if (s.p.mag_delay_auto != 0.0) {
-    if (s.dl_valid) {
-      s.p.mag_delay = s.dl_est; /* the whole first pass's estimate for passes 2 and 3 */
-    }
-    s.p.mag_delay_auto = 0.0;
-  }
+  offline_second_pass_params(&s);
   if (mag_delay_out != NULL) {
     *mag_delay_out = s.p.mag_delay;
   }

@@ -67,6 +67,9 @@ static void test_params(void) {
   p.mag_hi_tau = NAN;
   CHECK(imu_ahrs_init(&s, &p, 100.0) == IMU_ERR_VALUE, "mag_hi_tau NaN");
   p = imu_ahrs_params_default;
+  p.tau_mag_offline = -1.0;
+  CHECK(imu_ahrs_init(&s, &p, 100.0) == IMU_ERR_VALUE, "tau_mag_offline < 0");
+  p = imu_ahrs_params_default;
   p.tau_acc = -1.0;
   CHECK(imu_ahrs_init(&s, &p, 100.0) == IMU_ERR_VALUE, "tau_acc < 0");
   p = imu_ahrs_params_default;

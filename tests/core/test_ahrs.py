@@ -404,3 +404,43 @@ def test_components_beyond_the_c_bound_name_the_row():
     gyr[17, 0] = MAX_ABS_COMPONENT
     q = run_ahrs(acc, gyr, None, 100.0)
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=1e-9)
+
+
+def test_tau_mag_offline_changes_only_the_offline_heading() -> None:
+    """A slower offline heading gain averages magnetometer noise longer.
+
+    Oracle: with an exact gyro and white noise on the field (no bias learning), the heading
+    error of a first-order heading filter has a variance proportional to its gain, so
+    tau_mag_offline = 4 tau_mag should halve the offline heading RMSE (measured over three noise
+    seeds of 900 s: 0.68, the error's correlation time being tens of seconds); the bound 0.8
+    leaves room for that scatter. The online pass must be bit-identical, and tau_mag_offline =
+    tau_mag must reproduce the default offline output exactly.
+    """
+    fs = 50.0
+    omega = wobble(fs, 900.0, amp=0.3)
+    q_true = integrate(omega, fs)
+    acc, gyr, mag0 = synth(q_true, omega)
+    base = dataclasses.replace(  # a constant heading gain, no lag or bias learning
+        AhrsParams(),
+        tau_mag_offline=0.0,
+        mag_head_th=0.0,
+        mag_gyr_ref=0.0,
+        mag_delay_auto=0.0,
+        bias_mag=0.0,
+        bias_tau_motion=0.0,
+    )
+    slow = dataclasses.replace(base, tau_mag_offline=4.0 * base.tau_mag)
+    same = dataclasses.replace(base, tau_mag_offline=base.tau_mag)
+    mse = np.zeros(2)
+    for seed in (4, 5, 6):
+        rng = np.random.default_rng(seed)
+        noise = 0.02 * np.linalg.norm(mag0, axis=1).mean() * rng.standard_normal(mag0.shape)
+        mag = mag0 + noise
+        on = run_ahrs(acc, gyr, mag, fs, base)
+        np.testing.assert_array_equal(on, run_ahrs(acc, gyr, mag, fs, slow))
+        q_base = run_ahrs(acc, gyr, mag, fs, base, offline=True)
+        np.testing.assert_array_equal(q_base, run_ahrs(acc, gyr, mag, fs, same, offline=True))
+        for j, q in enumerate((q_base, run_ahrs(acc, gyr, mag, fs, slow, offline=True))):
+            h, _ = errors_deg(q, q_true)
+            mse[j] += float(np.mean(h[int(10 * fs) :] ** 2))
+    assert np.sqrt(mse[1] / mse[0]) < 0.8, np.sqrt(mse)

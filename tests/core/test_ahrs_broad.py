@@ -37,15 +37,15 @@ FS = 285.714
 
 #: Total RMSE (deg), online and offline, of the defaults (in-sample), 2026-12-17.
 MEASURED = {
-    "02": (1.164, 0.753),
-    "05": (0.766, 0.448),
-    "06": (3.744, 3.831),
-    "07": (1.697, 1.361),
-    "15": (2.168, 2.586),
-    "25": (1.785, 1.114),
-    "26": (1.612, 1.543),
-    "29": (2.154, 1.318),
-    "33": (1.561, 1.522),
+    "02": (1.164, 0.565),
+    "05": (0.766, 0.421),
+    "06": (3.744, 3.693),
+    "07": (1.697, 1.308),
+    "15": (2.168, 2.189),
+    "25": (1.785, 0.965),
+    "26": (1.612, 1.490),
+    "29": (2.155, 1.372),
+    "33": (1.561, 1.398),
 }
 
 pytestmark = [pytest.mark.shared, *(needs_shared("broad", f"{t}.csv.gz") for t in TRIALS.values())]
@@ -105,7 +105,7 @@ def test_each_trial_within_its_measured_bound(
 
 def test_offline_beats_online_on_average(ours: dict[str, tuple[float, float]]) -> None:
     on, off = np.mean(list(ours.values()), axis=0)
-    assert off < 0.92 * on  # measured 1.61 vs 1.85
+    assert off < 0.85 * on  # measured 1.49 vs 1.85
 
 
 def test_against_vqf_in_the_same_run(
@@ -122,6 +122,6 @@ def test_against_vqf_in_the_same_run(
     assert v_on == pytest.approx(2.219, abs=0.02)  # VQF 9D default, as in the data README
     o_on, o_off = np.mean(list(ours.values()), axis=0)
     assert o_on < 0.87 * v_on  # measured 0.83 (in-sample; held-out 0.85)
-    assert o_off < 0.91 * v_off  # measured 0.87 (in-sample; held-out 0.87)
+    assert o_off < 0.85 * v_off  # measured 0.81 (in-sample; held-out 0.81)
     worst = max(ours[k][0] / theirs[k][0] for k in TRIALS)
     assert worst < 1.15  # measured 1.10 (trial 25, tapping; held-out 1.26)

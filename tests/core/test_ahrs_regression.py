@@ -60,6 +60,7 @@ RECORDED_PARAMS = AhrsParams(
     rest_kalman=0.0,
     mag_hi_tau=0.0,
     rest_clip=0.0,
+    tau_mag_offline=0.0,
 )
 
 CASES = {

@@ -24,7 +24,9 @@ The estimator runs in the C core (csrc/src/ahrs.c, design in csrc/include/imucor
   while the bias is uncertain, more slowly once a rest has pinned it down;
 - ``offline=True`` runs forward, backward on the time-reversed signals from the forward end state,
   forward again from the backward end state, and averages the last two estimates (both
-  converged; their low-pass lags have opposite signs).
+  converged; their low-pass lags have opposite signs). Those two passes use the slower heading
+  time constant ``tau_mag_offline``: they start converged, and the gyro carries the heading
+  known from the other end of the log.
 
 Quaternions are Hamilton, scalar first (w, x, y, z), sensor -> ENU earth frame.
 """
@@ -137,6 +139,10 @@ class AhrsParams:
         mag_lin_ref: m/s^2, 0 = off (with ``mag_gyr_ref`` > 0). The heading measurement variance
             grows by (RMS linear acceleration / mag_lin_ref)^2. Off by default: it did not
             generalize across the BROAD trials in cross-validation.
+        tau_mag_offline: s, 0 = ``tau_mag``. Heading time constant of the offline mode's
+            backward and last forward passes, which start converged: a slower gain averages the
+            magnetometer's motion-dependent heading errors longer while the gyro carries the
+            heading the other side of the log knows.
     """
 
     tau_acc: float = 3.0
@@ -175,6 +181,7 @@ class AhrsParams:
     mag_hi_time: float = 5.0
     rest_clip: float = 3.0
     mag_lin_ref: float = 0.0
+    tau_mag_offline: float = 40.0
 
     def as_dict(self) -> dict[str, float]:
         """The fields as {name: float}, the form the C binding takes."""

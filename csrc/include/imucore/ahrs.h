@@ -131,6 +131,10 @@ typedef struct imu_ahrs_params {
   double mag_lin_ref;       /* m/s^2, >= 0 (0 = off; with mag_gyr_ref > 0): the heading
                                measurement variance grows by (RMS linear acceleration /
                                mag_lin_ref)^2, as the inclination it is measured in degrades */
+  double tau_mag_offline;   /* s, >= 0 (0 = tau_mag): heading time constant of the offline
+                               mode's backward and last forward passes, which start converged:
+                               a slower gain averages the magnetometer's motion-dependent heading
+                               errors longer while the gyro carries what the other side knows */
 } imu_ahrs_params;
 
 /* Defaults. Noise densities: InvenSense MPU-6050 datasheet (gyro 0.005 deg/s/sqrt(Hz), acc 400
