@@ -19,7 +19,8 @@ everything. Prints both per trial beside VQF's figures from the same run, and th
 choice (the estimator's defaults should be that choice).
 
 Usage: PYTHONPATH=backend python scripts/choose_estimator_params.py [--broad DIR] [--seeds N]
-About 3 minutes on one (unloaded) core.
+About 2.5 minutes on the shared machine (132 s measured; the online runs, which do not depend
+on tau_mag_offline, are computed once per online parameter set).
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ BASELINE = AhrsParams(
     rest_bias_th=0.0,
     rest_clip=0.0,
     mag_lin_ref=0.0,
+    tau_mag_offline=0.0,
 )
 
 #: The grid: parameter -> candidate values (units as in AhrsParams). rest_kalman is fixed at 1:
@@ -63,7 +65,7 @@ BASELINE = AhrsParams(
 #: far worse), so it is not offered here.
 #: mag_head_th and mag_hi_tau are fixed on: the previous run of this script offered
 #: {0, 10 deg} and {0, 5 s} and chose them in every fold. tau_mag_offline (0 = tau_mag) only
-#: changes the offline mode.
+#: changes the offline mode. tau_mag 10 s (near VQF's 9 s) is offered and was never chosen.
 GRID: dict[str, tuple[float, ...]] = {
     "tau_mag": (10.0, 20.0, 30.0),
     "mag_gyr_ref": (0.5, 1.0, 2.0),

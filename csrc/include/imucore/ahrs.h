@@ -31,7 +31,8 @@
  *   once a rest has pinned it down (a scalar bias variance tracks that);
  * - offline: forward pass, backward pass on the time-reversed signals started from the forward
  *   end state, a second forward pass started from the backward end state, and the average of the
- *   last two (both fully converged; their errors are lags of opposite sign).
+ *   last two (both fully converged; their errors are lags of opposite sign). Those two passes
+ *   use the heading time constant tau_mag_offline (slower: they start converged).
  *
  * Quaternions are Hamilton, scalar first (w, x, y, z), sensor -> earth (ENU: x east, y north,
  * z up). Accelerometer = specific force (about +9.81 m/s^2 on the up axis at rest). All
