@@ -31,7 +31,8 @@
  *   once a rest has pinned it down (a scalar bias variance tracks that);
  * - offline: forward pass, backward pass on the time-reversed signals started from the forward
  *   end state, a second forward pass started from the backward end state, and the average of the
- *   last two (both fully converged; their errors are lags of opposite sign).
+ *   last two (both fully converged; their errors are lags of opposite sign). Those two passes
+ *   use the heading time constant tau_mag_offline (slower: they start converged).
  *
  * Quaternions are Hamilton, scalar first (w, x, y, z), sensor -> earth (ENU: x east, y north,
  * z up). Accelerometer = specific force (about +9.81 m/s^2 on the up axis at rest). All
@@ -131,6 +132,10 @@ typedef struct imu_ahrs_params {
   double mag_lin_ref;       /* m/s^2, >= 0 (0 = off; with mag_gyr_ref > 0): the heading
                                measurement variance grows by (RMS linear acceleration /
                                mag_lin_ref)^2, as the inclination it is measured in degrades */
+  double tau_mag_offline;   /* s, >= 0 (0 = tau_mag): heading time constant of the offline
+                               mode's backward and last forward passes, which start converged:
+                               a slower gain averages the magnetometer's motion-dependent heading
+                               errors longer while the gyro carries what the other side knows */
 } imu_ahrs_params;
 
 /* Defaults. Noise densities: InvenSense MPU-6050 datasheet (gyro 0.005 deg/s/sqrt(Hz), acc 400
