@@ -244,13 +244,23 @@ def test_long_logs_run_as_jobs_with_sse_and_cancel(tmp_path: Path) -> None:
         first = c.post(f"/api/v1/datasets/{ds}/filter", json={"smooth": True}).json()
         second = c.post(f"/api/v1/datasets/{ds}/filter", json={}).json()
         cancelled = c.delete(f"/api/v1/jobs/{second['job_id']}").json()
-        assert cancelled["status"] in ("cancelled", "done")
+        # queued: cancelled at once; already started (the first finished first on a busy
+        # machine): the cancel is requested and the job stops at its next check, or finishes
+        assert cancelled["status"] in ("cancelled", "running", "done")
         deadline = time.monotonic() + 30
-        while c.get(f"/api/v1/jobs/{first['job_id']}").json()["status"] not in ("done", "failed"):
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
+        for job in (first, second):
+            while c.get(f"/api/v1/jobs/{job['job_id']}").json()["status"] not in (
+                "done",
+                "failed",
+                "cancelled",
+            ):
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
         state = c.get(f"/api/v1/runs/{second['run_id']}").json()
-        assert state["status"] == ("cancelled" if cancelled["status"] == "cancelled" else "done")
+        if cancelled["status"] == "running":
+            assert state["status"] in ("cancelled", "done")
+        else:
+            assert state["status"] == cancelled["status"]
         assert c.get("/api/v1/jobs/0123456789abcdef").status_code == 404
 
 

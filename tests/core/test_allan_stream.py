@@ -49,13 +49,18 @@ def static_signal(n: int, k: int, seed: int) -> np.ndarray:
     return 9.81 + rng.standard_normal((n, k)) + np.cumsum(0.01 * rng.standard_normal((n, k)), 0)
 
 
-@pytest.mark.parametrize("n", [3, 4, 5, 63, 64, 65, 1000, 4099, 30_001])
-@pytest.mark.parametrize("taus", ["octave", "dense", "all"])
+CASES = [
+    (n, taus)
+    for n in (3, 4, 5, 63, 64, 65, 1000, 4099, 30_001)
+    for taus in ("octave", "dense", "all")
+    if not (taus == "all" and n > 5000)  # the all-tau grid is checked on the shorter logs
+]
+
+
+@pytest.mark.parametrize(("n", "taus"), CASES)
 def test_chunked_equals_in_memory_bit_for_bit(n: int, taus: str) -> None:
     y = static_signal(n, 2, seed=n)
     ref = allan_deviation(y, 100.0, taus)
-    if taus == "all" and n > 5000:
-        pytest.skip("the all-tau grid is checked on the shorter logs")
     sizes = [1, 7, 64, 1000, 4096, n] if n <= 5000 else [977, 4096, 65_536]
     if taus == "all" and n > 1000:
         sizes = [64, 1000, n]  # thousands of taus: a chunk of one sample is checked above
