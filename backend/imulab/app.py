@@ -25,7 +25,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
 from imulab import __version__
-from imulab.api import datasets, meta, runs, system, viser_routes
+from imulab.api import datasets, fleet, meta, report, runs, spec, system, viser_routes
 from imulab.api.deps import Services, StreamSlots, check_token
 from imulab.api.docs import docs_router
 from imulab.api.guard import BodyTooLarge, GuardMiddleware
@@ -215,6 +215,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(datasets.router, prefix=API_PREFIX, dependencies=guard)
     app.include_router(runs.router, prefix=API_PREFIX, dependencies=guard)
     app.include_router(meta.router, prefix=API_PREFIX, dependencies=guard)
+    for extra in (spec.router, report.router, fleet.router):  # datasheets, reports, fleet
+        app.include_router(extra, prefix=API_PREFIX, dependencies=guard)
 
     def get_attitude(dataset_id: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         services: Services | None = app.state.services

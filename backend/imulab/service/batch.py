@@ -31,6 +31,7 @@ import pyarrow.parquet as pq
 
 from imulab.core.allan import allan_deviation
 from imulab.core.attitude import estimate_attitude
+from imulab.core.log import ImuLog
 from imulab.core.noise import MOTION_INDEX_LIMIT, TERMS, fit_noise, motion_index
 from imulab.core.spec import Limit, load_spec, parse_spec
 from imulab.errors import InputError
@@ -152,39 +153,56 @@ def _error_row(path: str, digest: str | None, message: str) -> dict[str, Any]:
     return {"path": path, "hash": digest, "status": "error", "error": message}
 
 
+def log_rows(
+    log: ImuLog, path: str, digest: str | None, taus: Any = "octave"
+) -> list[dict[str, Any]]:
+    """Rows of one loaded log (see :data:`SCHEMA`): one per sensor x axis, each with the log's
+    ``path`` and ``digest`` (content hash, or any id naming the log); an error row when the log
+    has no sensor to characterize. Exceptions propagate (:func:`characterize` turns them into
+    rows)."""
+    common = {
+        "path": path,
+        "hash": digest,
+        "status": "ok",
+        "error": None,
+        "rate_hz": float(log.rate),
+        "duration_s": float(log.duration),
+        "n": int(log.n),
+        "attitude_total_rmse_deg": _attitude_rmse(log),
+    }
+    rows = []
+    for name in SENSOR_UNITS:
+        samples = log.sensor(name)
+        if samples is not None and (name != "mag" or log.units.get("mag") != "unknown"):
+            rows += [common | r for r in _sensor_rows(name, samples, log.rate, taus)]
+    if not rows:
+        return [_error_row(path, digest, "no accelerometer, gyroscope or magnetometer")]
+    return rows
+
+
 def characterize(
-    path: str, skip: frozenset[str] = frozenset(), taus: Any = "octave"
+    source: str | ImuLog,
+    skip: frozenset[str] = frozenset(),
+    taus: Any = "octave",
+    name: str | None = None,
 ) -> list[dict[str, Any]]:
     """Rows of one log (see :data:`SCHEMA`); [] when its hash is in ``skip``.
 
-    Runs on a worker: reads the file itself. Bad input (InputError) and unreadable files give one
-    ``status == "error"`` row naming the problem; any other exception too, with its type, so one
-    broken log never ends a batch.
+    ``source`` is a path (read on the worker itself, hashed by content) or an already loaded
+    :class:`ImuLog` (then ``name`` is its ``path`` column and the hash is None unless ``name``
+    is in ``skip``). Bad input (InputError) and unreadable files give one ``status == "error"``
+    row naming the problem; any other exception too, with its type, so one broken log never
+    ends a batch.
     """
+    path = (name or "log") if isinstance(source, ImuLog) else str(source)
     digest = None
     try:
+        if isinstance(source, ImuLog):
+            return [] if path in skip else log_rows(source, path, None, taus)
         digest = content_hash(path)
         if digest in skip:
             return []
-        log = load(path)
-        common = {
-            "path": path,
-            "hash": digest,
-            "status": "ok",
-            "error": None,
-            "rate_hz": float(log.rate),
-            "duration_s": float(log.duration),
-            "n": int(log.n),
-            "attitude_total_rmse_deg": _attitude_rmse(log),
-        }
-        rows = []
-        for name in SENSOR_UNITS:
-            samples = log.sensor(name)
-            if samples is not None and (name != "mag" or log.units.get("mag") != "unknown"):
-                rows += [common | r for r in _sensor_rows(name, samples, log.rate, taus)]
-        if not rows:
-            return [_error_row(path, digest, "no accelerometer, gyroscope or magnetometer")]
-        return rows
+        return log_rows(load(path), path, digest, taus)
     except InputError as exc:
         return [_error_row(path, digest, str(exc))]
     except OSError as exc:
