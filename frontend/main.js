@@ -2,6 +2,8 @@
 /** The dashboard: wires the upload, dataset list, plots, tuning panel and 3D view together. */
 import { renderAllan, renderNoiseTable } from "./allan.js";
 import { api, apiUrl } from "./api.js";
+import { ComparePanel } from "./compare.js";
+import { DatasheetPanel } from "./datasheet.js";
 import { AXIS_COLORS, SENSOR_LABEL, esc, fmt } from "./format.js";
 import * as status from "./status.js";
 import { Panels } from "./panels.js";
@@ -272,6 +274,8 @@ panels.register({
     listenCursor();
   },
 });
+panels.register(new DatasheetPanel($("datasheet-panel"), $("allan-plot")));
+panels.register(new ComparePanel($("compare-panel")));
 
 /** @param {string} id */
 async function loadAllan(id) {
@@ -472,7 +476,9 @@ async function start() {
     state.health = health;
     tuning.setMeta(meta);
     const list = await refreshList();
-    if (list.length) await selectDataset(list[0].id);
+    const wanted = new URLSearchParams(location.search).get("dataset"); // the Fleet page's links
+    const first = list.find((/** @type {any} */ d) => d.id === wanted) || list[0];
+    if (first) await selectDataset(first.id);
   });
 }
 
