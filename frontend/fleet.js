@@ -10,6 +10,10 @@ import { SENSOR_LABEL, esc, fmt } from "./format.js";
 
 const TERM_LABEL = /** @type {Record<string, string>} */ ({ white: "N (white noise)", bias_instability: "B (bias instability)", random_walk: "K (random walk)" });
 const AXES = ["x", "y", "z"];
+/** The unit of a term from the unit of the samples (as the noise table writes it). */
+const TERM_UNIT = /** @type {Record<string, (u: string) => string>} */ ({
+  white: (u) => `${u}/sqrt(Hz)`, bias_instability: (u) => u, random_walk: (u) => `${u}*sqrt(Hz)`,
+});
 /** Robust z (|log10 v - median| / (1.4826 MAD)) above which a unit is an outlier. */
 const OUTLIER_Z = 3;
 const POLL_MS = 300;
@@ -82,7 +86,7 @@ function draw(answer) {
       const ya = ti === 0 ? "y" : `y${ti + 1}`;
       const x0 = ti * 0.35;
       layout[ti === 0 ? "xaxis" : `xaxis${ti + 1}`] = { domain: [x0, x0 + 0.29], tickvals: [0, 1, 2], ticktext: AXES, range: [-0.6, 2.6] };
-      layout[ti === 0 ? "yaxis" : `yaxis${ti + 1}`] = { type: "log", anchor: xa, exponentformat: "power", title: { text: rows[0] ? rows[0].unit : "" } };
+      layout[ti === 0 ? "yaxis" : `yaxis${ti + 1}`] = { type: "log", anchor: xa, exponentformat: "power", title: { text: rows[0] ? (TERM_UNIT[term] || String)(rows[0].unit) : "" } };
       layout.annotations.push({ text: `<b>${TERM_LABEL[term] || term}</b>`, xref: "paper", yref: "paper", x: x0 + 0.145, y: 1.08, showarrow: false });
       const pts = rows.filter((/** @type {any} */ r) => r[term] !== null && r[term] > 0);
       const out = outliers(pts.map((/** @type {any} */ r) => r[term]));
