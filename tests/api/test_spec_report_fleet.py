@@ -283,3 +283,27 @@ def test_fleet_refuses_bad_requests(client: TestClient, small_csv: bytes) -> Non
     )
     assert r.status_code == 400 and "Parquet" in r.json()["detail"]
     assert client.get("/api/v1/fleet/0123456789abcdef").status_code == 404
+
+
+def test_new_routes_require_the_token(tmp_path: Path, small_csv: bytes) -> None:
+    from apidata import make_client
+
+    with make_client(tmp_path / "d", token="s3cret") as c:
+        auth = {"Authorization": "Bearer s3cret"}
+        r = c.post(
+            "/api/v1/datasets", files={"file": ("a.csv", small_csv, "text/csv")}, headers=auth
+        )
+        dataset = r.json()["dataset"]["id"]
+        calls = [
+            ("GET", "/api/v1/spec", None),
+            ("POST", "/api/v1/spec/check", {"dataset_id": dataset, "spec": SPEC}),
+            ("GET", f"/api/v1/datasets/{dataset}/report.html", None),
+            ("POST", "/api/v1/fleet", {"dataset_ids": [dataset]}),
+        ]
+        for method, url, body in calls:
+            assert c.request(method, url, json=body).status_code == 401, url
+            assert c.request(method, url, json=body, params={"token": "s3cret"}).status_code == 401
+            assert c.request(method, url, json=body, headers=auth).status_code in (200, 202), url
+        c.cookies.set("imulab_token", "s3cret")
+        page = c.get(f"/api/v1/datasets/{dataset}/report.html")
+        assert page.status_code == 200  # the page's link carries the cookie

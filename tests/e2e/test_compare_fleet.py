@@ -15,10 +15,12 @@ import json
 from pathlib import Path
 
 import httpx
+import pyarrow.parquet as pq
 import pytest
 from e2e_server import artifacts_dir, offline_page
 
 from imulab.io.export import write_csv
+from imulab.service.batch import characterize, rows_table
 from imulab.sim import simulate
 
 pytestmark = pytest.mark.e2e
@@ -175,6 +177,9 @@ def test_report_opens_offline(page, server, stored) -> None:
     assert page.locator("table.verdicts td.pass").count() >= 2
     assert page.locator("table.noise").count() == 3
     page.screenshot(path=str(artifacts_dir() / "report.png"), full_page=False)
+    pdf = artifacts_dir() / "report.pdf"
+    page.pdf(path=str(pdf), format="A4")  # the print stylesheet
+    assert pdf.read_bytes().startswith(b"%PDF") and pdf.stat().st_size > 10_000
 
 
 def test_fleet_page_with_one_unit_out_of_spec(page, server, stored) -> None:
@@ -226,3 +231,25 @@ def test_fleet_page_with_one_unit_out_of_spec(page, server, stored) -> None:
         f" === '{stored['unit-c']}'",
         timeout=60000,
     )
+
+
+def test_fleet_page_opens_a_results_file(page, server, tmp_path) -> None:
+    rows = []
+    for name, preset, seed in FLEET_UNITS:
+        path = tmp_path / f"{name}.csv"
+        path.write_bytes(_sim_csv(preset, seed))
+        rows += characterize(str(path))
+    results = tmp_path / "results.parquet"
+    pq.write_table(rows_table(rows), results)
+    page.goto(server.url + "/static/fleet.html")
+    wait_until(page, "document.getElementById('fleet-status').textContent === 'ready'", 30000)
+    page.fill('[data-testid="fleet-spec"]', json.dumps(FLEET_SPEC))
+    page.set_input_files('[data-testid="fleet-file"]', str(results))
+    wait_until(page, "(document.getElementById('fleet-plot-gyr') || {}).data", 60000)
+    white = page.evaluate(
+        "document.getElementById('fleet-plot-gyr').data.find(t => t.meta.term === 'white')"
+    )
+    expect = [r["white"] for r in rows if r["sensor"] == "gyr"]
+    assert sorted(white["y"]) == pytest.approx(sorted(expect), rel=1e-12)
+    pairs = zip(white["customdata"], white["meta"]["failed"], strict=True)
+    assert {cd[1].rsplit("/", 1)[-1] for cd, bad in pairs if bad} == {"unit-c.csv"}
