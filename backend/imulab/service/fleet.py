@@ -48,11 +48,10 @@ def run_fleet(
     """
     tables = []
     for i, dataset_id in enumerate(dataset_ids):
-        meta = store.dataset(dataset_id)
-        rows = characterize(store.arrays(dataset_id).log, name=str(meta["name"]))
+        rows = _dataset_rows(store, dataset_id)
         table = rows_table(rows)
         tables.append(table.append_column("dataset_id", pa.array([dataset_id] * len(rows))))
-        progress((i + 1) / len(dataset_ids), f"{i + 1} of {len(dataset_ids)}: {meta['name']}")
+        progress((i + 1) / len(dataset_ids), f"{i + 1} of {len(dataset_ids)}: {rows[0]['path']}")
     frame = pa.concat_tables(tables).to_pandas()
     if limits:
         frame = apply_spec(frame, limits)
@@ -61,6 +60,17 @@ def run_fleet(
     frame.to_parquet(tmp, index=False)
     tmp.replace(out)
     return frame
+
+
+def _dataset_rows(store: Store, dataset_id: str) -> list[dict[str, Any]]:
+    """The batch rows of one stored dataset; one error row when it is gone (deleted while the
+    job ran) or cannot be read, so the rest of the fleet is still characterized."""
+    try:
+        name = str(store.dataset(dataset_id)["name"])
+        log = store.arrays(dataset_id).log
+    except (InputError, OSError) as exc:
+        return [{"path": dataset_id, "hash": None, "status": "error", "error": str(exc)}]
+    return characterize(log, name=name)
 
 
 def read_results(path: Path) -> pd.DataFrame:
