@@ -29,9 +29,10 @@ export function renderAllan(el, allan, config) {
   const traces = [];
   /** @type {any} */
   const layout = {
-    margin: { l: 60, r: 10, t: 28, b: 40 },
+    // the legend sits below the tau titles, clear of them (margin b holds both)
+    margin: { l: 60, r: 10, t: 28, b: 96 },
     showlegend: true,
-    legend: { orientation: "h", y: -0.22, font: { size: 11 } },
+    legend: { orientation: "h", y: -0.34, yanchor: "top", font: { size: 11 } },
     hovermode: "closest",
     annotations: [],
   };
@@ -44,6 +45,7 @@ export function renderAllan(el, allan, config) {
     const x0 = si * (w + gap);
     layout[si === 0 ? "xaxis" : `xaxis${si + 1}`] = {
       type: "log", domain: [x0, x0 + w], title: { text: "τ (s)", standoff: 4 }, exponentformat: "power",
+      tickangle: 0, dtick: 1,
     };
     layout[si === 0 ? "yaxis" : `yaxis${si + 1}`] = {
       type: "log", anchor: xa, exponentformat: "power",
@@ -105,6 +107,23 @@ export function prettyUnit(u) {
     .replace(/\bdeg\b/g, "°");
 }
 
+/** The sentence of ``motion_note`` (core/noise.py) on a log that moves. */
+const MOVING = /^this log moves/;
+
+/**
+ * On a log that moves the table is not the sensor's noise: one sentence says why and which
+ * recording would give it; the figures stay one click away.
+ * @param {string} tables
+ */
+function movingSummary(tables) {
+  return `<div class="moving-summary" data-testid="moving-summary">
+    <p>This log moves, so its Allan curves show the motion as well as the sensor's noise: the
+      figures below are not the sensor's noise terms. A static recording (the sensor at rest, ideally
+      for an hour or more) gives them<span data-static-link></span>.</p>
+    <details><summary>show the figures anyway</summary><div class="noise-table">${tables}</div></details>
+  </div>`;
+}
+
 /**
  * The noise table: one block per sensor, one column per axis.
  * @param {HTMLElement} el
@@ -112,8 +131,10 @@ export function prettyUnit(u) {
  */
 export function renderNoiseTable(el, allan) {
   let html = "";
+  const moving = Object.values(allan.sensors).some((s) => s.note && MOVING.test(s.note));
   for (const [sensor, s] of Object.entries(allan.sensors)) {
-    html += `<div class="table-wrap"><table><caption>${esc(SENSOR_LABEL[sensor] || sensor)}${s.note ? ` <span class="warn">${esc(s.note)}</span>` : ""}</caption>`;
+    const note = s.note && !(moving && MOVING.test(s.note)) ? ` <span class="warn">${esc(s.note)}</span>` : "";
+    html += `<div class="table-wrap"><table><caption>${esc(SENSOR_LABEL[sensor] || sensor)}${note}</caption>`;
     html += "<thead><tr><th></th><th>unit</th><th>x</th><th>y</th><th>z</th></tr></thead><tbody>";
     for (const row of s.table) {
       const cells = row.values.map((v, i) => {
@@ -127,6 +148,7 @@ export function renderNoiseTable(el, allan) {
     }
     html += "</tbody></table></div>";
   }
+  if (html && moving) html = movingSummary(html);
   el.innerHTML = html
     ? `${html}<p class="hint legend-note">N white noise density, σ_d = N·√fs per sample; B bias instability;
        K random walk, σ_bd = K/√fs per sample; ARW angle random walk; RRW rate random walk; VRW velocity

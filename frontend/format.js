@@ -22,7 +22,33 @@ export function esc(s) {
   return String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c] || c);
 }
 
-export const AXIS_COLORS = ["#d62728", "#2ca02c", "#1f77b4"];
+/**
+ * One colour-blind-safe palette (Okabe and Ito) with one meaning in every view, the 3D scene's
+ * too (viz/scene.py): x, y, z axes vermillion, bluish green, blue; the estimate from raw signals
+ * orange (dashed), from filtered ones blue (solid), the reference black (dotted). Each colour has
+ * at least 3:1 contrast against white except orange, which is drawn 1.6 px wide and dashed.
+ */
+export const PALETTE = {
+  x: "#D55E00",
+  y: "#009E73",
+  z: "#0072B2",
+  raw: "#B35C00",
+  filtered: "#0072B2",
+  reference: "#000000",
+};
+export const AXIS_COLORS = [PALETTE.x, PALETTE.y, PALETTE.z];
+
+/** Trace styles by kind (WindowPlot kinds): raw and filtered differ by colour and by dash. */
+export const KIND_STYLE = {
+  rawSignal: { width: 1, opacity: 0.9, dash: "dot" },
+  filteredSignal: { width: 1.8, opacity: 1 },
+  reference: { width: 1.6, opacity: 1, dash: "dot", color: PALETTE.reference },
+  raw: { width: 1.6, opacity: 1, dash: "dash", color: PALETTE.raw },
+  filtered: { width: 1.8, opacity: 1, color: PALETTE.filtered },
+};
+
+/** Display units of the stored (SI) signals. */
+export const SENSOR_UNIT = /** @type {Record<string, string>} */ ({ acc: "m/s²", gyr: "rad/s", mag: "" });
 export const SENSOR_LABEL = /** @type {Record<string, string>} */ ({
   acc: "accelerometer",
   gyr: "gyroscope",

@@ -2,7 +2,8 @@
 /** The dashboard: wires the upload, dataset list, plots, tuning panel and 3D view together. */
 import { renderAllan, renderNoiseTable } from "./allan.js";
 import { api, apiUrl } from "./api.js";
-import { AXIS_COLORS, SENSOR_LABEL, esc, fmt } from "./format.js";
+import { AXIS_COLORS, KIND_STYLE, SENSOR_LABEL, SENSOR_UNIT, esc, fmt } from "./format.js";
+import { PageState } from "./pagestate.js";
 import * as status from "./status.js";
 import { Panels } from "./panels.js";
 import { TuningPanel } from "./tuning.js";
@@ -16,7 +17,6 @@ const PLOT_CONFIG = {
   showLink: false,
   modeBarButtonsToRemove: ["sendDataToCloud", "lasso2d", "select2d"],
 };
-const UNITS = /** @type {Record<string, string>} */ ({ acc: "m/s²", gyr: "rad/s", mag: "" });
 
 /** @param {string} id */
 const $ = (id) => /** @type {HTMLElement} */ (document.getElementById(id));
@@ -25,6 +25,7 @@ const state = {
   /** @type {any} */ health: null,
   /** @type {any} */ dataset: null,
   /** @type {any} */ run: null,
+  /** @type {any[]} */ datasets: [],
   /** @type {string | null} */ jobId: null,
   /** @type {EventSource | null} */ jobEvents: null,
   /** @type {EventSource | null} */ cursorEvents: null,
@@ -36,30 +37,32 @@ const state = {
   /** @type {number | null} */ pendingCursor: null,
 };
 
+/** the view (dataset, run, zoom, cursor, compared set): one place, mirrored in the URL */
+const page = new PageState();
+
 const signals = new WindowPlot($("signal-plot"), {
   rows: [],
   kinds: [
-    { kind: "raw", label: "raw", width: 1, opacity: 0.35 },
-    { kind: "filtered", label: "filtered", width: 1.6, opacity: 1 },
+    { kind: "raw", label: "raw", ...KIND_STYLE.rawSignal },
+    { kind: "filtered", label: "filtered", ...KIND_STYLE.filteredSignal },
   ],
   colors: AXIS_COLORS,
   config: PLOT_CONFIG,
-  onRange: (r) => {
-    attitude.setRange(r);
-    updateRangeLink();
-  },
+  onRange: (r) => setRange(r, signals),
   onClick: (t) => moveCursor(t, true),
 });
 
 const attitude = new WindowPlot($("attitude-plot"), {
   rows: ["roll", "pitch", "yaw"].map((a) => ({ title: a, unit: "deg", channels: [a] })),
   kinds: [
-    { kind: "reference", label: "reference", width: 1.4, opacity: 0.9, dash: "dot", color: "#222" },
-    { kind: "raw", label: "from raw", width: 1.2, opacity: 0.8, color: "#756bb1" },
-    { kind: "filtered", label: "from filtered", width: 1.2, opacity: 0.8, color: "#e6550d" },
+    { kind: "reference", label: "reference", ...KIND_STYLE.reference },
+    { kind: "raw", label: "from raw", ...KIND_STYLE.raw },
+    { kind: "filtered", label: "from filtered", ...KIND_STYLE.filtered },
   ],
-  colors: ["#1f77b4"],
+  colors: [KIND_STYLE.filtered.color],
   config: PLOT_CONFIG,
+  wrapDeg: 180,
+  onRange: (r) => setRange(r, attitude),
   onClick: (t) => moveCursor(t, true),
 });
 
@@ -67,6 +70,17 @@ const tuning = new TuningPanel($("sensor-tuning"), {
   onPreview: () => requestPreview(),
   onCommit: () => commitRun(),
 });
+
+/**
+ * The zoom of every time plot (null: the whole log), kept in the view.
+ * @param {[number, number] | null} r seconds
+ * @param {WindowPlot} [from] the plot the user zoomed (already at r)
+ */
+function setRange(r, from) {
+  page.set({ range: r });
+  for (const p of [signals, attitude]) if (p !== from) p.setRange(r);
+  updateRangeLink();
+}
 
 const uploader = new Uploader({
   onStored: async (dataset, replaces) => {
@@ -88,6 +102,7 @@ const uploader = new Uploader({
  */
 function moveCursor(t, notify = false) {
   panels.cursor(t);
+  page.set({ cursor: t });
   if (!notify || !state.health || !state.health.viser || !state.dataset) return;
   state.pendingCursor = t;
   const now = performance.now();
@@ -120,6 +135,7 @@ window.imulab = Object.assign(window.imulab || {}, {
   signals,
   attitude,
   state,
+  page,
 });
 window.addEventListener("message", (ev) => {
   if (ev.origin !== location.origin) return;
@@ -147,6 +163,7 @@ function listenCursor() {
 
 async function refreshList() {
   const { datasets } = await api("/datasets");
+  state.datasets = datasets;
   const ul = $("dataset-list");
   ul.innerHTML = datasets.length
     ? datasets
@@ -170,6 +187,7 @@ $("dataset-list").addEventListener("click", async (ev) => {
   if (!btn) return;
   const id = /** @type {string} */ (btn.dataset.id);
   if (btn.classList.contains("delete")) {
+    if (!btn.classList.contains("confirming")) return askDelete(btn);
     await status.track("deleting", async () => {
       await api(`/datasets/${id}`, { method: "DELETE" });
       const list = await refreshList();
@@ -183,18 +201,49 @@ $("dataset-list").addEventListener("click", async (ev) => {
   }
 });
 
-/** @param {string} id */
-async function selectDataset(id) {
+/**
+ * The first click on a delete button asks; a second click within 6 s deletes, Escape or leaving
+ * the button cancels.
+ * @param {HTMLElement} btn
+ */
+function askDelete(btn) {
+  const name = btn.getAttribute("aria-label") || "";
+  btn.classList.add("confirming");
+  btn.textContent = "delete?";
+  btn.setAttribute("aria-label", `confirm ${name}: press again to delete`);
+  const reset = () => {
+    btn.classList.remove("confirming");
+    btn.textContent = "×";
+    btn.setAttribute("aria-label", name);
+  };
+  const timer = setTimeout(reset, 6000);
+  btn.addEventListener("blur", () => { clearTimeout(timer); reset(); }, { once: true });
+  btn.addEventListener("keydown", (ev) => { if (ev.key === "Escape") { clearTimeout(timer); reset(); } }, { once: true });
+}
+
+/**
+ * Open a dataset. ``want`` is the rest of the view to open it with (from the URL or the back
+ * button): its run, zoom and cursor; without it the whole log and the newest finished run.
+ * @param {string} id
+ * @param {{run?: string | null, range?: [number, number] | null, cursor?: number | null}} [want]
+ */
+async function selectDataset(id, want = {}) {
   await status.track("loading dataset", async () => {
     const meta = await api(`/datasets/${id}`);
     state.dataset = meta;
     state.run = null;
+    const range = want.range || null;
+    page.set({ dataset: id, run: null, range, cursor: want.cursor ?? null });
+    signals.range = range;
+    attitude.range = range;
     document.querySelectorAll("#dataset-list li").forEach((li) => li.classList.toggle("selected", /** @type {HTMLElement} */ (li).dataset.id === id));
     await panels.dataset(meta);
     if (state.dataset.id !== id) return;
-    const done = meta.runs.find((/** @type {any} */ r) => r.status === "done");
-    if (done) await showRun(await api(`/runs/${done.id}`));
+    const done = meta.runs.filter((/** @type {any} */ r) => r.status === "done");
+    const chosen = done.find((/** @type {any} */ r) => r.id === want.run) || done[0];
+    if (chosen) await showRun(await api(`/runs/${chosen.id}`));
     else await commitRun();
+    if (want.cursor !== undefined && want.cursor !== null) moveCursor(want.cursor, false);
     // the 3D view, also when the filter run failed (its raw estimate needs no run)
     if (state.dataset && state.dataset.id === id) setup3d(state.dataset, true);
   });
@@ -204,7 +253,7 @@ async function selectDataset(id) {
 function signalRows(meta) {
   return meta.sensors.map((/** @type {string} */ s) => ({
     title: SENSOR_LABEL[s] || s,
-    unit: UNITS[s] || (meta.units && meta.units[s]) || "",
+    unit: SENSOR_UNIT[s] || (meta.units && meta.units[s]) || "",
     channels: ["x", "y", "z"].map((a) => `${s}_${a}`),
   }));
 }
@@ -220,7 +269,7 @@ panels.register({
   onDataset: (meta) => {
     purge("allan-plot");
     $("noise-table").innerHTML = "";
-    /** @type {HTMLAnchorElement} */ ($("kalibr-link")).href = apiUrl(`/datasets/${meta.id}/allan/kalibr.yaml`);
+    setKalibrLink(null, "computing the Allan deviation");
     return loadAllan(meta.id);
   },
 });
@@ -229,29 +278,32 @@ panels.register({
   onDataset: (meta) => {
     purge("signal-plot");
     signals.bound = false;
-    return signals.show(meta.id, null, signalRows(meta));
+    return signals.show(meta.id, null, signalRows(meta), page.view.range);
   },
-  onRun: (run) => signals.show(run.dataset_id, run.id),
+  onRun: (run) => signals.show(run.dataset_id, run.id, undefined, page.view.range),
   onCursor: (t) => signals.setCursor(t),
 });
 panels.register({
   name: "attitude",
-  onDataset: () => {
+  onDataset: (meta) => {
     purge("attitude-plot");
     attitude.data = {};
     attitude.bound = false;
+    attitude.datasetId = null;
     $("verdict").textContent = "";
     $("attitude-errors").innerHTML = "";
+    showResultStrip(null, meta);
   },
   onRun: (run) => {
     showAttitudeSummary(run.summary);
-    return run.summary && run.summary.estimator ? attitude.show(run.dataset_id, run.id) : undefined;
+    showResultStrip(run, state.dataset);
+    return run.summary && run.summary.estimator ? attitude.show(run.dataset_id, run.id, undefined, page.view.range) : undefined;
   },
   onCursor: (t) => attitude.setCursor(t),
 });
 panels.register({
   name: "tuning",
-  onDataset: (meta) => tuning.setup(meta.sensors, meta.rate, meta.has_reference && meta.sensors.includes("acc") && meta.sensors.includes("gyr")),
+  onDataset: (meta) => tuning.setup(meta.sensors, meta.rate, meta.has_reference && meta.sensors.includes("acc") && meta.sensors.includes("gyr"), meta.units),
   onRun: (run) => {
     tuning.applyParams(run.params, run.request);
     if (!run.request) return;
@@ -279,15 +331,37 @@ async function loadAllan(id) {
   if (!state.dataset || state.dataset.id !== id) return;
   renderAllan($("allan-plot"), allan, PLOT_CONFIG);
   renderNoiseTable($("noise-table"), allan);
+  offerStaticDemo();
+  setKalibrLink(allan.kalibr_yaml ? apiUrl(`/datasets/${id}/allan/kalibr.yaml`) : null, allan.kalibr_note);
+}
+
+/** On a moving log, point to the static demo recording when the list holds it. */
+function offerStaticDemo() {
+  const slot = document.querySelector("#noise-table [data-static-link]");
+  const demo = state.datasets.find((/** @type {any} */ d) => d.id === "demo-static");
+  if (!slot || !demo || (state.dataset && state.dataset.id === demo.id)) return;
+  slot.innerHTML = `; the <button type="button" class="linkish">static demo recording</button> shows them for this sensor`;
+  /** @type {HTMLElement} */ (slot.querySelector("button")).addEventListener("click", () => selectDataset(demo.id));
+}
+
+/**
+ * The Kalibr link: a download when the file exists; otherwise plain text (no href, so it is no
+ * tab stop and starts no failing download) with the reason.
+ * @param {string | null} href
+ * @param {string} [note]
+ */
+function setKalibrLink(href, note) {
   const link = /** @type {HTMLAnchorElement} */ ($("kalibr-link"));
-  if (allan.kalibr_yaml) {
+  if (href) {
+    link.href = href;
     link.removeAttribute("aria-disabled");
     link.textContent = "Kalibr imu.yaml";
     link.title = "Kalibr-style noise file (continuous densities, max over axes)";
   } else {
+    link.removeAttribute("href");
     link.setAttribute("aria-disabled", "true");
     link.textContent = "Kalibr imu.yaml: n/a";
-    link.title = allan.kalibr_note || "the log needs an accelerometer and a gyroscope";
+    link.title = note || "the log needs an accelerometer and a gyroscope";
   }
 }
 
@@ -340,8 +414,54 @@ function updateRangeLink() {
 async function showRun(run) {
   if (!state.dataset || run.dataset_id !== state.dataset.id) return;
   state.run = run;
+  page.set({ run: run.id });
   await panels.run(run);
   $("run-info").textContent = `run ${run.id.slice(0, 8)}: ${run.summary ? `${fmt(run.summary.seconds)} s` : ""}`;
+}
+
+/** The trial files of BROAD the imulab estimator's defaults were chosen on ("07_undisturbed..."). */
+const BROAD_TRIAL = /^(\d{2})_(?:un)?disturbed_[a-z0-9_]+?(?:\.csv)?(?:\.gz)?$/i;
+
+/**
+ * A note when the estimator's parameters were chosen on the log shown: imulab's defaults come
+ * from the BROAD trials, so a BROAD trial is an in-sample figure for it.
+ * @param {any} run
+ * @param {any} meta
+ * @returns {string}
+ */
+function inSampleNote(run, meta) {
+  const estimator = run && run.summary && run.summary.estimator;
+  if (!estimator || !estimator.startsWith("imulab") || !meta) return "";
+  const names = [meta.name, meta.source].filter(Boolean).map((n) => String(n).split(/[\\/]/).pop() || "");
+  const hit = names.map((n) => n.match(BROAD_TRIAL)).find(Boolean);
+  return hit
+    ? `In-sample: imulab's estimator defaults were chosen on the nine shared BROAD trials, trial ${hit[1]} among them; its figures here are not held-out ones.`
+    : "";
+}
+
+/**
+ * The result strip beside the tuning panel: the verdict and the total RMSE raw vs filtered.
+ * @param {any} run null while a dataset opens
+ * @param {any} meta the dataset
+ */
+function showResultStrip(run, meta) {
+  const strip = $("result-strip");
+  const summary = run && run.summary;
+  const errs = summary && summary.errors;
+  const raw = errs && errs.raw && errs.raw.total_rmse_deg;
+  const filt = errs && errs.filtered && errs.filtered.total_rmse_deg;
+  const head = $("result-numbers");
+  if (!summary) {
+    head.textContent = meta ? "waiting for the first filter run" : "";
+  } else if (Number.isFinite(raw) && Number.isFinite(filt)) {
+    const worse = filt > raw * 1.0005;
+    head.innerHTML = `total attitude RMSE: raw <b>${fmt(raw)}°</b> → filtered <b class="${worse ? "bad" : "good"}">${fmt(filt)}°</b>`;
+  } else {
+    head.textContent = meta && meta.has_reference ? "no attitude error (the estimate failed)" : "no reference orientation: no attitude error to show";
+  }
+  $("result-verdict").textContent = summary && summary.verdict ? summary.verdict : "";
+  $("result-note").textContent = inSampleNote(run, meta);
+  strip.classList.toggle("bad", !!(summary && /worse/.test(summary.verdict || "")));
 }
 
 /** @param {any} summary */
@@ -376,18 +496,34 @@ async function commitRun() {
     state.jobId = null;
   }
   if (state.jobEvents) state.jobEvents.close();
-  await status.track("filtering the whole log", async () => {
+  const ok = await status.track("filtering the whole log", async () => {
     const res = await api(`/datasets/${id}/filter`, { method: "POST", json: tuning.request() });
-    if (seq !== state.commitSeq) return;
+    if (seq !== state.commitSeq) return true;
     if (res.job_id) {
       state.jobId = res.job_id;
       await followJob(res.job_id);
     }
-    if (seq !== state.commitSeq) return;
+    if (seq !== state.commitSeq) return true;
     const run = res.run || (await api(`/runs/${res.run_id}`));
     if (run.status !== "done") throw new Error(run.error || `run ${run.status}`);
     await showRun(run);
+    return true;
   });
+  if (!ok && seq === state.commitSeq) restoreApplied();
+}
+
+/**
+ * After a cancelled or failed run the controls go back to the run in effect, and the status
+ * line says so (the plots never left it).
+ */
+function restoreApplied() {
+  const run = state.run;
+  if (!run || !state.dataset || run.dataset_id !== state.dataset.id) return;
+  tuning.restore(run.params, run.request);
+  const st = $("status");
+  const was = st.textContent && st.textContent.startsWith("error") ? `${st.textContent}; ` : "cancelled; ";
+  st.textContent = `${was}showing the last applied run (${run.id.slice(0, 8)})`;
+  $("run-info").textContent = `in effect: run ${run.id.slice(0, 8)}`;
 }
 
 /**
@@ -472,9 +608,31 @@ async function start() {
     state.health = health;
     tuning.setMeta(meta);
     const list = await refreshList();
-    if (list.length) await selectDataset(list[0].id);
+    const want = page.view;
+    const first = list.find((/** @type {any} */ d) => d.id === want.dataset) || list[0];
+    if (first) await selectDataset(first.id, first.id === want.dataset ? { ...want } : {});
   });
 }
+
+/** The back / forward button: open the view of the URL. */
+window.addEventListener("popstate", async () => {
+  const want = { ...page.reload() };
+  if (!want.dataset) return;
+  page.restoring = true;
+  try {
+    if (!state.dataset || state.dataset.id !== want.dataset) {
+      await selectDataset(want.dataset, want);
+      return;
+    }
+    if (want.run && (!state.run || state.run.id !== want.run)) {
+      await status.track("loading run", async () => showRun(await api(`/runs/${want.run}`)));
+    }
+    setRange(want.range);
+    if (want.cursor !== null) moveCursor(want.cursor, false);
+  } finally {
+    page.restoring = false;
+  }
+});
 
 function whenPlotly() {
   // @ts-ignore

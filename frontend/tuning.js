@@ -5,7 +5,18 @@
  * Dragging calls onPreview (the visible window is re-filtered at once); releasing, or editing
  * q / r, calls onCommit (the whole log as a run).
  */
-import { SENSOR_LABEL, esc, fmt } from "./format.js";
+import { SENSOR_LABEL, SENSOR_UNIT, esc, fmt } from "./format.js";
+
+/** ms after the last slider step before the whole log is filtered (keyboard steps, drags) */
+const COMMIT_DELAY_MS = 600;
+
+/**
+ * A preset's menu label; the thesis preset says it is the thesis's method.
+ * @param {{name: string, label: string}} p
+ */
+function presetLabel(p) {
+  return p.name === "thesis" ? "the thesis's method (Allan R, Q = R/√(2n−1))" : p.label;
+}
 
 /** @typedef {{preset: string, mode: "preset" | "cutoff" | "qr", cutoff: number | null, q: number[] | null, r: number[] | null}} SensorState */
 
@@ -54,6 +65,27 @@ export class TuningPanel {
     this.defaultPreset = "";
     this.defaultEstimator = "";
     this.best = "";
+    /** the preset the page opens a dataset with (see ``pageDefault``) */
+    this.openPreset = "";
+    this.commitTimer = 0;
+  }
+
+  /**
+   * The preset a dataset opens with: it must not make the estimate worse on the log shown. With
+   * a reference that is the best-for-attitude search (unfiltered is one of its candidates);
+   * without one there is nothing to judge a filter by, so the signals stay unfiltered. The
+   * thesis preset stays one choice away in every sensor's menu.
+   * @param {boolean} hasReference
+   */
+  pageDefault(hasReference) {
+    if (hasReference && this.best) return this.best;
+    return this.presets.some((p) => p.name === "none") ? "none" : this.defaultPreset;
+  }
+
+  /** Filter the whole log once the user stops moving a slider. */
+  commitSoon() {
+    clearTimeout(this.commitTimer);
+    this.commitTimer = window.setTimeout(() => this.handlers.onCommit(), COMMIT_DELAY_MS);
   }
 
   /**
@@ -81,36 +113,22 @@ export class TuningPanel {
    * @param {string[]} sensors
    * @param {number} rate Hz
    * @param {boolean} [hasReference] offer the best-for-attitude search (needs a reference)
+   * @param {Record<string, string>} [units] the dataset's units (mag: as stored)
    */
-  setup(sensors, rate, hasReference = false) {
+  setup(sensors, rate, hasReference = false, units = {}) {
     this.rate = rate;
+    clearTimeout(this.commitTimer);
+    this.openPreset = this.pageDefault(hasReference);
     const presets = this.presets.filter((p) => hasReference || !p.needs_reference);
     const help = presets.map((p) => `${p.label}: ${p.description}`).join("; ");
     this.state = {};
     const maxLog = Math.log10(rate / 2);
     const minLog = Math.log10(Math.max(rate / 2e4, 0.01));
-    this.host.innerHTML = sensors
-      .map((s) => `
-      <fieldset class="sensor" data-sensor="${s}">
-        <legend>${esc(SENSOR_LABEL[s] || s)}</legend>
-        <div class="row"><label for="preset-${s}">preset</label>
-          <select id="preset-${s}" data-testid="preset-${s}" title="${esc(help)}">
-            ${presets.map((p) => `<option value="${esc(p.name)}">${esc(p.label)}</option>`).join("")}
-          </select></div>
-        <div class="row"><label for="cutoff-${s}">cutoff</label>
-          <input id="cutoff-${s}" data-testid="cutoff-${s}" type="range" min="${minLog.toFixed(2)}"
-                 max="${maxLog.toFixed(2)}" step="0.01" value="${Math.min(1, maxLog).toFixed(2)}"
-                 aria-describedby="eff-${s}">
-        </div>
-        <div class="row"><label for="q-${s}" title="process noise per step (unit²)">q</label>
-          <input id="q-${s}" data-testid="q-${s}" type="text" inputmode="decimal" spellcheck="false"></div>
-        <div class="row"><label for="r-${s}" title="measurement noise (unit²; the thesis preset puts a deviation here)">r</label>
-          <input id="r-${s}" data-testid="r-${s}" type="text" inputmode="decimal" spellcheck="false"></div>
-        <div id="eff-${s}" class="effective" data-testid="effective-${s}"></div>
-      </fieldset>`)
-      .join("");
+    this.host.innerHTML = sensors.map((s) => this.sensorHtml(s, presets, help, minLog, maxLog, units)).join("");
     for (const s of sensors) {
-      this.state[s] = { preset: this.defaultPreset, mode: "preset", cutoff: null, q: null, r: null };
+      this.state[s] = { preset: this.openPreset, mode: "preset", cutoff: null, q: null, r: null };
+      this.select(s, "preset").value = this.openPreset;
+      this.syncDisabled(s);
       const sel = this.select(s, "preset");
       const slider = this.input(s, "cutoff");
       const q = this.input(s, "q");
@@ -132,24 +150,34 @@ export class TuningPanel {
       });
       slider.addEventListener("input", () => {
         this.leaveBest();
+        clearTimeout(this.commitTimer);
         const st = this.state[s];
+        if (st.preset === "none") {
+          // a cutoff on an unfiltered sensor: the noise model's filter with that cutoff
+          st.preset = "noise-model";
+          this.select(s, "preset").value = st.preset;
+          this.syncDisabled(s);
+        }
         st.mode = "cutoff";
         st.cutoff = 10 ** Number(slider.value);
+        this.sayCutoff(s);
         this.showEffective(s, null, null);
         this.handlers.onPreview();
       });
-      slider.addEventListener("change", () => this.handlers.onCommit());
+      slider.addEventListener("change", () => this.commitSoon());
       /** @type {[HTMLInputElement, "q" | "r"][]} */
       const fields = [[q, "q"], [r, "r"]];
       for (const [el, key] of fields) {
+        el.addEventListener("input", () => {
+          if (parseTriple(el.value)) this.fieldError(el, "");
+        });
         el.addEventListener("change", () => {
           const v = parseTriple(el.value);
           if (!v) {
-            el.setCustomValidity("one number or three, separated by commas, >= 0");
-            el.reportValidity();
+            this.fieldError(el, `"${el.value}" is not one number or three separated by commas, each >= 0; the filter in effect is still the last run's`);
             return;
           }
-          el.setCustomValidity("");
+          this.fieldError(el, "");
           this.leaveBest();
           const st = this.state[s];
           if (st.mode !== "qr") {
@@ -162,6 +190,83 @@ export class TuningPanel {
           this.handlers.onCommit();
         });
       }
+    }
+  }
+
+  /**
+   * One sensor's controls; every name says the sensor and the unit.
+   * @param {string} s
+   * @param {Preset[]} presets
+   * @param {string} help
+   * @param {number} minLog log10 Hz
+   * @param {number} maxLog log10 Hz
+   * @param {Record<string, string>} units
+   */
+  sensorHtml(s, presets, help, minLog, maxLog, units) {
+    const name = SENSOR_LABEL[s] || s;
+    const unit = SENSOR_UNIT[s] || (units && units[s]) || "unit";
+    const sq = `(${unit})²`;
+    const start = Math.min(1, maxLog);
+    return `
+      <fieldset class="sensor" data-sensor="${s}">
+        <legend>${esc(name)}</legend>
+        <div class="row"><label for="preset-${s}">preset</label>
+          <select id="preset-${s}" data-testid="preset-${s}" title="${esc(help)}" aria-label="${esc(name)} filter preset">
+            ${presets.map((p) => `<option value="${esc(p.name)}">${esc(presetLabel(p))}</option>`).join("")}
+          </select></div>
+        <div class="row"><label for="cutoff-${s}">cutoff</label>
+          <input id="cutoff-${s}" data-testid="cutoff-${s}" type="range" min="${minLog.toFixed(2)}"
+                 max="${maxLog.toFixed(2)}" step="0.01" value="${start.toFixed(2)}"
+                 aria-label="${esc(name)} cutoff frequency (Hz)" aria-valuetext="${fmt(10 ** start)} Hz"
+                 aria-describedby="eff-${s}">
+        </div>
+        <div class="row"><label for="q-${s}" title="process noise per step, ${esc(sq)}">q</label>
+          <input id="q-${s}" data-testid="q-${s}" type="text" inputmode="decimal" spellcheck="false"
+                 aria-label="${esc(name)} q, process noise per step in ${esc(sq)}" aria-describedby="err-q-${s}"></div>
+        <p id="err-q-${s}" class="field-error" role="alert"></p>
+        <div class="row"><label for="r-${s}" title="measurement noise, ${esc(sq)} (the thesis preset puts a deviation here)">r</label>
+          <input id="r-${s}" data-testid="r-${s}" type="text" inputmode="decimal" spellcheck="false"
+                 aria-label="${esc(name)} r, measurement noise in ${esc(sq)}" aria-describedby="err-r-${s}"></div>
+        <p id="err-r-${s}" class="field-error" role="alert"></p>
+        <div id="eff-${s}" class="effective" data-testid="effective-${s}" aria-live="polite"></div>
+      </fieldset>`;
+  }
+
+  /**
+   * Mark a q / r field invalid with a message beside it, or clear the mark ("").
+   * @param {HTMLInputElement} el
+   * @param {string} message
+   */
+  fieldError(el, message) {
+    const box = /** @type {HTMLElement} */ (this.host.querySelector(`#err-${el.id}`));
+    if (message) el.setAttribute("aria-invalid", "true");
+    else el.removeAttribute("aria-invalid");
+    if (box) box.textContent = message;
+  }
+
+  /** The cutoff slider announces its frequency in Hz, not its log10 position. @param {string} s */
+  sayCutoff(s) {
+    const slider = this.input(s, "cutoff");
+    slider.setAttribute("aria-valuetext", `${fmt(10 ** Number(slider.value))} Hz`);
+  }
+
+  /**
+   * Put the controls back to a run's settings (after a cancelled or failed run): the presets,
+   * q, r and cutoff the run was made with, every field's error mark cleared.
+   * @param {Record<string, any>} params
+   * @param {Record<string, any>} [request]
+   */
+  restore(params, request) {
+    clearTimeout(this.commitTimer);
+    const best = !!(request && request.preset === this.best && this.best);
+    for (const s of Object.keys(this.state)) {
+      this.state[s] = { preset: best ? this.best : this.state[s].preset, mode: "preset", cutoff: null, q: null, r: null };
+      for (const w of ["q", "r"]) this.fieldError(this.input(s, w), "");
+    }
+    this.applyParams(params, request);
+    if (request) {
+      this.smooth.checked = !!request.smooth;
+      if (request.estimator) this.estimator.value = request.estimator;
     }
   }
 
@@ -194,10 +299,14 @@ export class TuningPanel {
     return /** @type {HTMLSelectElement} */ (this.host.querySelector(`#${what}-${s}`));
   }
 
-  /** @param {string} s */
+  /**
+   * q and r are disabled where they are not in effect: with "none" and while the search decides
+   * (the cutoff slider stays: moving it filters with the noise model at that cutoff).
+   * @param {string} s
+   */
   syncDisabled(s) {
-    const off = this.state[s].preset === "none";
-    for (const w of ["cutoff", "q", "r"]) this.input(s, w).disabled = off;
+    const p = this.state[s].preset;
+    for (const w of ["q", "r"]) this.input(s, w).disabled = p === "none" || (p === this.best && !!this.best);
   }
 
   /**
@@ -223,7 +332,9 @@ export class TuningPanel {
       }
       sensors[s] = o;
     }
-    return { preset: this.defaultPreset, smooth, estimator, sensors };
+    // every sensor names its own preset; the request's own one is never the search here
+    const base = this.openPreset && this.openPreset !== this.best ? this.openPreset : "none";
+    return { preset: base, smooth, estimator, sensors };
   }
 
   /**
@@ -241,6 +352,13 @@ export class TuningPanel {
       this.select(s, "preset").value = st.preset;
       this.syncDisabled(s);
       if (!p.enabled) {
+        // nothing of an earlier run stays editable: the run filtered nothing here
+        st.q = null;
+        st.r = null;
+        this.input(s, "q").value = "";
+        this.input(s, "r").value = "";
+        this.input(s, "q").placeholder = "not filtered";
+        this.input(s, "r").placeholder = "not filtered";
         this.showEffective(s, null, null, "not filtered");
         continue;
       }
@@ -250,6 +368,7 @@ export class TuningPanel {
       this.input(s, "r").value = showTriple(p.r);
       const fc = p.cutoff_hz && p.cutoff_hz[0];
       if (fc && Number.isFinite(fc) && st.mode !== "cutoff") this.input(s, "cutoff").value = Math.log10(fc).toFixed(2);
+      this.sayCutoff(s);
       this.showEffective(s, p.cutoff_hz, p.lag_samples);
     }
   }

@@ -30,6 +30,8 @@ export class Uploader {
     this.zone = /** @type {HTMLElement} */ (document.getElementById("drop-zone"));
     this.panel = /** @type {HTMLElement} */ (document.getElementById("mapping-panel"));
     this.ask = /** @type {HTMLInputElement} */ (document.getElementById("ask-mapping"));
+    /** the upload's own error line: the message stays where the action happened */
+    this.problem = /** @type {HTMLElement} */ (document.getElementById("upload-error"));
     /** @type {Preview | null} */
     this.current = null;
     /** @type {string | null} the dataset stored from the current upload */
@@ -61,6 +63,7 @@ export class Uploader {
    */
   async send(file) {
     this.hooks.busy(`reading ${file.name}`);
+    this.problem.textContent = "";
     try {
       /** @type {Preview} */
       const pre = await api("/datasets", {
@@ -75,6 +78,7 @@ export class Uploader {
       if (!this.ask.checked) await this.confirm(null);
     } catch (err) {
       this.panel.hidden = true;
+      this.problem.textContent = `${file.name}: ${err instanceof Error ? err.message : String(err)}`;
       this.hooks.error(err);
     }
   }
@@ -94,6 +98,7 @@ export class Uploader {
       const replaces = this.storedId;
       this.storedId = res.dataset.id;
       this.render({ ...this.current, preview: res.preview }, res.dataset.id);
+      this.problem.textContent = "";
       this.hooks.done();
       this.hooks.onStored(res.dataset, replaces);
     } catch (err) {

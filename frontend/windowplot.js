@@ -15,10 +15,37 @@ import { api } from "./api.js";
  * @typedef {{kind: string, label: string, width: number, opacity: number, dash?: string, color?: string}} Kind
  */
 
+/**
+ * Break a wrapped angle where it jumps by more than ``limit`` (a roll going from +179 to -179
+ * deg is drawn as a gap, not as a vertical wall): a null is inserted between the two samples.
+ * @param {number[]} t seconds
+ * @param {(number | null)[]} y deg
+ * @param {number} limit deg
+ * @returns {{x: (number | null)[], y: (number | null)[]}}
+ */
+export function breakWraps(t, y, limit) {
+  /** @type {(number | null)[]} */
+  const x = [];
+  /** @type {(number | null)[]} */
+  const out = [];
+  for (let i = 0; i < y.length; i++) {
+    const a = i > 0 ? y[i - 1] : null;
+    const b = y[i];
+    if (a !== null && b !== null && Math.abs(b - a) > limit) {
+      x.push(null);
+      out.push(null);
+    }
+    x.push(t[i]);
+    out.push(b);
+  }
+  return { x, y: out };
+}
+
 export class WindowPlot {
   /**
    * @param {HTMLElement} el
-   * @param {{rows: Row[], kinds: Kind[], colors: string[], config: object, height?: number, onRange?: (r: [number, number] | null) => void, onClick?: (t: number) => void}} opts
+   * @param {{rows: Row[], kinds: Kind[], colors: string[], config: object, height?: number, wrapDeg?: number, onRange?: (r: [number, number] | null) => void, onClick?: (t: number) => void}} opts
+   *   ``wrapDeg``: the series are wrapped angles, broken where a step exceeds it
    */
   constructor(el, opts) {
     this.el = el;
@@ -55,14 +82,15 @@ export class WindowPlot {
   }
 
   /**
-   * Show another dataset / run; resets the zoom when the dataset changes.
+   * Show another dataset / run at the page's zoom.
    * @param {string} datasetId
    * @param {string | null} runId
    * @param {Row[]} [rows]
+   * @param {[number, number] | null} [range] seconds; null: the whole log
    */
-  async show(datasetId, runId, rows) {
+  async show(datasetId, runId, rows, range = null) {
     if (rows) this.opts.rows = rows;
-    if (datasetId !== this.datasetId) this.range = null;
+    this.range = range;
     this.datasetId = datasetId;
     this.runId = runId;
     this.preview = {};
@@ -114,7 +142,8 @@ export class WindowPlot {
       hoverlabel: { namelength: -1 },
       showlegend: true,
       legend: { orientation: "h", x: 0, y: 1.0, yanchor: "bottom", font: { size: 11 } },
-      uirevision: this.datasetId,
+      // the view decides the x range: a new revision whenever the dataset or the zoom changes
+      uirevision: `${this.datasetId}|${this.range ? this.range.join(",") : "all"}`,
       xaxis: { title: { text: "t (s)", standoff: 2 }, anchor: `y${rows.length > 1 ? rows.length : ""}` },
       shapes: this.cursorShapes(),
       annotations: [],
@@ -128,7 +157,7 @@ export class WindowPlot {
       const top = 1 - ri * (h + gap);
       layout[ri === 0 ? "yaxis" : `yaxis${ri + 1}`] = {
         domain: [Math.max(0, top - h), top],
-        title: { text: `${row.title}<br>${row.unit}`, font: { size: 11 }, standoff: 2 },
+        title: { text: `${row.title}<br>${row.unit}`, font: { size: 11, color: "#1d232b" }, standoff: 2 },
         automargin: false,
       };
       row.channels.forEach((ch, ci) => {
@@ -137,8 +166,9 @@ export class WindowPlot {
           const s = k.kind === "filtered" && this.preview[ch] ? this.preview[ch] : this.data[ch] && this.data[ch][k.kind];
           if (!s) continue;
           const axis = ch.includes("_") ? ch.split("_")[1] : ch;
+          const xy = this.opts.wrapDeg ? breakWraps(s.t, s.y, this.opts.wrapDeg) : { x: s.t, y: s.y };
           traces.push({
-            x: s.t, y: s.y, xaxis: "x", yaxis: ya, type: "scatter", mode: "lines",
+            x: xy.x, y: xy.y, connectgaps: false, xaxis: "x", yaxis: ya, type: "scatter", mode: "lines",
             name: `${rows.length > 1 && row.channels.length > 1 ? axis : ch} ${k.label}`,
             meta: { channel: ch, kind: k.kind },
             legendgroup: `${ci}-${k.kind}`, showlegend: ri === 0,

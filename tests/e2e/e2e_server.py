@@ -73,10 +73,21 @@ class Server:
         self.thread.join(timeout=15)
 
 
-def offline_page(browser: object, server: Server, blocked: list[str]) -> object:
-    """A 1280x720 page whose every non-loopback request is aborted (and recorded)."""
+def offline_page(
+    browser: object,
+    server: Server,
+    blocked: list[str],
+    viewport: tuple[int, int] = (1280, 720),
+    csp: bool = False,
+) -> object:
+    """A page (1280x720 unless ``viewport``) whose every non-loopback request is aborted (and
+    recorded). Playwright's string predicates (wait_for_function) evaluate their text, which the
+    app's Content-Security-Policy forbids, so the policy is bypassed unless ``csp`` is True (the
+    load test keeps it, to see the page itself never violates it)."""
     context = browser.new_context(  # type: ignore[attr-defined]
-        viewport={"width": 1280, "height": 720}, accept_downloads=True
+        viewport={"width": viewport[0], "height": viewport[1]},
+        accept_downloads=True,
+        bypass_csp=not csp,
     )
     page = context.new_page()
 

@@ -29,6 +29,7 @@ from imulab.api.schemas import (
 from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sniff_columns
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
+from imulab.io.unit_checks import check_unit_override
 from imulab.service import analysis
 from imulab.service.store import capped_warnings, channel_names, check_id
 
@@ -149,6 +150,7 @@ def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any]
     if log.n > limit:
         raise InputError(f"log has {log.n} samples, more than the limit of {limit}", 413)
     check_time_base(log, filename)
+    check_unit_override(log, mapping)
     columns = sniff_columns(path)
     notes: list[str] = []
     if mapping is None:

@@ -537,8 +537,20 @@ def _choose_columns(
         if canonical is None and not (group == "mag" and value == "unknown"):
             known = ", ".join(UNIT_SCALE[group])
             raise InputError(f"mapping: unit {value!r} for {group} is not one of {known}")
+        if units[group] not in (None, "unknown", canonical) and group in channel_units_given(
+            channel_units
+        ):
+            raise InputError(
+                f"mapping: unit {value!r} for {group} contradicts the header, which says "
+                f"{units[group]!r}; rename the column if the header is wrong"
+            )
         units[group] = canonical or "unknown"
     return channels, units
+
+
+def channel_units_given(channel_units: Mapping[str, str | None]) -> set[str]:
+    """The groups (t, acc, gyr, mag) whose unit a column header states."""
+    return {"t" if k == "t" else k.split("_")[0] for k, u in channel_units.items() if u}
 
 
 def _drop_channel(channels: dict[str, int], key: str) -> None:

@@ -55,7 +55,9 @@ def export_log(
     # the run's filtered channels where it has them, the raw ones (and t, q, movement) elsewhere
     merged = {**log.to_columns(), **{c: cols[c] for c in SENSOR_CHANNELS if c in cols}}
     merged = {c: v[sl] for c, v in merged.items()}
-    merged["t"] = merged["t"] - data.t[i0]
+    # absolute time (the log's own t, so a range lines up with the full export), rounded to 1 ns
+    # so that 11.06 prints as 11.06 and not as its float-sum neighbour 11.060000000000002
+    merged["t"] = np.round(merged["t"], 9)
     flog = ImuLog.from_columns(
         merged,
         log.rate,
@@ -85,6 +87,6 @@ def export_log(
     if i0 or i1 < data.t.shape[0]:
         t_a, t_b = data.t[i0], data.t[i1 - 1]
         comments.append(
-            f"range: samples {i0}..{i1 - 1} (t = {t_a:.6f} .. {t_b:.6f} s) | t restarts at 0"
+            f"range: samples {i0}..{i1 - 1} (t = {t_a:.6f} .. {t_b:.6f} s, the log's own time)"
         )
     return flog, extra, comments

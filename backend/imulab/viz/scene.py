@@ -32,12 +32,14 @@ CONVENTIONS_MD = (
 CONVENTIONS_LABEL = "ENU world (x East, y North, z Up) | q = wxyz, body -> ENU"
 
 # Distinct colours (RGB 0-255) for the known tracks; others take the palette in order.
+# the page's palette (frontend/format.js PALETTE, Okabe-Ito): reference black-grey, the estimate
+# from raw signals orange, from filtered signals blue; further tracks take the remaining colours
 TRACK_COLORS: dict[str, tuple[int, int, int]] = {
-    "reference": (40, 160, 70),
-    "raw": (230, 120, 30),
-    "filtered": (50, 110, 220),
+    "reference": (60, 60, 60),
+    "raw": (179, 92, 0),
+    "filtered": (0, 114, 178),
 }
-_PALETTE = ((150, 70, 200), (200, 60, 90), (20, 160, 170))
+_PALETTE = ((204, 121, 167), (0, 158, 115), (86, 180, 233))
 TRACK_TITLES = {
     "reference": "reference",
     "raw": "estimate from raw signals",
