@@ -533,10 +533,18 @@ function restoreApplied() {
 function followJob(jobId) {
   const cancel = $("cancel-job");
   cancel.hidden = false;
-  cancel.onclick = () => api(`/jobs/${jobId}`, { method: "DELETE" }).catch((err) => status.error(err));
   return new Promise((resolve, reject) => {
     const es = new EventSource(apiUrl(`/jobs/${jobId}/events`));
     state.jobEvents = es;
+    // cancel takes effect at once: the job is stopped on the server, its stream dropped, and
+    // the controls go back to the run in effect (commitRun's AbortError path)
+    cancel.onclick = () => {
+      api(`/jobs/${jobId}`, { method: "DELETE" }).catch(() => null);
+      es.close();
+      cancel.hidden = true;
+      if (state.jobId === jobId) state.jobId = null;
+      reject(new DOMException("cancelled", "AbortError"));
+    };
     const handle = (/** @type {MessageEvent} */ ev) => {
       const job = JSON.parse(ev.data);
       if (job.status === "running" || job.status === "queued") {

@@ -172,6 +172,8 @@ export class TuningPanel {
           if (parseTriple(el.value)) this.fieldError(el, "");
         });
         el.addEventListener("change", () => {
+          // a field being edited when the next dataset replaced the panel fires change on removal
+          if (!el.isConnected || !this.state[s]) return;
           const v = parseTriple(el.value);
           if (!v) {
             this.fieldError(el, `"${el.value}" is not one number or three separated by commas, each >= 0; the filter in effect is still the last run's`);
