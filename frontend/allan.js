@@ -36,7 +36,7 @@ export function renderAllan(el, allan, config) {
     hovermode: "closest",
     annotations: [],
   };
-  const gap = 0.06;
+  const gap = 0.11; // room for the next subplot's y title and tick labels
   const w = (1 - gap * (sensors.length - 1)) / Math.max(sensors.length, 1);
   sensors.forEach((sensor, si) => {
     const s = allan.sensors[sensor];
@@ -48,7 +48,7 @@ export function renderAllan(el, allan, config) {
       tickangle: 0, dtick: 1,
     };
     layout[si === 0 ? "yaxis" : `yaxis${si + 1}`] = {
-      type: "log", anchor: xa, exponentformat: "power",
+      type: "log", anchor: xa, exponentformat: "power", dtick: 1,
       title: { text: `σ(τ) ${s.unit}`, standoff: 2 },
     };
     layout.annotations.push({

@@ -431,19 +431,28 @@ def test_first_view_tells_the_story_without_warnings(browser, demo_server) -> No
             assert filt <= raw * 1.0005  # the default preset did no harm on the demo
             name = f"daily-first-view-{size[0]}x{size[1]}.png"
             pg.screenshot(path=str(artifacts_dir() / name))
-            pg.screenshot(path=str(artifacts_dir() / name.replace(".png", "-full.png")), full_page=True)
+            pg.screenshot(
+                path=str(artifacts_dir() / name.replace(".png", "-full.png")), full_page=True
+            )
         finally:
             pg.context.close()
 
 
 def _boxes(pg, plot: str) -> list[dict]:
+    """The text boxes of a plot: titles, legend entries, annotations (``label``) and tick labels."""
     return pg.evaluate(
-        f"""[...document.querySelectorAll(
-          '#{plot} .infolayer [class$="title"] text, #{plot} .infolayer [class*="title"] text,'
-          + ' #{plot} .legendtext, #{plot} .annotation-text')]
-          .map(el => {{ const r = el.getBoundingClientRect();
-            return {{text: el.textContent, x: r.x, y: r.y, w: r.width, h: r.height}}; }})
-          .filter(b => b.w > 0 && b.h > 0)"""
+        f"""(() => {{
+          const pick = (sel, label) => [...document.querySelectorAll(sel)].map(el => {{
+            const r = el.getBoundingClientRect();
+            return {{text: el.textContent, label, x: r.x, y: r.y, w: r.width, h: r.height}};
+          }});
+          return [
+            ...pick('#{plot} .infolayer text[class*="title"]', true),
+            ...pick('#{plot} .legendtext', true),
+            ...pick('#{plot} .annotation-text', true),
+            ...pick('#{plot} .xtick text, #{plot} .ytick text', false),
+          ].filter(b => b.w > 0 && b.h > 0);
+        }})()"""
     )
 
 
@@ -453,13 +462,14 @@ def _overlap(a: dict, b: dict) -> float:
     return max(w, 0.0) * max(h, 0.0)
 
 
-def test_no_overlapping_text_at_800x900(browser, demo_server) -> None:
-    pg = _open_demo(browser, demo_server, (800, 900))
+@pytest.mark.parametrize("size", [(800, 900), (1280, 720), (1920, 1080)])
+def test_no_overlapping_text(browser, demo_server, size) -> None:
+    pg = _open_demo(browser, demo_server, size)
     try:
         pg.goto(demo_server.url + "/")
         _wait_ready_without_eval(pg)
         width = pg.evaluate("document.documentElement.scrollWidth")
-        assert width <= 800, width  # no sideways scrolling
+        assert width <= size[0], width  # no sideways scrolling
         for plot in ("allan-plot", "signal-plot", "attitude-plot"):
             boxes = _boxes(pg, plot)
             assert len(boxes) >= 3, (plot, boxes)
@@ -467,10 +477,11 @@ def test_no_overlapping_text_at_800x900(browser, demo_server) -> None:
             clashes = [
                 (a["text"], b["text"])
                 for a, b in itertools.combinations(seen.values(), 2)
-                if _overlap(a, b) > 2.0
+                if (a["label"] or b["label"]) and _overlap(a, b) > 2.0
             ]
             assert not clashes, (plot, clashes)
-        pg.screenshot(path=str(artifacts_dir() / "daily-800x900-full.png"), full_page=True)
+        name = f"daily-{size[0]}x{size[1]}-full.png"
+        pg.screenshot(path=str(artifacts_dir() / name), full_page=True)
     finally:
         pg.context.close()
 
