@@ -382,6 +382,11 @@ function setup3d(meta, attach = false) {
   host.dataset.dataset = meta.id;
   const src = `/viser/${encodeURIComponent(meta.id)}/`; // the token rides in the cookie
   host.innerHTML = `<iframe title="3D attitude of ${esc(meta.name)}" src="${src}" loading="lazy"></iframe>`;
+  // loading the viewer rebuilds the dataset's scene with the finished run's tracks: the cursor
+  // stream opened before would follow the old scene, so it is opened again on the new one
+  /** @type {HTMLIFrameElement} */ (host.querySelector("iframe")).addEventListener("load", () => {
+    if (state.dataset && state.dataset.id === meta.id) listenCursor();
+  });
 }
 
 // ----------------------------------------------------------------------------- runs
