@@ -132,7 +132,7 @@ function renderFlagged(flagged, answer) {
 /** @param {[string, string]} data [dataset id, path] */
 function openUnit(data) {
   const [id, path] = data;
-  if (id) location.href = `/?dataset=${encodeURIComponent(id)}`;
+  if (id) location.href = `/?ds=${encodeURIComponent(id)}`;
   else say(`${path} is not a stored dataset: upload it to open its Allan panel`);
 }
 

@@ -223,7 +223,7 @@ def test_fleet_page_with_one_unit_out_of_spec(page, server, stored) -> None:
            el.emit('plotly_click', {points: [{customdata: t.customdata[i]}]}); }""",
         index,
     )
-    page.wait_for_url(f"**/?dataset={stored['unit-c']}", timeout=30000)
+    page.wait_for_url(f"**/?ds={stored['unit-c']}", timeout=30000)
     wait_until(
         page,
         f"{READY} && document.querySelector('#dataset-list li.selected')"

@@ -81,6 +81,7 @@ def choose_columns(
                 f"{text.name}: the {group} columns disagree on their unit: {sorted(given)}"
             )
         units[group] = given.pop() if given else None
+    header_units = {g: u for g, u in units.items() if u is not None}  # what the header states
     for group in ("t", *_SENSORS):  # "# units: mag=uT" as write_csv puts it
         comment = text.unit_comments.get(group)
         if comment is not None and units[group] is None:
@@ -95,6 +96,12 @@ def choose_columns(
         if canonical is None and not (group == "mag" and value == "unknown"):
             known = ", ".join(UNIT_SCALE[group])
             raise InputError(f"mapping: unit {value!r} for {group} is not one of {known}")
+        stated = header_units.get(group)
+        if stated is not None and canonical not in (None, stated):
+            raise InputError(
+                f"--units {group}={value} contradicts the header, which says {stated!r}; rename "
+                f'the column if the header is wrong (API: mapping field "units")'
+            )
         units[group] = canonical or "unknown"
     return channels, units
 
