@@ -38,6 +38,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 
 __all__ = [
@@ -149,7 +150,7 @@ class AhrsParams:
     tau_acc_rest: float = 0.5
     tau_mag: float = 20.0
     gyr_noise: float = 0.005 * _DEG
-    acc_noise: float = 400e-6 * 9.80665
+    acc_noise: float = 400e-6 * GRAVITY
     rest_k: float = 3.0
     rest_gyr_floor: float = 0.2 * _DEG
     rest_acc_floor: float = 0.05

@@ -16,13 +16,12 @@ import math
 import re
 from dataclasses import dataclass
 
-#: Standard gravity in m/s^2 (CGPM 1901), used for g and mg.
-G0 = 9.80665
+from imulab.core.units import GRAVITY
 
 #: group -> canonical unit -> factor to the output unit (s, m/s^2, rad/s, uT).
 UNIT_SCALE: dict[str, dict[str, float]] = {
     "t": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9},
-    "acc": {"m/s^2": 1.0, "g": G0, "mg": G0 * 1e-3},
+    "acc": {"m/s^2": 1.0, "g": GRAVITY, "mg": GRAVITY * 1e-3},
     "gyr": {"rad/s": 1.0, "deg/s": math.pi / 180.0, "mdeg/s": math.pi / 180e3, "mrad/s": 1e-3},
     "mag": {"uT": 1.0, "nT": 1e-3, "mT": 1e3, "T": 1e6, "gauss": 100.0, "mgauss": 0.1},
 }

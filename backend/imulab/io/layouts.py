@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.io.columns import G0
 from imulab.io.textread import is_number, sniff, split
 
 #: Android sensor type ids the streaming apps write before each triad.
@@ -137,7 +137,7 @@ def _raw_dump(v: np.ndarray) -> tuple[list[str], str] | None:
 
     def gravity_like(block: np.ndarray) -> bool:
         norm = float(np.median(np.linalg.norm(block, axis=1)))
-        return any(0.85 * g < norm < 1.15 * g for g in (G0, 1.0, 1000.0))
+        return any(0.85 * g < norm < 1.15 * g for g in (GRAVITY, 1.0, 1000.0))
 
     triads = ["acc", "gyr"] if gravity_like(v[:, 1:4]) else None
     if triads is None and gravity_like(v[:, 4:7]):

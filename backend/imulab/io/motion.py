@@ -15,10 +15,10 @@ import math
 
 import numpy as np
 
-from imulab.io.columns import G0
+from imulab.core.units import GRAVITY
 
 #: Largest white-noise density of a MEMS sensor: acc (m/s^2/sqrt(Hz)), gyr (rad/s/sqrt(Hz)).
-MAX_DENSITY = {"acc": 400e-6 * G0, "gyr": math.radians(0.03)}
+MAX_DENSITY = {"acc": 400e-6 * GRAVITY, "gyr": math.radians(0.03)}
 #: How many times that noise the quietest window must exceed to count as vibrating.
 FACTOR = 3.0
 #: Window length in seconds.

@@ -13,6 +13,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from imulab.core.log import ImuLog
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 from imulab.io import motion, units
 from imulab.io.columns import UNIT_SCALE
@@ -467,7 +468,7 @@ def _check_quaternion_order(
     line up with the accelerometer (another earth frame, or earth-to-sensor quaternions).
     """
     norm = np.linalg.norm(acc, axis=1)
-    still = np.isfinite(q).all(axis=1) & (np.abs(norm - 9.80665) < 0.03 * 9.80665)
+    still = np.isfinite(q).all(axis=1) & (np.abs(norm - GRAVITY) < 0.03 * GRAVITY)
     if int(still.sum()) < 50:
         return q
     as_given = _gravity_up(q, acc, still)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imulab.io.columns import G0
+from imulab.core.units import GRAVITY
 
 #: Seconds per window when looking for the stillest part of a log.
 STILL_WINDOW_S = 0.5
@@ -73,10 +73,10 @@ def rest_norm(values: np.ndarray, rate: float) -> float:
 def decide_acc(values: np.ndarray, rate: float) -> Decision:
     """The accelerometer's unit from its norm at rest (see the module docstring)."""
     norm = rest_norm(values, rate)
-    for unit, g in (("m/s^2", G0), ("g", 1.0), ("mg", 1000.0)):
+    for unit, g in (("m/s^2", GRAVITY), ("g", 1.0), ("mg", 1000.0)):
         if 0.85 * g < norm < 1.15 * g:
             return Decision(unit, f"its norm at rest is {norm:.4g}, about 1 g in {unit}")
-    if norm < 0.25 * G0 and norm < 0.25 * 1000.0 and norm < 0.3:
+    if norm < 0.25 * GRAVITY and norm < 0.25 * 1000.0 and norm < 0.3:
         return Decision(None, f"its norm at rest is {norm:.3g}: it holds no gravity")
     return Decision(
         None,
@@ -139,7 +139,7 @@ def tilt_predictions(
         return [empty for _ in scales], empty, empty
     kernel = np.ones(avg) / avg
     smooth = np.column_stack([np.convolve(acc[:, i], kernel, mode="same") for i in range(3)])
-    quiet = np.abs(np.linalg.norm(smooth, axis=1) - G0) < 0.05 * G0
+    quiet = np.abs(np.linalg.norm(smooth, axis=1) - GRAVITY) < 0.05 * GRAVITY
     starts = np.arange(0, acc.shape[0] - span - 1, max(1, span // 4))
     starts = starts[quiet[starts] & quiet[starts + span]]
     if starts.size > 400:

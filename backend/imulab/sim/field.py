@@ -7,10 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from imulab.core import quaternion as quat
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-
-#: Standard gravity in m/s^2 (CGPM 1901; the value the thesis uses for 1 g).
-GRAVITY = 9.80665
 
 
 def gravity_specific_force() -> np.ndarray:

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from imulab.core import quaternion as quat
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.sim.field import GRAVITY
 
 _DEG = np.pi / 180.0
 

@@ -28,8 +28,8 @@ import pyarrow.csv as pacsv
 
 from imulab.core.log import ImuLog
 from imulab.core.quaternion import qmul
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.io.columns import G0
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.frames import Q_ENU_FROM_NWU
 from imulab.io.normalize import MIN_SAMPLES
@@ -199,7 +199,7 @@ def _specific_force(
                 f"{'iOS (g, inertial-force sign)' if ios else 'Android (m/s^2)'} from its norm"
             )
         if ios:
-            v = -G0 * v
+            v = -GRAVITY * v
             warnings.append(
                 f"{info.filename}: iOS g with inertial-force sign -> m/s^2, sign flipped"
             )
