@@ -33,6 +33,7 @@ from imulab.core.allan import (
     allan_deviation,
     allan_deviation_chunked,
 )
+from imulab.core.jsonable import finite_or_none
 from imulab.core.noise import (
     arw_deg_per_sqrt_h,
     bias_deg_per_h,
@@ -113,13 +114,9 @@ def parse_taus(text: str) -> str | np.ndarray:
     return values
 
 
-def _num(v: float | None) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(v)
-
-
 def _per_axis(value: Any, k: int) -> list[float | None]:
     vals = value if isinstance(value, tuple) else (value,)
-    return [_num(v) for v in vals][:k]
+    return [finite_or_none(v) for v in vals][:k]
 
 
 def sensor_entry(name: str, result: AllanResult, motion: str | None) -> dict[str, Any]:

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from imulab.cli.loadopts import add_load_options, load_log, mapping_from_args
+from imulab.core.jsonable import jsonable
 from imulab.core.log import ImuLog
 
 
@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     log = load_log(args, "info")
     info = describe(log, _streams(args))
     if args.json:
-        print(json.dumps(_finite(info), allow_nan=False))
+        print(json.dumps(jsonable(info), allow_nan=False))
         return 0
     print(
         f"{args.file}: {info['format']}, {log.n} samples at {log.rate:.6g} Hz "
@@ -120,14 +120,3 @@ def run(args: argparse.Namespace) -> int:
     for w in info["warnings"]:
         print(f"  warning: {w}")
     return 0
-
-
-def _finite(value: Any) -> Any:
-    """``value`` with every non-finite float replaced by None (JSON has no NaN)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value

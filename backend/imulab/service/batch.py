@@ -31,6 +31,7 @@ import pyarrow.parquet as pq
 
 from imulab.core.allan import allan_deviation
 from imulab.core.attitude import estimate_attitude
+from imulab.core.jsonable import finite_or_none
 from imulab.core.noise import MOTION_INDEX_LIMIT, TERMS, fit_noise, motion_index
 from imulab.core.spec import Limit, load_spec, parse_spec
 from imulab.errors import InputError
@@ -108,13 +109,9 @@ def content_hash(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def _num(v: Any) -> float | None:
-    return None if v is None or not math.isfinite(float(v)) else float(v)
-
-
 def _axis_value(value: Any, axis: int) -> float | None:
     values = value if isinstance(value, tuple) else (value,)
-    return _num(values[axis]) if axis < len(values) else None
+    return finite_or_none(values[axis]) if axis < len(values) else None
 
 
 def _sensor_rows(name: str, samples: np.ndarray, rate: float, taus: Any) -> list[dict[str, Any]]:
@@ -128,12 +125,12 @@ def _sensor_rows(name: str, samples: np.ndarray, rate: float, taus: Any) -> list
             "axis": _AXES[axis],
             "unit": SENSOR_UNITS[name],
             "moving": bool(index > MOTION_INDEX_LIMIT),
-            "motion_index": _num(index),
+            "motion_index": finite_or_none(index),
         }
         for term in TERMS:
             value = _axis_value(getattr(params, term), axis)
             rel = params.relative_error.get(term, ())
-            rel_v = _num(rel[axis]) if axis < len(rel) and rel[axis] is not None else None
+            rel_v = finite_or_none(rel[axis]) if axis < len(rel) and rel[axis] is not None else None
             row[term] = value
             row[f"{term}_sigma"] = None if value is None or rel_v is None else value * rel_v
         rows.append(row)
@@ -145,7 +142,9 @@ def _attitude_rmse(log: Any) -> float | None:
     if log.q_ref is None or log.acc is None or log.gyr is None:
         return None
     result = estimate_attitude(log, estimator=ESTIMATOR)
-    return _num(attitude_errors(result.q, log.q_ref, movement=log.movement).total_rmse_deg)
+    return finite_or_none(
+        attitude_errors(result.q, log.q_ref, movement=log.movement).total_rmse_deg
+    )
 
 
 def _error_row(path: str, digest: str | None, message: str) -> dict[str, Any]:

@@ -51,8 +51,10 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from imulab.core.jsonable import finite_or_none, float_list
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.sim.field import GRAVITY, moving_hard_iron, room_disturbances
+from imulab.sim.field import moving_hard_iron, room_disturbances
 from imulab.sim.sensor import BIAS_INSTABILITY_FACTOR, TriadErrors
 
 _DEG = np.pi / 180.0
@@ -97,13 +99,11 @@ class SensorModel:
 
 
 def _triad_dict(errors: TriadErrors) -> dict[str, object]:
-    out: dict[str, object] = {}
-    for key, value in asdict(errors).items():
-        if isinstance(value, tuple):
-            out[key] = [float(v) for v in value]
-        else:
-            out[key] = float(value) if np.isfinite(value) else None
-    return out
+    """The triad's error terms as JSON values (tuples as float lists, non-finite as None)."""
+    return {
+        key: float_list(value) if isinstance(value, tuple) else finite_or_none(value)
+        for key, value in asdict(errors).items()
+    }
 
 
 PHONE = SensorModel(

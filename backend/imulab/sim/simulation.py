@@ -10,9 +10,11 @@ from typing import Any
 import numpy as np
 
 from imulab.core import quaternion as quat
+from imulab.core.jsonable import finite_or_none
 from imulab.core.log import ImuLog
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.sim.field import GRAVITY, MagneticDisturbance, earth_field
+from imulab.sim.field import MagneticDisturbance, earth_field
 from imulab.sim.presets import SensorModel, get_preset
 from imulab.sim.sensor import (
     BIAS_INSTABILITY_FACTOR,
@@ -233,7 +235,7 @@ def _sensor_params(model: SensorModel, name: str, out: TriadOutput, fs: float) -
         "random_walk": e.random_walk,
         "random_walk_discrete": e.random_walk / float(np.sqrt(fs)),
         "quantization_step": e.quantization,
-        "range": float(e.range) if np.isfinite(e.range) else None,
+        "range": finite_or_none(e.range),
         "bias": [float(v) for v in out.device.bias],
         "scale": [float(v) for v in out.device.scale],
         "misalignment": [[float(v) for v in row] for row in out.device.misalignment],
