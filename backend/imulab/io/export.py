@@ -22,49 +22,46 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
-from imulab.core.log import ImuLog
+from imulab.core.log import QUAT, ImuLog, channel_names
 from imulab.errors import InputError
 from imulab.io.columns import UNIT_SCALE, parse_column
 
 _EXTRA_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
-_AXES = ("x", "y", "z")
-_RESERVED = frozenset(
-    ["t", "movement", "qw", "qx", "qy", "qz"]
-    + [f"{s}_{a}" for s in ("acc", "gyr", "mag") for a in _AXES]
-)
+_RESERVED = frozenset(["t", "movement", *QUAT, *channel_names()])
 
 
 def _columns(log: ImuLog, extra: Mapping[str, np.ndarray] | None) -> dict[str, np.ndarray]:
-    cols: dict[str, np.ndarray] = {"t": np.asarray(log.t, dtype=np.float64)}
-    for name in ("acc", "gyr", "mag"):
-        values = log.sensor(name)
-        if values is not None:
-            for i, axis in enumerate(_AXES):
-                cols[f"{name}_{axis}"] = np.asarray(values[:, i], dtype=np.float64)
-    if log.q_ref is not None:
-        for i, key in enumerate(("qw", "qx", "qy", "qz")):
-            cols[key] = np.asarray(log.q_ref[:, i], dtype=np.float64)
-    if log.movement is not None:
-        cols["movement"] = np.asarray(log.movement, dtype=bool).astype(np.int8)
+    """The log's columns (:meth:`ImuLog.to_columns`, movement as int8 0/1), then ``extra``."""
+    cols = log.to_columns()
+    if "movement" in cols:
+        cols["movement"] = cols["movement"].astype(np.int8)
     for name, values in (extra or {}).items():
-        if not isinstance(name, str) or not _EXTRA_NAME.fullmatch(name):
-            raise InputError(
-                f"extra column name {name!r} must be a letter then letters, digits or _ "
-                "(at most 64 characters)"
-            )
-        if name in cols or name in _RESERVED or parse_column(name) is not None:
-            raise InputError(
-                f"extra column {name!r} clashes with a log column (the loader would read it as one)"
-            )
-        arr = np.asarray(values)
-        if arr.shape != (log.n,):
-            raise InputError(f"extra column {name!r} has shape {arr.shape}, expected ({log.n},)")
-        if arr.dtype == bool:
-            arr = arr.astype(np.int8)
-        elif not np.issubdtype(arr.dtype, np.number):
-            raise InputError(f"extra column {name!r} must be numeric, not {arr.dtype}")
-        cols[name] = arr
+        cols[name] = _extra_column(name, values, cols, log.n)
     return cols
+
+
+def _extra_column(
+    name: object, values: np.ndarray, cols: Mapping[str, np.ndarray], n: int
+) -> np.ndarray:
+    """The (n,) numeric array of an ``extra`` column (bool as int8); InputError on a bad name,
+    a clash with a log column, a wrong shape or a non-numeric dtype."""
+    if not isinstance(name, str) or not _EXTRA_NAME.fullmatch(name):
+        raise InputError(
+            f"extra column name {name!r} must be a letter then letters, digits or _ "
+            "(at most 64 characters)"
+        )
+    if name in cols or name in _RESERVED or parse_column(name) is not None:
+        raise InputError(
+            f"extra column {name!r} clashes with a log column (the loader would read it as one)"
+        )
+    arr = np.asarray(values)
+    if arr.shape != (n,):
+        raise InputError(f"extra column {name!r} has shape {arr.shape}, expected ({n},)")
+    if arr.dtype == bool:
+        return arr.astype(np.int8)
+    if not np.issubdtype(arr.dtype, np.number):
+        raise InputError(f"extra column {name!r} must be numeric, not {arr.dtype}")
+    return arr
 
 
 def _comment_lines(log: ImuLog, comments: Iterable[str]) -> list[str]:
