@@ -7,7 +7,11 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-Preset = Literal["thesis", "noise-model", "none", "best-for-attitude"]
+from imulab.core import estimators
+from imulab.core.kalman import DEFAULT_PRESET, FILTER_PRESETS, PRESETS
+
+RUN_PRESETS = tuple(p.name for p in FILTER_PRESETS)
+"""Presets a run may name: the directly resolved ones and the searches (best-for-attitude)."""
 
 Triple = list[float] | float
 
@@ -33,18 +37,29 @@ def _check_triple(value: Triple | None, name: str, positive: bool) -> Triple | N
     return value
 
 
+def _check_choice(value: str, choices: tuple[str, ...], what: str) -> str:
+    if value not in choices:
+        raise ValueError(f"unknown {what} {value!r}; choose from {', '.join(choices)}")
+    return value
+
+
 class SensorTuning(BaseModel):
     """Per-sensor overrides of a preset: explicit q and r (per axis or one for all), or a cutoff."""
 
     model_config = ConfigDict(extra="forbid")
 
-    preset: Literal["thesis", "noise-model", "none"] | None = Field(
-        None, description="this sensor's preset (default: the run's)"
+    preset: str | None = Field(
+        None, description=f"this sensor's preset, one of {', '.join(PRESETS)} (default: the run's)"
     )
     q: Triple | None = Field(None, description="process noise per step (signal unit^2)")
     r: Triple | None = Field(None, description="measurement noise (signal unit^2 for noise-model)")
     cutoff_hz: float | None = Field(None, gt=0, description="-3 dB frequency of the filter, Hz")
     enabled: bool = Field(True, description="false leaves this sensor unfiltered")
+
+    @field_validator("preset")
+    @classmethod
+    def _preset(cls, v: str | None) -> str | None:
+        return None if v is None else _check_choice(v, PRESETS, "preset")
 
     @field_validator("q")
     @classmethod
@@ -62,22 +77,24 @@ class FilterRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    preset: Preset = "thesis"
+    preset: str = Field(DEFAULT_PRESET, description=f"one of {', '.join(RUN_PRESETS)}")
     cutoff_hz: float | None = Field(None, gt=0, description="noise-model preset: cutoff for all")
     smooth: bool = Field(False, description="RTS smoother (zero lag, offline)")
     estimator: str = Field(
-        "imulab", description="attitude estimator (imulab.core.attitude.ESTIMATORS)"
+        estimators.DEFAULT_ESTIMATOR,
+        description=f"attitude estimator, one of {', '.join(estimators.names())}",
     )
     sensors: dict[Literal["acc", "gyr", "mag"], SensorTuning] = Field(default_factory=dict)
+
+    @field_validator("preset")
+    @classmethod
+    def _preset(cls, v: str) -> str:
+        return _check_choice(v, RUN_PRESETS, "preset")
 
     @field_validator("estimator")
     @classmethod
     def _estimator(cls, v: str) -> str:
-        from imulab.core.attitude import ESTIMATORS
-
-        if v not in ESTIMATORS:
-            raise ValueError(f"unknown estimator {v!r}; choose from {', '.join(ESTIMATORS)}")
-        return v
+        return _check_choice(v, estimators.names(), "estimator")
 
     def as_dict(self) -> dict[str, Any]:
         return self.model_dump(exclude_none=True)
