@@ -73,7 +73,7 @@ MUTATIONS = (
     Mutation(
         "export-filtered-is-raw",
         "the export's *_filtered_deg attitude columns filled with the raw attitude",
-        "backend/imulab/service/analysis.py",
+        "backend/imulab/service/export.py",
         'extra[f"{name}_{label}_deg"] = cols[key][sl]',
         'extra[f"{name}_{label}_deg"] = cols[f"{name}_raw"][sl]',
         (*PYTEST, "tests/api/test_runs.py", "-k", "export"),

@@ -31,11 +31,11 @@ from imulab.api.docs import docs_router
 from imulab.api.guard import BodyTooLarge, GuardMiddleware
 from imulab.errors import InputError
 from imulab.resources import frontend_dir
-from imulab.service.analysis import TuningCache, attitude_tracks
 from imulab.service.jobs import JobManager
+from imulab.service.preview import TuningCache
 from imulab.service.settings import Settings
 from imulab.service.store import Store
-from imulab.service.tracks import TrackCache
+from imulab.service.tracks import TrackCache, attitude_tracks
 
 log = logging.getLogger("imulab.app")
 

@@ -30,8 +30,11 @@ from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sni
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.normalize import MAX_RATE_HZ, MIN_RATE_HZ
-from imulab.service import analysis
+from imulab.service.allan import allan_summary
+from imulab.service.preview import preview as preview_window
+from imulab.service.runs import BEST, run_filter
 from imulab.service.store import capped_warnings, channel_names, check_id
+from imulab.service.window import window as read_window
 
 router = APIRouter(tags=["datasets"])
 logger = logging.getLogger("imulab.api")
@@ -226,7 +229,7 @@ def _parsed(
 
 def _timed_allan(log: ImuLog) -> dict[str, Any]:
     started = time.perf_counter()
-    result = analysis.allan_summary(log)
+    result = allan_summary(log)
     result["seconds"] = round(time.perf_counter() - started, 3)
     return result
 
@@ -532,7 +535,7 @@ async def create_run(
     meta = store.dataset(dataset_id)
     req = (body or FilterRequest.model_validate({})).as_dict()
     # the best-for-attitude search runs the estimator tens of times: always a job
-    long_log = meta["n"] > services.settings.job_threshold_samples or req["preset"] == analysis.BEST
+    long_log = meta["n"] > services.settings.job_threshold_samples or req["preset"] == BEST
     from imulab.service.jobs import JobContext
 
     if long_log:
@@ -542,7 +545,7 @@ async def create_run(
         run_id = store.add_run(dataset_id, req, job_id)
 
         def job(ctx: JobContext) -> None:
-            analysis.run_filter(store, dataset_id, run_id, req, ctx.progress)
+            run_filter(store, dataset_id, run_id, req, ctx.progress)
 
         services.jobs.submit(
             "filter",
@@ -559,7 +562,7 @@ async def create_run(
 
     def immediate() -> None:
         try:
-            analysis.run_filter(store, dataset_id, run_id, req, lambda f, m: None)
+            run_filter(store, dataset_id, run_id, req, lambda f, m: None)
         except (InputError, ValueError) as exc:  # refused parameters: no run is kept
             store.delete_run(run_id)
             raise InputError(f"filter refused: {exc}", getattr(exc, "status_code", 400)) from None
@@ -578,13 +581,13 @@ async def preview(
 ) -> JSONResponse:
     """The decimated filtered window with the given tuning; ``server_ms`` is the compute time."""
     services.store.dataset(dataset_id)
-    if body.preset == analysis.BEST:
+    if body.preset == BEST:
         raise InputError(
             "best-for-attitude is a search over the whole log: run it with POST /filter; "
             "preview with the cutoffs it found"
         )
     result = await services.run(
-        analysis.preview, services.store, services.tunings, dataset_id, body.model_dump()
+        preview_window, services.store, services.tunings, dataset_id, body.model_dump()
     )
     return JSONResponse(result, headers={"Server-Timing": f"compute;dur={result['server_ms']}"})
 
@@ -607,9 +610,7 @@ async def get_window(
     if run is not None:
         check_id(run, "run")
     services.store.dataset(dataset_id)
-    result = await services.run(
-        analysis.window, services.store, dataset_id, names, t0, t1, points, run
-    )
+    result = await services.run(read_window, services.store, dataset_id, names, t0, t1, points, run)
     return JSONResponse(result, headers={"Server-Timing": f"compute;dur={result['server_ms']}"})
 
 

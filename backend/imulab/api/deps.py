@@ -12,8 +12,8 @@ from urllib.parse import unquote
 
 from fastapi import Depends, HTTPException, Request
 
-from imulab.service.analysis import TuningCache
 from imulab.service.jobs import JobManager
+from imulab.service.preview import TuningCache
 from imulab.service.settings import Settings
 from imulab.service.store import Store
 

@@ -16,7 +16,8 @@ from starlette.background import BackgroundTask
 from imulab.api.deps import Services, ServicesDep
 from imulab.api.schemas import JobState
 from imulab.errors import InputError
-from imulab.service import analysis
+from imulab.io.export import write_csv
+from imulab.service.export import export_log
 from imulab.service.jobs import TERMINAL
 from imulab.service.store import check_id, new_id
 
@@ -52,8 +53,6 @@ async def export_csv(
     t0: Annotated[float | None, Query(description="start of the range, s")] = None,
     t1: Annotated[float | None, Query(description="end of the range, s")] = None,
 ) -> FileResponse:
-    from imulab.io.export import write_csv
-
     store = services.store
     run = store.run(run_id)
     if run["status"] != "done":
@@ -62,7 +61,7 @@ async def export_csv(
     tmp = store.tmp_dir / f"export-{new_id()}.csv"
 
     def write() -> None:
-        flog, extra, comments = analysis.export_log(store, run_id, t0, t1)
+        flog, extra, comments = export_log(store, run_id, t0, t1)
         write_csv(tmp, flog, comments=comments, extra=extra)
 
     try:

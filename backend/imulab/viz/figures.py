@@ -1,7 +1,7 @@
 """Static figures for reports and papers, drawn without a browser (matplotlib, Agg backend).
 
 The Allan figure is drawn from the same summary the dashboard plots
-(:func:`imulab.service.analysis.allan_summary`): per sensor a log-log panel with, per axis, the
+(:func:`imulab.service.allan.allan_summary`): per sensor a log-log panel with, per axis, the
 overlapping Allan deviation with markers, its 68 % confidence band, and the fitted noise terms
 (white noise dashed, bias instability dotted, random walk dash-dotted) in the axis's colour, as on
 the page. The attitude figure draws roll, pitch and yaw over time, estimate against reference,
