@@ -10,8 +10,8 @@ import zipfile
 import numpy as np
 from numpy.testing import assert_allclose
 
+from imulab.core.frames import Q_ENU_FROM_NWU
 from imulab.core.quaternion import from_axis_angle, qmul, qrotate
-from imulab.io.frames import Q_ENU_FROM_NWU
 from imulab.io.loader import load
 
 G0 = 9.80665

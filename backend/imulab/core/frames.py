@@ -2,7 +2,8 @@
 
 imulab (like ROS, REP-103) uses an ENU earth frame (x east, y north, z up) and an FLU body frame
 (x forward, y left, z up); PX4 logs use NED (x north, y east, z down) and FRD (x forward, y right,
-z down). Both changes are proper rotations by 180 degrees:
+z down). Both changes are proper rotations by 180 degrees (every reader of such a log, the
+PX4 CSV and ULog formats and a CSV marked ``--frame ned``, converts through this module):
 
 - body, FRD -> FLU: ``C_b = diag(1, -1, -1)``, a half turn about x; quaternion
   ``q_b = (0, 1, 0, 0)``;
@@ -30,6 +31,8 @@ NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 Q_FRD_TO_FLU = np.array([0.0, 1.0, 0.0, 0.0])
 #: NED -> ENU as a unit quaternion (w, x, y, z): half turn about (x + y) / sqrt(2).
 Q_NED_TO_ENU = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
+#: NWU -> ENU (iOS's "x north, z vertical" reference) as a unit quaternion: a quarter turn about z.
+Q_ENU_FROM_NWU = np.array([math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)])
 
 
 def frd_to_flu(v_frd: np.ndarray) -> np.ndarray:
@@ -49,5 +52,40 @@ def frd_ned_to_flu_enu(q_frd_to_ned: np.ndarray) -> np.ndarray:
     ``q' = Q_NED_TO_ENU * q * conj(Q_FRD_TO_FLU)``; the sign is chosen so that w >= 0. NaN rows
     stay NaN.
     """
-    q = qmul(qmul(Q_NED_TO_ENU, np.asarray(q_frd_to_ned, dtype=np.float64)), qconj(Q_FRD_TO_FLU))
-    return np.where(q[..., :1] < 0.0, -q, q)
+    return ned_quaternion_to_enu(q_frd_to_ned, body_frd=True)
+
+
+def ned_quaternion_to_enu(q: np.ndarray, body_frd: bool = True) -> np.ndarray:
+    """Attitudes (..., 4) wxyz rotating the body into NED -> the body (FLU) into ENU.
+
+    ``q' = Q_NED_TO_ENU * q`` and, when the body axes are FRD, ``* conj(Q_FRD_TO_FLU)``; the sign
+    is chosen so that w >= 0. NaN rows stay NaN.
+    """
+    out = qmul(Q_NED_TO_ENU, np.asarray(q, dtype=np.float64))
+    if body_frd:
+        out = qmul(out, qconj(Q_FRD_TO_FLU))
+    return np.ascontiguousarray(np.where(out[..., :1] < 0.0, -out, out))
+
+
+Triads = tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None, np.ndarray | None]
+
+
+def ned_log_to_enu(
+    acc: np.ndarray | None,
+    gyr: np.ndarray | None,
+    mag: np.ndarray | None,
+    q_ref: np.ndarray | None,
+    body_frd: bool = True,
+) -> Triads:
+    """A log's sensors (FRD body -> FLU) and reference (body->NED -> body->ENU) in one call.
+
+    ``acc``, ``gyr``, ``mag``: (n, 3) body vectors (any unit) or None, converted only when
+    ``body_frd``; ``q_ref``: (n, 4) wxyz body -> NED or None. ``body_frd`` False: only the
+    reference's earth frame is NED, the sensors are already FLU. Returns (acc, gyr, mag, q_ref)
+    in FLU / ENU.
+    """
+    if body_frd:
+        acc, gyr, mag = (None if v is None else frd_to_flu(v) for v in (acc, gyr, mag))
+    if q_ref is not None:
+        q_ref = ned_quaternion_to_enu(q_ref, body_frd=body_frd)
+    return acc, gyr, mag, q_ref

@@ -12,6 +12,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from imulab.core.frames import ned_log_to_enu, ned_quaternion_to_enu
 from imulab.core.log import ImuLog
 from imulab.core.units import GRAVITY
 from imulab.errors import InputError
@@ -483,8 +484,6 @@ def _check_quaternion_order(
         return reordered
     if as_given > 0.9:
         return q
-    from imulab.io.frames import ned_quaternion_to_enu
-
     for body_frd, what in ((False, "body -> NED"), (True, "FRD body -> NED")):
         converted = ned_quaternion_to_enu(q, body_frd=body_frd)
         if _gravity_up(converted, acc, still) > 0.98:
@@ -551,7 +550,7 @@ def finish(
 
     ``format_name`` names the format in ``meta["format"]`` unless the format set it.
     ``mapping["frame"] == "ned"`` (``--frame ned``) converts sensors (FRD -> FLU) and the
-    reference (body -> NED to body -> ENU) with :func:`imulab.io.frames.ned_to_enu`.
+    reference (body -> NED to body -> ENU) with :func:`imulab.core.frames.ned_log_to_enu`.
     """
     if log.meta.get("finished"):  # idempotent: a format's read may have run it already
         return log
@@ -589,14 +588,12 @@ def finish(
 def _frame_override(
     log: ImuLog, frame: str, meta: dict[str, Any], warnings: list[str]
 ) -> dict[str, Any]:
-    from imulab.io.frames import ned_to_enu
-
     if frame not in ("enu", "ned"):
         raise InputError(f"--frame / mapping frame must be enu or ned, not {frame!r}")
     if frame == "enu" or meta.get("frame") == "ned":  # already converted by the format
         return {}
     meta["frame"] = "ned"
-    acc, gyr, mag, q = ned_to_enu(log.acc, log.gyr, log.mag, log.q_ref, body_frd=True)
+    acc, gyr, mag, q = ned_log_to_enu(log.acc, log.gyr, log.mag, log.q_ref, body_frd=True)
     warnings.append(
         "--frame ned: sensors converted FRD -> FLU (x, -y, -z) and the reference NED -> ENU"
     )

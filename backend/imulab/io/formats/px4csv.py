@@ -5,7 +5,7 @@
 (Hamilton wxyz) rotating FRD body vectors into NED. One CSV with these columns, or a zip holding
 ``*_sensor_combined_0.csv`` and ``*_vehicle_attitude_0.csv`` (the attitude interpolated onto the
 sensor timestamps, NaN outside its span). Everything is converted to FLU / ENU with
-:func:`imulab.io.frames.ned_to_enu`.
+:func:`imulab.core.frames.ned_log_to_enu`.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from imulab.core.frames import ned_log_to_enu
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.formats.text import read_file, read_text
-from imulab.io.frames import ned_to_enu
 
 if TYPE_CHECKING:  # annotations only: the loader imports the format registry
     from imulab.io.loader import Budget
@@ -37,7 +37,7 @@ def _sniff(head: bytes, name: str) -> bool:
 
 def to_enu(log: ImuLog, what: str) -> ImuLog:
     """The PX4 log ``log`` (FRD body, NED reference) in FLU / ENU, with a warning."""
-    acc, gyr, mag, q = ned_to_enu(log.acc, log.gyr, log.mag, log.q_ref, body_frd=True)
+    acc, gyr, mag, q = ned_log_to_enu(log.acc, log.gyr, log.mag, log.q_ref, body_frd=True)
     note = f"{what}: PX4 frames converted, sensors FRD -> FLU (x, -y, -z)"
     if q is not None:
         note += " and the attitude NED -> ENU"

@@ -26,12 +26,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
+from imulab.core.frames import Q_ENU_FROM_NWU
 from imulab.core.log import ImuLog
 from imulab.core.quaternion import qmul
 from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, register
-from imulab.io.frames import Q_ENU_FROM_NWU
 from imulab.io.normalize import MIN_SAMPLES
 
 if TYPE_CHECKING:  # annotations only: the loader imports the format registry

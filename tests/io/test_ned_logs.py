@@ -9,8 +9,8 @@ import zipfile
 import numpy as np
 from numpy.testing import assert_allclose
 
+from imulab.core.frames import Q_FRD_TO_FLU, Q_NED_TO_ENU, ned_log_to_enu
 from imulab.core.quaternion import from_axis_angle, qmul, qrotate
-from imulab.io.frames import Q_ENU_FROM_NED, Q_FRD_FROM_FLU, ned_to_enu
 from imulab.io.loader import load
 
 G0 = 9.80665
@@ -37,8 +37,8 @@ def _rows(table: np.ndarray) -> list[str]:
 def test_ned_to_enu_closed_form() -> None:
     _, acc, gyr, q = _truth(10)
     frd = acc * [1, -1, -1]
-    q_ned = qmul(qmul(Q_ENU_FROM_NED, q), Q_FRD_FROM_FLU)  # the inverse conversion
-    a2, g2, _, q2 = ned_to_enu(frd, gyr * [1, -1, -1], None, q_ned)
+    q_ned = qmul(qmul(Q_NED_TO_ENU, q), Q_FRD_TO_FLU)  # the inverse conversion
+    a2, g2, _, q2 = ned_log_to_enu(frd, gyr * [1, -1, -1], None, q_ned)
     assert_allclose(a2, acc, atol=1e-12)
     assert_allclose(g2, gyr, atol=1e-12)
     _same_rotation(q2, q)
@@ -48,7 +48,7 @@ def test_ned_to_enu_closed_form() -> None:
 
 def test_a_reference_in_ned_is_converted_instead_of_scored_at_180_deg() -> None:
     t, acc, gyr, q = _truth()
-    q_ned = qmul(Q_ENU_FROM_NED, q)  # FLU body -> NED world
+    q_ned = qmul(Q_NED_TO_ENU, q)  # FLU body -> NED world
     header = "t,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z,qw,qx,qy,qz"
     text = "\n".join([header, *_rows(np.column_stack([t, acc, gyr, q_ned]))]) + "\n"
     log = load(text.encode(), filename="ned.csv")
@@ -60,7 +60,7 @@ def test_a_reference_in_ned_is_converted_instead_of_scored_at_180_deg() -> None:
 def _px4_tables():
     t, acc, gyr, q = _truth()
     us = (1_000_000 + np.round(t * 1e6)).astype(np.int64)
-    q_px4 = qmul(qmul(Q_ENU_FROM_NED, q), Q_FRD_FROM_FLU)
+    q_px4 = qmul(qmul(Q_NED_TO_ENU, q), Q_FRD_TO_FLU)
     return t, acc, gyr, q, us, acc * [1, -1, -1], gyr * [1, -1, -1], q_px4
 
 
