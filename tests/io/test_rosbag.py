@@ -90,6 +90,12 @@ def test_round_trip_samples_stamps_and_units(
     assert_allclose(streams.mag.values["mag"], sim.mag[::MAG_EVERY] * 1e-6, rtol=0, atol=0)
     held = sim.mag[(np.arange(sim.n) // MAG_EVERY) * MAG_EVERY]
     assert_allclose(log.mag, held, rtol=1e-14)
+    # its own updates are the message stamps (not guessed from repeated values), REP-103 frame
+    assert_array_equal(log.updates["mag"], np.arange(0, sim.n, MAG_EVERY))
+    own, own_rate = log.own_samples("mag")
+    assert_allclose(own, sim.mag[::MAG_EVERY], rtol=1e-14)
+    assert own_rate == pytest.approx(RATE / MAG_EVERY, rel=1e-6)
+    assert log.meta["frame"] == "enu"
     assert log.units["mag"] == "T" and log.units["gyr"] == "rad/s"
     assert log.mapping["imu_topic"] == "/imu/data" and log.mapping["mag_topic"] == "/imu/mag"
     assert log.rate == pytest.approx(RATE, rel=1e-6)

@@ -103,6 +103,10 @@ def test_written_log_round_trip(sim: Any, written: Path) -> None:
     assert_allclose(streams.mag.values, sim.mag[k_mag], rtol=1e-6)
     idx = np.maximum((np.arange(sim.n) - 1) // 4, 0)
     assert_allclose(log.mag, sim.mag[k_mag[idx]], rtol=1e-6)
+    # the update instants come from the stamps: sample 0 holds the first, then every 4th
+    assert_array_equal(log.updates["mag"], np.concatenate(([0], k_mag[1:])))
+    assert_allclose(log.own_samples("mag")[0], sim.mag[k_mag], rtol=1e-6)
+    assert log.meta["frame"] == "ned"  # the source's earth frame, converted to ENU
     assert any("sample and hold" in w for w in log.warnings)
     assert log.units == {"t": "us", "acc": "m/s^2", "gyr": "rad/s", "mag": "gauss"}
     # Reference: NED/FRD in the file, ENU/FLU in the log, interpolated between 100 Hz samples.

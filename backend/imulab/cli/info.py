@@ -1,7 +1,7 @@
 """``imulab info FILE [--json]``: what the loader detected in a log, and why.
 
 The JSON object (a contract): ``{"format", "n", "rate_hz", "duration_s", "sensors", "mapping",
-"units", "frame", "reference", "warnings"}``, plus ``"streams"`` (one object per stream) for
+"units", "frame", "reference", "warnings"}``, plus ``"topics"`` (one object per topic or stream) for
 formats with several streams (bags, flight logs). ``units`` holds the source unit of each group
 (converted to SI when loaded; None for a sensor the log lacks), ``frame`` the earth frame the
 source used (``"ned"`` logs are converted to ENU on loading).
@@ -18,6 +18,8 @@ from typing import Any
 from imulab.cli.loadopts import add_load_options, load_log, mapping_from_args
 from imulab.core.jsonable import jsonable
 from imulab.core.log import ImuLog
+from imulab.io import formats
+from imulab.io.formats import LoadOptions
 
 
 def register(sub: Any) -> None:
@@ -63,7 +65,7 @@ def describe(log: ImuLog, streams: list[dict[str, Any]] | None = None) -> dict[s
             for g, idx in log.updates.items()
         }
     if streams is not None:
-        out["streams"] = streams
+        out["topics"] = streams
     return out
 
 
@@ -73,9 +75,6 @@ def _update_rate(log: ImuLog, idx: Any) -> float:
 
 
 def _streams(args: argparse.Namespace) -> list[dict[str, Any]] | None:
-    from imulab.io import formats
-    from imulab.io.formats import LoadOptions
-
     path = Path(args.file)
     try:
         with open(path, "rb") as fh:
@@ -111,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {channel:<8} <- {column}")
     for g, h in info.get("held", {}).items():
         print(f"  {g} holds its value between {h['updates']} updates ({h['rate_hz']:.4g} Hz)")
-    for s in info.get("streams", []):
+    for s in info.get("topics", []):
         mark = "*" if s["chosen"] else " "
         print(
             f" {mark}stream {s['name']} ({s['kind']}, {s['msgtype']}): {s['count']} at "

@@ -29,6 +29,15 @@ def hold(t_from: np.ndarray, values: np.ndarray, t_to: np.ndarray) -> tuple[np.n
     return values[np.maximum(idx, 0)], before
 
 
+def update_indices(t_from: np.ndarray, t_to: np.ndarray) -> np.ndarray:
+    """The (k,) int64 indices of ``t_to`` (n,) where :func:`hold` shows a new value of a stream
+    stamped ``t_from`` (m,, increasing): 0, then every target whose held row differs from the
+    one before (``ImuLog.updates``). Updates closer together than two targets count once."""
+    idx = np.maximum(np.searchsorted(t_from, t_to, side="right") - 1, 0)
+    changed = np.concatenate(([True], idx[1:] != idx[:-1])) if idx.size else idx.astype(bool)
+    return np.flatnonzero(changed).astype(np.int64)
+
+
 def interpolate_quaternions(t_from: np.ndarray, q: np.ndarray, t_to: np.ndarray) -> np.ndarray:
     """Normalized linear interpolation of unit quaternions (m, 4) at ``t_from`` onto ``t_to``.
 

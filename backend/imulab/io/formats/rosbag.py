@@ -35,7 +35,7 @@ import tempfile
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -49,7 +49,7 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, StreamInfo, register
-from imulab.io.formats.align import hold, increasing
+from imulab.io.formats.align import hold, increasing, update_indices
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
 MAG_TYPE = "sensor_msgs/msg/MagneticField"
@@ -699,8 +699,10 @@ def build_log(imu: TopicArrays, mag: TopicArrays | None, name: str) -> ImuLog:
     mapping["frame_id"] = imu.frame_id
     units = {"t": "ns", "acc": "m/s^2", "gyr": "rad/s"}
     mag_ut = None
+    updates: dict[str, np.ndarray] = {}
     if mag is not None:
         held, before = hold(mag.stamp_ns, mag.values["mag"], imu.stamp_ns)
+        updates["mag"] = update_indices(mag.stamp_ns, imu.stamp_ns)
         mag_ut = held * 1e6
         warnings += list(mag.warnings)
         warnings.append(
@@ -726,6 +728,8 @@ def build_log(imu: TopicArrays, mag: TopicArrays | None, name: str) -> ImuLog:
         mapping=mapping,
         warnings=tuple(warnings),
         source=name,
+        updates=updates,
+        meta={"frame": "enu"},  # REP-103: ENU earth, FLU body
     )
 
 
@@ -779,19 +783,7 @@ def read_streams(
 def _with_notes(log: ImuLog, notes: list[str]) -> ImuLog:
     if not notes:
         return log
-    return ImuLog(
-        t=log.t,
-        acc=log.acc,
-        gyr=log.gyr,
-        mag=log.mag,
-        q_ref=log.q_ref,
-        rate=log.rate,
-        movement=log.movement,
-        units=log.units,
-        mapping=log.mapping,
-        warnings=(*notes, *log.warnings),
-        source=log.source,
-    )
+    return replace(log, warnings=(*notes, *log.warnings))
 
 
 def read(path: Path, options: LoadOptions) -> ImuLog:

@@ -42,7 +42,7 @@ from imulab.core.frames import frd_ned_to_flu_enu, frd_to_flu
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, StreamInfo, register
-from imulab.io.formats.align import hold, increasing, interpolate_quaternions
+from imulab.io.formats.align import hold, increasing, interpolate_quaternions, update_indices
 
 MAGIC = b"ULog\x01\x12\x35"
 #: The messages read (every other message of the log is skipped by pyulog's filter).
@@ -285,8 +285,10 @@ def _build(
     mapping |= {f"acc_{a}": f"{imu_name}.accelerometer_m_s2[{i}]" for i, a in enumerate("xyz")}
     mapping["imu_topic"] = imu_name
     mag_ut = None
+    updates: dict[str, np.ndarray] = {}
     if mag is not None and mag.t_us.size:
         mag_ut, before = hold(mag.t_us, mag.values, t_us)
+        updates["mag"] = update_indices(mag.t_us, t_us)
         units["mag"] = "gauss"
         mapping["mag_topic"] = mag.name
         warnings.append(
@@ -312,6 +314,8 @@ def _build(
         mapping=mapping,
         warnings=tuple(warnings),
         source=name,
+        updates=updates,
+        meta={"frame": "ned"},
     )
 
 
