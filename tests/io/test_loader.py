@@ -612,3 +612,18 @@ def test_reference_that_does_not_line_up_with_gravity_is_flagged(tmp_path: Path)
     log = load(_write(tmp_path / "conj.csv", header, [t, *acc.T, *qconj(q).T]))
     assert_allclose(log.q_ref, qconj(q), rtol=0, atol=1e-12)
     assert any("does not line up gravity" in w for w in log.warnings)
+
+
+def test_fullwidth_column_names_are_read_as_ascii_by_the_loader() -> None:
+    # the CLI's path (no service layer): "ａｃｃ_x" is NFKC acc_x; a Cyrillic look-alike is not
+    rng = np.random.default_rng(3)
+    acc = rng.normal(0.0, 0.05, (300, 3)) + [0.0, 0.0, 9.81]
+    gyr = rng.normal(0.0, 0.01, (300, 3))
+    full = "\uff41\uff43\uff43"
+    header = f"t,{full}_x,{full}_y,{full}_z,gyr_x,gyr_y,gyr_z,\u0430cc_q"
+    rows = [",".join(f"{v:.9g}" for v in (i / 100.0, *acc[i], *gyr[i], 0.0)) for i in range(300)]
+    log = load(("\n".join([header, *rows]) + "\n").encode(), filename="fw.csv")
+    assert log.sensors() == ("acc", "gyr")
+    assert_allclose(log.acc, acc, rtol=1e-8)
+    assert log.mapping["acc_x"] == f"{full}_x"
+    assert any(f"{full}_x" in w and "read as 'acc_x'" in w for w in log.warnings)

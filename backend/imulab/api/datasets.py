@@ -161,39 +161,10 @@ def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any]
         raise InputError(f"log has {log.n} samples, more than the limit of {limit}", 413)
     check_time_base(log, filename)
     columns = sniff_columns(path)
-    notes: list[str] = []
-    if mapping is None:
-        log, notes = _with_fullwidth_columns(services, path, filename, columns, log)
     used = {v for v in log.mapping.values() if isinstance(v, str)}
     extra = lookalike_warnings(columns, used)
-    warnings = [*notes, *extra, *log.warnings]
+    warnings = [*extra, *log.warnings]
     return dataclasses.replace(log, warnings=tuple(capped_warnings(warnings)))
-
-
-def _with_fullwidth_columns(
-    services: Services, path: Path, filename: str, columns: list[str], log: ImuLog
-) -> tuple[ImuLog, list[str]]:
-    """The log read again with the channels that only NFKC normalization reveals (``ａｃｃ_x`` in
-    fullwidth letters is acc_x), and a note per such column; ``log`` as it was when none."""
-    from imulab.io.columns import detect_columns
-
-    normalized = [unicodedata.normalize("NFKC", c) for c in columns]
-    if normalized == columns or not all(n.isascii() for n in normalized):
-        return log, []
-    found = detect_columns(normalized, filename).channels
-    extra = {k: columns[i] for k, i in found.items() if k not in log.mapping and i < len(columns)}
-    if not extra or all(columns[i] == normalized[i] for i in found.values()):
-        return log, []
-    try:
-        again = _load(services, path, filename, extra)
-    except InputError:  # the normalized names do not make a log: keep the first reading
-        return log, []
-    notes = [
-        f"column {col[:60]!r} (fullwidth or compatibility letters) read as "
-        f"{unicodedata.normalize('NFKC', col)[:60]!r} for {key}"
-        for key, col in extra.items()
-    ]
-    return again, notes
 
 
 PARSED_KEEP = 2

@@ -6,7 +6,13 @@ from collections.abc import Mapping
 from typing import Any
 
 from imulab.errors import InputError
-from imulab.io.columns import UNIT_SCALE, detect_columns, header_unit, normalize_unit
+from imulab.io.columns import (
+    UNIT_SCALE,
+    detect_columns,
+    fold_fullwidth,
+    header_unit,
+    normalize_unit,
+)
 from imulab.io.textread import Text
 
 _SENSORS = ("acc", "gyr", "mag")
@@ -20,6 +26,19 @@ _CHANNEL_KEYS = (
 )
 
 # -- columns ----------------------------------------------------------------------------------
+
+
+def _fullwidth_notes(names: list[str], channels: Mapping[str, int]) -> list[str]:
+    """A note per chosen column whose name is spelled in fullwidth letters (read as ASCII)."""
+    out = []
+    for key, index in channels.items():
+        name = names[index]
+        if fold_fullwidth(name) != name:
+            out.append(
+                f"column {name[:60]!r} (fullwidth or compatibility letters) read as "
+                f"{fold_fullwidth(name)[:60]!r} for {key}"
+            )
+    return out
 
 
 def choose_columns(
@@ -53,6 +72,7 @@ def choose_columns(
         group = "t" if key == "t" else key.split("_")[0]
         channel_units[key] = header_unit(group, text.names[index]) if group in UNIT_SCALE else None
     ignored = list(detection.ignored)
+    warnings.extend(_fullwidth_notes(text.names, channels))
     if "%time" in ignored and "t" in channels and not mapping:
         ignored.remove("%time")
         warnings.append(

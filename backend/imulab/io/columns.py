@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import re
+import unicodedata
 from dataclasses import dataclass
 
 from imulab.core.units import GRAVITY
@@ -181,13 +182,24 @@ def _channel(tokens: list[str]) -> tuple[str, str, int] | None:
     return group, axis, rank
 
 
+_FULLWIDTH = {cp: unicodedata.normalize("NFKC", chr(cp)) for cp in range(0xFF01, 0xFF5F)}
+_FULLWIDTH[0x3000] = " "  # ideographic space
+
+
+def fold_fullwidth(cell: str) -> str:
+    """``cell`` with its fullwidth forms (``ａｃｃ_x``, U+FF01..FF5E) as the ASCII characters NFKC
+    gives; other characters (a Cyrillic look-alike, a unit's superscript) stay as they are."""
+    return cell.translate(_FULLWIDTH)
+
+
 def parse_column(cell: str) -> ColumnSpec | None:
     """What header cell ``cell`` names, or None when it is not an IMU channel.
 
     Examples: ``"Accelerometer X (g)"`` -> acc, x, "g"; ``"#timestamp [ns]"`` -> t, "ns";
-    ``"accelerometer_m_s2[1]"`` -> acc, "1", "m/s^2"; ``"field.orientation.w"`` -> q, w.
+    ``"accelerometer_m_s2[1]"`` -> acc, "1", "m/s^2"; ``"field.orientation.w"`` -> q, w;
+    fullwidth letters read as ASCII (:func:`fold_fullwidth`: ``"ａｃｃ_x"`` -> acc, x).
     """
-    raw = cell.strip().strip('"').strip()
+    raw = fold_fullwidth(cell).strip().strip('"').strip()
     raw = raw.lstrip("#%").strip()
     base, unit_text = _split_unit(raw)
     tokens = _tokens(base)
