@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from apidata import upload
+from apidata import random_walk_csv, upload
 from fastapi.testclient import TestClient
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "io"))
@@ -14,6 +15,8 @@ import bagfiles  # noqa: E402
 from ulogfiles import write_ulog  # noqa: E402
 
 from imulab.core.frames import frd_to_flu  # noqa: E402
+from imulab.io.loader import load  # noqa: E402
+from imulab.service.allan import allan_summary  # noqa: E402
 from imulab.sim import simulate  # noqa: E402
 
 
@@ -56,3 +59,12 @@ def test_upload_a_ulog_and_a_cut_one(client: TestClient, tmp_path: Path) -> None
     assert meta["n"] == sim.n and meta["rate"] == pytest.approx(200.0, rel=1e-6)
     r = client.post("/api/v1/datasets", files={"file": ("cut.ulg", data[:-5], "x")})
     assert r.status_code == 400 and "cut mid-message" in r.json()["detail"]
+
+
+def test_the_web_kalibr_file_names_the_bags_imu_topic() -> None:
+    # the service passes the log's rostopic (set by the bag reader) as `imulab allan` does
+    log = load(random_walk_csv(), filename="rw.csv")
+    plain = allan_summary(log)["kalibr_yaml"]
+    assert plain and "rostopic: /imu0" in plain.splitlines()
+    bag = replace(log, mapping={**log.mapping, "rostopic": "/imu/data"})
+    assert "rostopic: /imu/data" in allan_summary(bag)["kalibr_yaml"].splitlines()

@@ -191,7 +191,8 @@ def allan_summary(log: ImuLog, taus: str | np.ndarray = "octave") -> dict[str, A
     kalibr = None
     if fits.get("acc") is not None and fits.get("gyr") is not None:
         try:
-            kalibr = kalibr_yaml(fits["acc"], fits["gyr"], log.rate)
+            topic = log.mapping.get("rostopic", "/imu0")
+            kalibr = kalibr_yaml(fits["acc"], fits["gyr"], log.rate, rostopic=topic)
         except InputError as exc:
             kalibr = None
             out["kalibr_note"] = str(exc)
