@@ -1,8 +1,8 @@
-"""Allan deviation accuracy against the published references in ../shared/data (the table in
-the README): worst relative error of imulab.allan_deviation per reference, with the tolerance
-the tests in tests/core/test_allan_shared.py hold it to.
+"""Allan deviation accuracy against the published references in the shared data
+(IMULAB_SHARED_DATA; the table in its README): worst relative error of imulab.allan_deviation
+per reference, with the tolerance the tests in tests/core/test_allan_shared.py hold it to.
 
-    python scripts/allan_accuracy.py          (needs ../shared/data or IMULAB_SHARED_DATA)
+    python scripts/allan_accuracy.py          (needs IMULAB_SHARED_DATA)
 """
 
 from __future__ import annotations

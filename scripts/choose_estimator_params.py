@@ -1,7 +1,7 @@
 """Choose imulab's estimator parameters by leave-one-trial-out cross-validation.
 
 Runs a small grid of the estimator's disturbance-handling parameters on every shared BROAD trial
-(../shared/data/broad: Laidig, Caruso, Cereatti, Seel, Data 6(7):72, 2021, CC BY 4.0) and on the
+(shared data, broad: Laidig, Caruso, Cereatti, Seel, Data 6(7):72, 2021, CC BY 4.0) and on the
 simulator's disturbed scenarios (room disturbances, a moving hard iron, vibration, tapping, rests
 inside fast rotation; ``imulab.sim.presets.disturbed_scenario``), online and offline, scored with
 BROAD's metric (total RMSE over movement samples, deg).

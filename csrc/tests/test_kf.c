@@ -77,7 +77,7 @@ static void test_first_samples(void) {
   CHECK(st.initialised == 1 && sx[0] == ox[1] && sp[0] == op[1], "state holds the last row");
 }
 
-/* The variance converges to the closed-form steady state of ALGORITHMS.md section 5. */
+/* The variance converges to the closed-form steady state in docs/algorithms.md. */
 static void test_steady_state(void) {
   double q[K] = {1e-4, 1e-2, 1.0}, r[K] = {1e-2, 1e-2, 1e-2}, p0[K] = {0.0, 1.0, 5.0};
   double sx[K], sp[K];

@@ -10,7 +10,7 @@ The default parameters were chosen on these nine trials (and on simulated distur
 scripts/choose_estimator_params.py, so these are in-sample figures: the bounds below are what the
 defaults measured (2026-12-17) plus 5 % + 0.05 deg, a regression guard, not a claim about unseen
 data. The script's leave-one-trial-out figures (in docs/notes-estimator.md) are the honest
-predictor. Skips when ../shared/data is absent.
+predictor. Skips when the shared data (IMULAB_SHARED_DATA) is absent.
 """
 
 from __future__ import annotations

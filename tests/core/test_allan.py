@@ -164,7 +164,7 @@ def test_tau_grids() -> None:
 
 
 def test_edf_greenhall_white_fm_stable32_figures() -> None:
-    # ALGORITHMS.md section 2 / Stable32 on PHASE.DAT (1001 phase points, alpha 0, OADEV).
+    # docs/algorithms.md / Stable32 on PHASE.DAT (1001 phase points, alpha 0, OADEV).
     assert edf_greenhall(0, 1, 1001) == pytest.approx(782.03, abs=0.01)
     assert edf_greenhall(0, 8, 1001) == pytest.approx(165.99, abs=0.01)
     assert edf_greenhall(0, 128, 1001) == pytest.approx(9.551, abs=0.001)

@@ -32,7 +32,7 @@ def test_phase_dat_oadev_octave_vs_stable32() -> None:
     np.testing.assert_array_equal(r.alpha[:k], ref[:, 3])
     np.testing.assert_allclose(r.lo[:k], ref[:, 4], rtol=1e-3)
     np.testing.assert_allclose(r.hi[:k], ref[:, 6], rtol=1e-3)
-    # the edf quoted in ALGORITHMS.md for this file
+    # the edf quoted in docs/algorithms.md ("Allan deviation") for this file
     np.testing.assert_allclose(r.edf[[0, 3, 7]], [782.03, 165.99, 9.551], rtol=2e-5)
 
 

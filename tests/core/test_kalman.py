@@ -22,7 +22,7 @@ from imulab.core.log import ImuLog
 from imulab.core.noise import second_difference_noise
 from imulab.errors import InputError
 
-# Thesis (../shared/seed/000_d0a3f693adc953d8.txt), section 2.5, Table 1: 10 accelerometer
+# Thesis (Watson 2013), section 2.5, Table 1: 10 accelerometer
 # samples (m/s^2), and the figures it prints for them in step 3.
 TABLE_1 = np.array(
     [

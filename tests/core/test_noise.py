@@ -1,4 +1,4 @@
-"""IEEE noise terms fitted to the Allan variance (ALGORITHMS.md section 3)."""
+"""IEEE noise terms fitted to the Allan variance (docs/algorithms.md, "Noise fit")."""
 
 from __future__ import annotations
 

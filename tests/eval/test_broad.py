@@ -1,7 +1,7 @@
 """thesis-ekf and the bench estimators on one BROAD trial (skipped when the data is absent).
 
 BROAD: Laidig, Caruso, Cereatti, Seel, "BROAD - A Benchmark for Robust Inertial Orientation
-Estimation", Data 6(7):72, 2021 (CC BY 4.0). Oracles: the figures in ../shared/data/README.md
+Estimation", Data 6(7):72, 2021 (CC BY 4.0). Oracles: the figures in $IMULAB_SHARED_DATA/README.md
 (VQF 2.1.2 online 9D, default parameters: total / inclination RMSE 1.38 / 0.43 deg on trial 02)
 and docs/algorithms.md, "Kalman filter" (Watson's EKF, raw input: 1.13 deg total on trial 02).
 """

@@ -3,7 +3,7 @@
 Oracles: invariants of the search (coordinate descent from "no filter", so never worse than no
 filter on the tuning half; the chosen point is the lowest of the grid within MIN_GAIN), and an
 independent recomputation of every reported RMSE through filter_log + estimate_attitude +
-attitude_errors. On BROAD (skipped without ../shared/data): docs/algorithms.md (the thesis
+attitude_errors. On BROAD (skipped without IMULAB_SHARED_DATA): docs/algorithms.md (the thesis
 preset makes a good estimator several times worse).
 """
 

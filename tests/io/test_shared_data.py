@@ -33,7 +33,7 @@ def _at_rest(gyr: np.ndarray, window: int = 50) -> np.ndarray:
 
 def test_fusion_sample_units_converted() -> None:
     # x-io Fusion's example log: Time (s), Gyroscope X (deg/s), Accelerometer X (g), Magnetometer
-    # X (uT), about 100 Hz with jittery timestamps (../shared/data/README.md).
+    # X (uT), about 100 Hz with jittery timestamps ($IMULAB_SHARED_DATA/README.md).
     log = load(shared_file("fusion_sample", "sensor_data.csv.gz"))
     assert log.units == {"t": "s", "acc": "g", "gyr": "deg/s", "mag": "uT"}
     assert log.mapping["gyr_x"] == "Gyroscope X (deg/s)"

@@ -3,7 +3,7 @@
 Speed: thesis-ekf (goal > 1 M samples/s) and imulab's estimator (goal: at least as fast as VQF's
 C++ batch call) on 190,001 samples, against ``vqf.VQF.updateBatch`` in the same run.
 
-Accuracy: for every BROAD trial in ../shared/data/broad (Laidig, Caruso, Cereatti, Seel, Data
+Accuracy: for every BROAD trial in $IMULAB_SHARED_DATA/broad (Laidig, Caruso, Cereatti, Seel, Data
 6(7):72, 2021, CC BY 4.0), BROAD's metric (total / heading / inclination RMSE over movement
 samples, no heading alignment) for thesis-ekf and imulab on raw and thesis-filtered input, VQF
 (offline and online, 9D, default parameters) and Madgwick (ahrs package, beta 0.12 as in BROAD's
@@ -26,7 +26,7 @@ from imulab.errors import InputError
 N_SPEED = 190_001
 FS_SPEED = 285.714
 
-#: VQF 2.1.2 online 9D totals on these trials, from ../shared/data/README.md.
+#: VQF 2.1.2 online 9D totals on these trials, from $IMULAB_SHARED_DATA/README.md.
 VQF_DOCUMENTED_TOTAL = {"02": 1.38, "05": 0.99, "07": 1.75, "15": 2.31}
 
 

@@ -1,7 +1,7 @@
 """Overlapping Allan deviation of IMU rate signals with chi-squared confidence bounds.
 
 The variance runs in C (csrc/src/allan.c, the phase / cumulative-sum form of IEEE Std 952 and
-NIST SP 1065 eq. 14; docs ALGORITHMS.md section 2), and so do the identification of the
+NIST SP 1065 eq. 14; docs/algorithms.md, "Allan deviation"), and so do the identification of the
 power-law noise type at every tau (Riley's lag-1 autocorrelation method, W. Riley and
 C. Greenhall, "Power law noise identification using the lag 1 autocorrelation", EFTF 2004) and
 the equivalent degrees of freedom by Greenhall and Riley's algorithm (C. Greenhall and W. Riley,
@@ -196,8 +196,8 @@ def tau_grid(n: int, fs: float, taus: TauSpec = "octave") -> np.ndarray:
         decade, rounded and de-duplicated; all: every m (logs up to ALL_TAUS_MAX_SAMPLES
         samples, as Stable32's all-tau plots); an array: the given averaging times in s, rounded to
         whole samples (each must give 1 <= m <= (n - 1) / 2). The named grids run up to
-        (n - 1) / 2 (ALGORITHMS.md); Stable32 stops its octave list at about n / 4, so its tables
-        are a prefix of ours.
+        (n - 1) / 2 (docs/algorithms.md); Stable32 stops its octave list at about n / 4, so its
+        tables are a prefix of ours.
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""IEEE Std 952 / 1293 noise terms fitted to an Allan variance (ALGORITHMS.md section 3).
+"""IEEE Std 952 / 1293 noise terms fitted to an Allan variance (docs/algorithms.md, "Noise fit").
 
 Model of the Allan variance of a rate signal (IEEE Std 952-1997 annex C):
 

@@ -4,7 +4,7 @@ A header cell such as ``Gyroscope X (deg/s)``, ``w_RS_S_x [rad s^-1]``, ``gyro_r
 ``field.angular_velocity.x``, ``acc_x_g`` or ``AccX`` is split into a channel group (``t``,
 ``acc``, ``gyr``, ``mag``, ``q``, ``movement``), an axis (``x``, ``y``, ``z``, and ``w`` for the
 quaternion) and a unit, case-, space- and underscore-insensitively. The spellings come from the
-formats listed in DESIGN.md ("Log formats users already have").
+formats listed in docs/formats.md.
 
 Units are normalized to a canonical spelling per group (``UNIT_SCALE``), with the factor that
 converts to the loader's output unit: s, m/s^2, rad/s and uT (magnetometer).

@@ -3,7 +3,7 @@
 ``simulate(duration, rate, profile, sensor, seed, ...)`` returns a :class:`Simulation` (an
 :class:`~imulab.core.log.ImuLog` with the true orientation as ``q_ref``, the truth arrays and the
 injected noise parameters); ``demo_log()`` is the cached AUV log the dashboard opens on.
-Conventions (ALGORITHMS.md section 1): SI units, magnetometer in uT, quaternions wxyz rotating
+Conventions (docs/algorithms.md): SI units, magnetometer in uT, quaternions wxyz rotating
 sensor-frame vectors into ENU, accelerometer = specific force (+9.80665 m/s^2 up at rest).
 """
 

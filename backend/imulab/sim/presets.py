@@ -32,7 +32,7 @@ adis16405 (Analog Devices ADIS16405, a factory-calibrated tactical-grade MEMS IM
     gyro: angle random walk 2.0 deg/sqrt(h) (N = 2 / 60 deg/s/sqrt(Hz)), in-run bias stability
     0.007 deg/s (datasheet, 1 sigma; Analog Devices quotes the Allan deviation minimum, so
     B = 0.007 / 0.6643 deg/s), K 1e-5 rad/s^2/sqrt(Hz) (read from the published Allan deviation
-    of a real unit, the Calgary 10,000 s recording in ../shared/data/adis16405, whose minimum is
+    of a real unit, the Calgary 10,000 s recording (shared data, adis16405), whose minimum is
     0.007 deg/s near 80 s), range +-300 deg/s, LSB 0.05 deg/s, initial bias error 3 deg/s
     (1 sigma), misalignment 0.05 deg, sensitivity 1 sigma 0.1 % (representative).
     accel: velocity random walk 0.2 m/s/sqrt(h) (N = 0.2 / 60 m/s^2/sqrt(Hz)), in-run bias

@@ -1,5 +1,5 @@
 /* Overlapping Allan variance of rate ("frequency") samples, IEEE Std 952 / 1293, NIST SP 1065
- * eq. (14), in the phase / cumulative-sum form of docs ALGORITHMS.md section 2:
+ * eq. (14), in the phase / cumulative-sum form of docs/algorithms.md ("Allan deviation"):
  *
  *   X_0 = 0, X_k = sum_{i<k} (y_i - c)          (k = 0..n, c = an estimate of mean(y))
  *   AVAR(m) = sum_{k=0}^{n-2m} (X_{k+2m} - 2 X_{k+m} + X_k)^2 / (2 m^2 (n - 2m + 1))

@@ -1,7 +1,7 @@
 /* The thesis's attitude estimator: Watson's 2013 quaternion + gyro-bias EKF ("thesis-ekf").
  *
  * J. Watson, "The Design and Implementation of a Robust AHRS for Integration into a Quadrotor
- * Platform" (2013), as transcribed in ALGORITHMS.md section 6 from his Matlab EKF.m:
+ * Platform" (2013), as transcribed in docs/algorithms.md from his Matlab EKF.m:
  *   state x = [q0 q1 q2 q3 bx by bz], q Hamilton scalar-first rotating sensor-frame vectors into
  *   the ENU earth frame (v_earth = q * v_sensor * conj(q)), b the gyro bias in rad/s;
  *   predict   q <- normalize(q + dt/2 q * (0, omega - b)), b <- b,

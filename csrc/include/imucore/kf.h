@@ -1,6 +1,6 @@
 /* Linear Kalman filters with diagonal noise: every axis is an independent scalar filter.
  *
- * Random-walk model (the thesis's filter, ALGORITHMS.md sections 4 and 5): per axis j
+ * Random-walk model (the thesis's filter, docs/algorithms.md "Kalman filter"): per axis j
  *     x_t = x_{t-1} + w,  w ~ N(0, q_j)        (A = I, process noise variance q_j per step)
  *     y_t = x_t + v,      v ~ N(0, r_j)        (C = I, measurement noise variance r_j)
  * predict x' = x, P' = P + q; update K = P' / (P' + r), x = x' + K (y - x'), P = (1 - K) P'.

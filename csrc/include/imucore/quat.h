@@ -1,6 +1,6 @@
 /* Small quaternion helpers shared by the attitude estimators.
  *
- * Convention (ALGORITHMS.md section 1): Hamilton product, scalar first q = [w, x, y, z], a unit
+ * Convention (docs/algorithms.md): Hamilton product, scalar first q = [w, x, y, z], a unit
  * quaternion rotates sensor-frame vectors into the earth frame (ENU):
  *   v_earth = q * v_sensor * conj(q) = R(q) v_sensor.
  * Rotation matrices are row-major 3 x 3 arrays r[9] with r[3 * i + j] = R_ij.
