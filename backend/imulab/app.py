@@ -36,6 +36,7 @@ from imulab.service.preview import TuningCache
 from imulab.service.settings import Settings
 from imulab.service.store import Store
 from imulab.service.tracks import TrackCache, attitude_tracks
+from imulab.sim import demo_log, demo_static_log
 
 log = logging.getLogger("imulab.app")
 
@@ -49,13 +50,6 @@ SWEEP_S = 60.0
 
 
 def _store_demo(store: Store) -> None:
-    try:
-        from imulab.sim import demo_log
-    except ImportError as exc:  # the simulator is part of the package; say so if it is not
-        log.warning("no demo dataset: %s", exc)
-        return
-    from imulab.sim import demo_static_log
-
     # the static noise recording first, so the moving log with its reference is the newest and
     # opens first; the static one is where the Allan panel shows the sensor's noise
     store.add_dataset(

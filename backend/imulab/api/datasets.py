@@ -29,11 +29,13 @@ from imulab.api.schemas import (
 from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sniff_columns
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
+from imulab.io.loader import load
 from imulab.io.normalize import MAX_RATE_HZ, MIN_RATE_HZ
 from imulab.service.allan import allan_summary
+from imulab.service.jobs import JobContext
 from imulab.service.preview import preview as preview_window
 from imulab.service.runs import BEST, run_filter
-from imulab.service.store import capped_warnings, channel_names, check_id
+from imulab.service.store import capped_warnings, channel_names, check_id, new_id
 from imulab.service.window import window as read_window
 
 router = APIRouter(tags=["datasets"])
@@ -138,8 +140,6 @@ def lookalike_warnings(columns: list[str], used: set[str]) -> list[str]:
 
 
 def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any] | None) -> ImuLog:
-    from imulab.io.loader import load
-
     settings = services.settings
     limit = settings.max_samples
     try:
@@ -507,11 +507,7 @@ async def create_run(
     req = (body or FilterRequest.model_validate({})).as_dict()
     # the best-for-attitude search runs the estimator tens of times: always a job
     long_log = meta["n"] > services.settings.job_threshold_samples or req["preset"] == BEST
-    from imulab.service.jobs import JobContext
-
     if long_log:
-        from imulab.service.store import new_id
-
         job_id = new_id()
         run_id = store.add_run(dataset_id, req, job_id)
 

@@ -20,6 +20,7 @@ from fastapi import Request
 from python_multipart.multipart import MultipartParser, parse_options_header
 
 from imulab.errors import InputError
+from imulab.io.loader import header_columns
 
 MAX_FIELD_BYTES = 64 * 1024
 SAFE_NAME = re.compile(r"[^A-Za-z0-9._ ()+-]")
@@ -207,6 +208,4 @@ def sniff_columns(path: Path, limit: int = 65536) -> list[str]:
     """The header cells of a text log (gzip or plain), for the mapping editor: the loader's
     own header reader (:func:`imulab.io.loader.header_columns`) on the first ``limit`` bytes.
     Returns [] for a zip or when nothing looks like a header."""
-    from imulab.io.loader import header_columns
-
     return [c[:MAX_COLUMN_CHARS] for c in header_columns(path, limit)[:MAX_COLUMNS_LISTED]]

@@ -38,6 +38,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from imulab import _core
 from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 
@@ -340,8 +341,6 @@ def run_ahrs_full(
     -------
     AhrsResult
     """
-    from imulab import _core
-
     if params is None:
         params = AhrsParams()
     if not isinstance(params, AhrsParams):
@@ -387,7 +386,5 @@ def run_ahrs(
 
 def default_params_from_core() -> dict[str, float]:
     """The C defaults (``imu_ahrs_params_default``) as {field: float}."""
-    from imulab import _core
-
     d: dict[str, float] = _core.ahrs_defaults()
     return d

@@ -21,7 +21,7 @@ import numpy as np
 
 from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.io.textread import is_number, sniff, split
+from imulab.io.textread import decode, is_number, sniff, split
 
 #: Android sensor type ids the streaming apps write before each triad.
 ANDROID_IDS = {3: "acc", 4: "gyr", 5: "mag"}
@@ -176,8 +176,6 @@ def _android_groups(line: str) -> tuple[float, dict[int, tuple[str, str, str]]] 
 def android_table(body: bytes) -> tuple[bytes, list[str]] | None:
     """The Android streaming layout of ``body`` (the data lines) rewritten as a CSV table with
     a header, and notes; None when the first lines are not that layout."""
-    from imulab.io.textread import decode
-
     text = decode(body)
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     head = [_android_groups(ln) for ln in lines[:50]]

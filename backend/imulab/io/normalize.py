@@ -14,6 +14,7 @@ import pyarrow.compute as pc
 
 from imulab.core.frames import ned_log_to_enu, ned_quaternion_to_enu
 from imulab.core.log import ImuLog
+from imulab.core.quaternion import qrotate
 from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 from imulab.io import motion, units
@@ -452,8 +453,6 @@ def _quaternion(
 def _gravity_up(q: np.ndarray, acc: np.ndarray, still: np.ndarray) -> float:
     """Median earth-frame up component of the unit specific force rotated by q (wxyz, sensor
     to earth) over the ``still`` samples: about +1 when q follows this project's convention."""
-    from imulab.core.quaternion import qrotate
-
     a = acc[still] / np.linalg.norm(acc[still], axis=1, keepdims=True)
     return float(np.median(qrotate(q[still], a)[:, 2]))
 
