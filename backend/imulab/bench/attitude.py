@@ -32,6 +32,7 @@ VQF_DOCUMENTED_TOTAL = {"02": 1.38, "05": 0.99, "07": 1.75, "15": 2.31}
 
 def broad_dir() -> Path:
     """The BROAD trials: shared/data/broad beside the checkout (see resources.shared_data_dir)."""
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.resources import shared_data_dir
 
     root = shared_data_dir()
@@ -40,6 +41,7 @@ def broad_dir() -> Path:
 
 def _speed_signals(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A moving, noisy 9-axis signal: smooth random rotation rates, gravity and field rotated."""
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.core.quaternion import from_rotvec, qmul, qrotate_inv
 
     rng = np.random.default_rng(seed)
@@ -58,6 +60,7 @@ def _speed_signals(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def _speed_rows(quick: bool) -> list[BenchRow]:
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab import _core
 
     repeats = 3 if quick else 5
@@ -90,6 +93,7 @@ def _speed_rows(quick: bool) -> list[BenchRow]:
         )
     ]
     try:
+        # lazy: `imulab bench` imports every area; each loads its modules only when it runs
         from imulab.core.ahrs import run_ahrs
 
         t_ours = median_time(lambda: run_ahrs(acc, gyr, mag, FS_SPEED), repeats)
@@ -154,6 +158,7 @@ def broad_table(
     Returns {(trial id, estimator, input): {"total", "heading", "inclination",
     "heading_offset"}} in degrees; configurations that cannot run are left out.
     """
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.core.attitude import estimate_attitude
     from imulab.core.kalman import filter_log
     from imulab.eval.metrics import attitude_errors

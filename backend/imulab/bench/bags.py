@@ -86,6 +86,7 @@ def _imu_batch(template: bytes, k: np.ndarray, rng: np.random.Generator) -> list
 
 def read_ours(path: Path) -> int:
     """imulab's reader: the IMU topic to arrays; returns the number of samples."""
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.io.formats.rosbag import read_streams
 
     return read_streams(path).log.n
@@ -120,6 +121,7 @@ def child(which: str, path: str) -> None:
     """Run one reader in this (fresh) process and print {"s", "n", "peak_mb"} as JSON."""
     import rosbags.highlevel  # noqa: F401  (imports before the baseline)
 
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     import imulab.io.formats.rosbag  # noqa: F401
 
     base = _status_kib("VmRSS")

@@ -22,6 +22,7 @@ from imulab.bench import BenchRow
 
 
 def _write_log(path: str, seconds: float, seed: int) -> str:
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.io.export import write_csv
     from imulab.sim import simulate
 
@@ -37,6 +38,7 @@ def run(quick: bool) -> list[BenchRow]:
     """Rows: sequential vs local cluster wall time, logs per second, peak RSS per worker."""
     from dask.distributed import Client, LocalCluster  # heavy: only for this benchmark
 
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.service.batch import characterize, rows_table, run_batch
 
     count, seconds = (6, 300.0) if quick else (200, 3600.0)

@@ -10,6 +10,7 @@ from imulab.bench import BenchRow, median_time
 
 def run(quick: bool) -> list[BenchRow]:
     """Rows: simulate(duration=60, rate=200) per profile, then 1e6 samples of "auv"."""
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.sim import simulate
     from imulab.sim.trajectory import PROFILES
 

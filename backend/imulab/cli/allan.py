@@ -362,6 +362,7 @@ def _print_sensor(name: str, s: dict[str, Any]) -> None:
 
 def plot_allan(log: Any, taus: str | np.ndarray, path: str, title: str) -> None:
     """Write the dashboard's Allan figure of ``log`` to ``path`` (.png, .svg or .pdf)."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.service.allan import allan_summary
     from imulab.viz.figures import allan_figure, save_figure
 

@@ -63,6 +63,7 @@ def attitude_csv_bytes(res: AttitudeResult, comments: list[str]) -> bytes:
 
 def plot_attitude(log: Any, res: AttitudeResult, path: str, title: str) -> None:
     """Write roll/pitch/yaw of ``res`` (and of the log's reference) to ``path``."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.eval.metrics import euler_deg
     from imulab.viz.figures import attitude_figure, save_figure
 
@@ -74,6 +75,7 @@ def plot_attitude(log: Any, res: AttitudeResult, path: str, title: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Estimate, write the CSV, print the summary."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.eval.metrics import attitude_errors
 
     log = load_log(args, "attitude")

@@ -74,6 +74,7 @@ def _fmt(v: Any) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print the table (or the CONTRACT JSON)."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.eval.evaluate import evaluate_log
 
     estimators = (
@@ -156,6 +157,7 @@ def _print_statistics(st: dict[str, Any]) -> None:
 
 
 def _tune(log: Any, args: argparse.Namespace, estimators: list[str]) -> dict[str, TuningResult]:
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.eval.tuning import tune_filter_for_attitude
 
     sensors = _split(args.tune_sensors, SENSORS, "sensor")

@@ -106,6 +106,7 @@ def comment_lines(preset: str, smooth: bool, params: dict[str, dict[str, Any]]) 
 
 def run(args: argparse.Namespace) -> int:
     """Load, filter, write; returns 0."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.io.export import write_csv
 
     if args.preset not in PRESETS:

@@ -127,6 +127,7 @@ def _rate(text: str) -> float:
 
 def load_log(args: argparse.Namespace, command: str) -> ImuLog:
     """Load ``args.file`` with the options; each loader warning goes to stderr on one line."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.io.loader import load
 
     log = load(args.file, mapping_from_args(args), topics=tuple(getattr(args, "topic", ()) or ()))

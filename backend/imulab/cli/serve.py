@@ -39,6 +39,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.api.serving import exposure_warning, raise_open_files_limit, uvicorn_options
     from imulab.app import create_app
     from imulab.service.settings import MIB, Settings

@@ -14,13 +14,12 @@ from pathlib import Path
 from typing import Any
 
 from imulab.errors import InputError
+from imulab.sim.presets import PRESETS
+from imulab.sim.trajectory import PROFILES
 
 
 def register(sub: Any) -> None:
     """Add the ``simulate`` sub-command."""
-    from imulab.sim.presets import PRESETS
-    from imulab.sim.trajectory import PROFILES
-
     p = sub.add_parser(
         "simulate",
         help="synthetic IMU log with known truth (reference attitude, injected noise)",
@@ -106,6 +105,7 @@ def comment_lines(params: dict[str, Any]) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Simulate, write OUT and OUT.truth.json."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.io.export import write_csv
     from imulab.sim.field import MagneticDisturbance
     from imulab.sim.simulation import simulate

@@ -23,6 +23,7 @@ def from_dataframe(df: Any, options: LoadOptions) -> ImuLog:
     """The :class:`ImuLog` of DataFrame ``df`` (columns named as a CSV header would be)."""
     import pandas as pd
 
+    # lazy: the loader imports this module (and pandas is optional)
     from imulab.io.loader import load_text
     from imulab.io.normalize import finish
 

@@ -97,6 +97,7 @@ def load(
         mapping=mapping, topics=tuple(topics), max_rows=max_rows, filename=filename
     )
     if _is_dataframe(path_or_buffer):
+        # lazy: frame_io calls back into load_text
         from imulab.io.frame_io import from_dataframe
 
         return from_dataframe(path_or_buffer, options)
@@ -109,6 +110,7 @@ def load(
     budget = Budget(text_limit(max_rows) if max_bytes is None else max_bytes)
     data = _decompress(raw, name, budget)
     if data[:4] == b"PK\x03\x04":
+        # lazy: archive's formats call back into the loader
         from imulab.io.archive import load_zip
 
         return finish(load_zip(data, name, mapping, max_rows, budget), mapping)
@@ -132,6 +134,7 @@ def load_text(
     The first timestamp (``nan`` when the time was synthesized from a rate) lets per-sensor files
     be put on one time base (:mod:`imulab.io.archive`).
     """
+    # lazy: the text format calls back into the loader
     from imulab.io.formats.text import read_text
 
     return read_text(data, name, mapping, max_rows)
@@ -157,6 +160,7 @@ def header_columns(path: str | Path, limit: int = 65536) -> list[str]:
     if raw[:4] == b"PK\x03\x04" or (fmt is not None and not fmt.extra.get("text")):
         return []
     cut = raw.rfind(b"\n")
+    # lazy: textread pulls in the layouts and their cycle
     from imulab.io.textread import locate
 
     try:

@@ -219,6 +219,7 @@ def locate(data: bytes, name: str, mapping: Mapping[str, Any] | None = None) -> 
             number, stop, header = comment
             header = header.lstrip()
         else:
+            # lazy: layouts imports textread's splitting
             from imulab.io.layouts import android_table, headerless
 
             start = lines[first - 1][1] if first > 0 else 0

@@ -88,6 +88,7 @@ def read_zip(
     archive: zipfile.ZipFile, members: Members, name: str, max_rows: int | None, limit: Budget
 ) -> ImuLog:
     """Merge a phyphox zip's per-sensor CSVs into one log."""
+    # lazy: archive imports the format registry
     from imulab.io.archive import _read_member
 
     parts: dict[str, tuple[ImuLog, float, str]] = {}

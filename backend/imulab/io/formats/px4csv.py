@@ -72,6 +72,7 @@ def read_zip(
     limit: Budget,
 ) -> ImuLog:
     """``sensor_combined`` with ``vehicle_attitude`` (when present) on the sensor timestamps."""
+    # lazy: archive imports the format registry
     from imulab.io.archive import _read_member
 
     def pick(word: str) -> zipfile.ZipInfo | None:

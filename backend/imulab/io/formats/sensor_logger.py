@@ -60,6 +60,7 @@ def _read(
     archive: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, limit: Budget
 ) -> dict[str, np.ndarray]:
     """The numeric columns of one member (``time`` as int64 ns), by lower-case name."""
+    # lazy: archive imports the format registry
     from imulab.io.archive import _read_member
 
     data = _read_member(archive, info, name, limit)
@@ -277,6 +278,7 @@ def _sniff(head: bytes, name: str) -> bool:
 
 def _read_path(path: Path, options: LoadOptions) -> ImuLog:
     """A Sensor Logger zip from its path (the loader's zip reader, then its last steps)."""
+    # lazy: archive and the loader import the format registry
     from imulab.io.archive import load_zip
     from imulab.io.loader import _read_bytes, text_limit
     from imulab.io.normalize import finish

@@ -45,6 +45,7 @@ def read_file(
     """A text format's ``read``: the file's bytes (gunzipped) through ``reader`` (its
     ``read_bytes``), then the loader's shared last steps. It never calls ``load`` again, so a
     caller that dispatches on ``detect`` first cannot loop."""
+    # lazy: the loader imports the format registry
     from imulab.io.loader import _decompress, _read_bytes, text_limit
     from imulab.io.normalize import finish
 
