@@ -943,7 +943,9 @@ double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping) {
     return 1.0 / inv;
   }
   if (alpha == 1 || ceil(r) <= d) {
-    if (jj <= EDF_J_MAX) {
+    /* alpha = 2 with K = ceil(r) <= d: the direct sum whatever J (the J > J_max forms below hold
+     * for alpha = 1 only), as core/allan.py's edf_greenhall */
+    if (jj <= EDF_J_MAX || alpha == 2) {
       double z0 = edf_sz(0.0, md, alpha);
       inv = edf_basic_sum(jj, big_m, s, md, alpha) / (z0 * z0 * big_m);
     } else if (alpha == 1 && r > d + 1.0) {
