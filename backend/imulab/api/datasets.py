@@ -29,10 +29,15 @@ from imulab.api.schemas import (
 from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sniff_columns
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
+from imulab.io.loader import load
 from imulab.io.normalize import MAX_RATE_HZ, MIN_RATE_HZ
 from imulab.io.unit_checks import check_unit_override
-from imulab.service import analysis
-from imulab.service.store import capped_warnings, channel_names, check_id
+from imulab.service.allan import allan_summary
+from imulab.service.jobs import JobContext
+from imulab.service.preview import preview as preview_window
+from imulab.service.runs import BEST, run_filter
+from imulab.service.store import capped_warnings, channel_names, check_id, new_id
+from imulab.service.window import window as read_window
 
 router = APIRouter(tags=["datasets"])
 logger = logging.getLogger("imulab.api")
@@ -136,8 +141,6 @@ def lookalike_warnings(columns: list[str], used: set[str]) -> list[str]:
 
 
 def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any] | None) -> ImuLog:
-    from imulab.io.loader import load
-
     settings = services.settings
     limit = settings.max_samples
     try:
@@ -160,39 +163,10 @@ def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any]
     check_time_base(log, filename)
     check_unit_override(log, mapping)
     columns = sniff_columns(path)
-    notes: list[str] = []
-    if mapping is None:
-        log, notes = _with_fullwidth_columns(services, path, filename, columns, log)
     used = {v for v in log.mapping.values() if isinstance(v, str)}
     extra = lookalike_warnings(columns, used)
-    warnings = [*notes, *extra, *log.warnings]
+    warnings = [*extra, *log.warnings]
     return dataclasses.replace(log, warnings=tuple(capped_warnings(warnings)))
-
-
-def _with_fullwidth_columns(
-    services: Services, path: Path, filename: str, columns: list[str], log: ImuLog
-) -> tuple[ImuLog, list[str]]:
-    """The log read again with the channels that only NFKC normalization reveals (``ａｃｃ_x`` in
-    fullwidth letters is acc_x), and a note per such column; ``log`` as it was when none."""
-    from imulab.io.columns import detect_columns
-
-    normalized = [unicodedata.normalize("NFKC", c) for c in columns]
-    if normalized == columns or not all(n.isascii() for n in normalized):
-        return log, []
-    found = detect_columns(normalized, filename).channels
-    extra = {k: columns[i] for k, i in found.items() if k not in log.mapping and i < len(columns)}
-    if not extra or all(columns[i] == normalized[i] for i in found.values()):
-        return log, []
-    try:
-        again = _load(services, path, filename, extra)
-    except InputError:  # the normalized names do not make a log: keep the first reading
-        return log, []
-    notes = [
-        f"column {col[:60]!r} (fullwidth or compatibility letters) read as "
-        f"{unicodedata.normalize('NFKC', col)[:60]!r} for {key}"
-        for key, col in extra.items()
-    ]
-    return again, notes
 
 
 PARSED_KEEP = 2
@@ -228,7 +202,7 @@ def _parsed(
 
 def _timed_allan(log: ImuLog) -> dict[str, Any]:
     started = time.perf_counter()
-    result = analysis.allan_summary(log)
+    result = allan_summary(log)
     result["seconds"] = round(time.perf_counter() - started, 3)
     return result
 
@@ -534,17 +508,13 @@ async def create_run(
     meta = store.dataset(dataset_id)
     req = (body or FilterRequest.model_validate({})).as_dict()
     # the best-for-attitude search runs the estimator tens of times: always a job
-    long_log = meta["n"] > services.settings.job_threshold_samples or req["preset"] == analysis.BEST
-    from imulab.service.jobs import JobContext
-
+    long_log = meta["n"] > services.settings.job_threshold_samples or req["preset"] == BEST
     if long_log:
-        from imulab.service.store import new_id
-
         job_id = new_id()
         run_id = store.add_run(dataset_id, req, job_id)
 
         def job(ctx: JobContext) -> None:
-            analysis.run_filter(store, dataset_id, run_id, req, ctx.progress)
+            run_filter(store, dataset_id, run_id, req, ctx.progress)
 
         services.jobs.submit(
             "filter",
@@ -561,7 +531,7 @@ async def create_run(
 
     def immediate() -> None:
         try:
-            analysis.run_filter(store, dataset_id, run_id, req, lambda f, m: None)
+            run_filter(store, dataset_id, run_id, req, lambda f, m: None)
         except (InputError, ValueError) as exc:  # refused parameters: no run is kept
             store.delete_run(run_id)
             raise InputError(f"filter refused: {exc}", getattr(exc, "status_code", 400)) from None
@@ -580,13 +550,13 @@ async def preview(
 ) -> JSONResponse:
     """The decimated filtered window with the given tuning; ``server_ms`` is the compute time."""
     services.store.dataset(dataset_id)
-    if body.preset == analysis.BEST:
+    if body.preset == BEST:
         raise InputError(
             "best-for-attitude is a search over the whole log: run it with POST /filter; "
             "preview with the cutoffs it found"
         )
     result = await services.run(
-        analysis.preview, services.store, services.tunings, dataset_id, body.model_dump()
+        preview_window, services.store, services.tunings, dataset_id, body.model_dump()
     )
     return JSONResponse(result, headers={"Server-Timing": f"compute;dur={result['server_ms']}"})
 
@@ -609,9 +579,7 @@ async def get_window(
     if run is not None:
         check_id(run, "run")
     services.store.dataset(dataset_id)
-    result = await services.run(
-        analysis.window, services.store, dataset_id, names, t0, t1, points, run
-    )
+    result = await services.run(read_window, services.store, dataset_id, names, t0, t1, points, run)
     return JSONResponse(result, headers={"Server-Timing": f"compute;dur={result['server_ms']}"})
 
 

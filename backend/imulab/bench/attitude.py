@@ -3,7 +3,7 @@
 Speed: thesis-ekf (goal > 1 M samples/s) and imulab's estimator (goal: at least as fast as VQF's
 C++ batch call) on 190,001 samples, against ``vqf.VQF.updateBatch`` in the same run.
 
-Accuracy: for every BROAD trial in ../shared/data/broad (Laidig, Caruso, Cereatti, Seel, Data
+Accuracy: for every BROAD trial in $IMULAB_SHARED_DATA/broad (Laidig, Caruso, Cereatti, Seel, Data
 6(7):72, 2021, CC BY 4.0), BROAD's metric (total / heading / inclination RMSE over movement
 samples, no heading alignment) for thesis-ekf and imulab on raw and thesis-filtered input, VQF
 (offline and online, 9D, default parameters) and Madgwick (ahrs package, beta 0.12 as in BROAD's
@@ -26,12 +26,13 @@ from imulab.errors import InputError
 N_SPEED = 190_001
 FS_SPEED = 285.714
 
-#: VQF 2.1.2 online 9D totals on these trials, from ../shared/data/README.md.
+#: VQF 2.1.2 online 9D totals on these trials, from $IMULAB_SHARED_DATA/README.md.
 VQF_DOCUMENTED_TOTAL = {"02": 1.38, "05": 0.99, "07": 1.75, "15": 2.31}
 
 
 def broad_dir() -> Path:
     """The BROAD trials: shared/data/broad beside the checkout (see resources.shared_data_dir)."""
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.resources import shared_data_dir
 
     root = shared_data_dir()
@@ -40,6 +41,7 @@ def broad_dir() -> Path:
 
 def _speed_signals(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A moving, noisy 9-axis signal: smooth random rotation rates, gravity and field rotated."""
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.core.quaternion import from_rotvec, qmul, qrotate_inv
 
     rng = np.random.default_rng(seed)
@@ -58,6 +60,7 @@ def _speed_signals(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 def _speed_rows(quick: bool) -> list[BenchRow]:
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab import _core
 
     repeats = 3 if quick else 5
@@ -90,6 +93,7 @@ def _speed_rows(quick: bool) -> list[BenchRow]:
         )
     ]
     try:
+        # lazy: `imulab bench` imports every area; each loads its modules only when it runs
         from imulab.core.ahrs import run_ahrs
 
         t_ours = median_time(lambda: run_ahrs(acc, gyr, mag, FS_SPEED), repeats)
@@ -154,6 +158,7 @@ def broad_table(
     Returns {(trial id, estimator, input): {"total", "heading", "inclination",
     "heading_offset"}} in degrees; configurations that cannot run are left out.
     """
+    # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     from imulab.core.attitude import estimate_attitude
     from imulab.core.kalman import filter_log
     from imulab.eval.metrics import attitude_errors

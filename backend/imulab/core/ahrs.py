@@ -38,6 +38,8 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from imulab import _core
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 
 __all__ = [
@@ -149,7 +151,7 @@ class AhrsParams:
     tau_acc_rest: float = 0.5
     tau_mag: float = 20.0
     gyr_noise: float = 0.005 * _DEG
-    acc_noise: float = 400e-6 * 9.80665
+    acc_noise: float = 400e-6 * GRAVITY
     rest_k: float = 3.0
     rest_gyr_floor: float = 0.2 * _DEG
     rest_acc_floor: float = 0.05
@@ -339,8 +341,6 @@ def run_ahrs_full(
     -------
     AhrsResult
     """
-    from imulab import _core
-
     if params is None:
         params = AhrsParams()
     if not isinstance(params, AhrsParams):
@@ -386,7 +386,5 @@ def run_ahrs(
 
 def default_params_from_core() -> dict[str, float]:
     """The C defaults (``imu_ahrs_params_default``) as {field: float}."""
-    from imulab import _core
-
     d: dict[str, float] = _core.ahrs_defaults()
     return d

@@ -4,7 +4,7 @@ A header cell such as ``Gyroscope X (deg/s)``, ``w_RS_S_x [rad s^-1]``, ``gyro_r
 ``field.angular_velocity.x``, ``acc_x_g`` or ``AccX`` is split into a channel group (``t``,
 ``acc``, ``gyr``, ``mag``, ``q``, ``movement``), an axis (``x``, ``y``, ``z``, and ``w`` for the
 quaternion) and a unit, case-, space- and underscore-insensitively. The spellings come from the
-formats listed in DESIGN.md ("Log formats users already have").
+formats listed in docs/formats.md.
 
 Units are normalized to a canonical spelling per group (``UNIT_SCALE``), with the factor that
 converts to the loader's output unit: s, m/s^2, rad/s and uT (magnetometer).
@@ -14,15 +14,15 @@ from __future__ import annotations
 
 import math
 import re
+import unicodedata
 from dataclasses import dataclass
 
-#: Standard gravity in m/s^2 (CGPM 1901), used for g and mg.
-G0 = 9.80665
+from imulab.core.units import GRAVITY
 
 #: group -> canonical unit -> factor to the output unit (s, m/s^2, rad/s, uT).
 UNIT_SCALE: dict[str, dict[str, float]] = {
     "t": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9},
-    "acc": {"m/s^2": 1.0, "g": G0, "mg": G0 * 1e-3},
+    "acc": {"m/s^2": 1.0, "g": GRAVITY, "mg": GRAVITY * 1e-3},
     "gyr": {"rad/s": 1.0, "deg/s": math.pi / 180.0, "mdeg/s": math.pi / 180e3, "mrad/s": 1e-3},
     "mag": {"uT": 1.0, "nT": 1e-3, "mT": 1e3, "T": 1e6, "gauss": 100.0, "mgauss": 0.1},
 }
@@ -182,13 +182,24 @@ def _channel(tokens: list[str]) -> tuple[str, str, int] | None:
     return group, axis, rank
 
 
+_FULLWIDTH = {cp: unicodedata.normalize("NFKC", chr(cp)) for cp in range(0xFF01, 0xFF5F)}
+_FULLWIDTH[0x3000] = " "  # ideographic space
+
+
+def fold_fullwidth(cell: str) -> str:
+    """``cell`` with its fullwidth forms (``ａｃｃ_x``, U+FF01..FF5E) as the ASCII characters NFKC
+    gives; other characters (a Cyrillic look-alike, a unit's superscript) stay as they are."""
+    return cell.translate(_FULLWIDTH)
+
+
 def parse_column(cell: str) -> ColumnSpec | None:
     """What header cell ``cell`` names, or None when it is not an IMU channel.
 
     Examples: ``"Accelerometer X (g)"`` -> acc, x, "g"; ``"#timestamp [ns]"`` -> t, "ns";
-    ``"accelerometer_m_s2[1]"`` -> acc, "1", "m/s^2"; ``"field.orientation.w"`` -> q, w.
+    ``"accelerometer_m_s2[1]"`` -> acc, "1", "m/s^2"; ``"field.orientation.w"`` -> q, w;
+    fullwidth letters read as ASCII (:func:`fold_fullwidth`: ``"ａｃｃ_x"`` -> acc, x).
     """
-    raw = cell.strip().strip('"').strip()
+    raw = fold_fullwidth(cell).strip().strip('"').strip()
     raw = raw.lstrip("#%").strip()
     base, unit_text = _split_unit(raw)
     tokens = _tokens(base)

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.io.columns import G0
-from imulab.io.textread import is_number, sniff, split
+from imulab.io.textread import decode, is_number, sniff, split
 
 #: Android sensor type ids the streaming apps write before each triad.
 ANDROID_IDS = {3: "acc", 4: "gyr", 5: "mag"}
@@ -137,7 +137,7 @@ def _raw_dump(v: np.ndarray) -> tuple[list[str], str] | None:
 
     def gravity_like(block: np.ndarray) -> bool:
         norm = float(np.median(np.linalg.norm(block, axis=1)))
-        return any(0.85 * g < norm < 1.15 * g for g in (G0, 1.0, 1000.0))
+        return any(0.85 * g < norm < 1.15 * g for g in (GRAVITY, 1.0, 1000.0))
 
     triads = ["acc", "gyr"] if gravity_like(v[:, 1:4]) else None
     if triads is None and gravity_like(v[:, 4:7]):
@@ -176,8 +176,6 @@ def _android_groups(line: str) -> tuple[float, dict[int, tuple[str, str, str]]] 
 def android_table(body: bytes) -> tuple[bytes, list[str]] | None:
     """The Android streaming layout of ``body`` (the data lines) rewritten as a CSV table with
     a header, and notes; None when the first lines are not that layout."""
-    from imulab.io.textread import decode
-
     text = decode(body)
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     head = [_android_groups(ln) for ln in lines[:50]]

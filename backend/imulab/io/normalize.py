@@ -12,7 +12,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from imulab.core.frames import ned_log_to_enu, ned_quaternion_to_enu
 from imulab.core.log import ImuLog
+from imulab.core.quaternion import qrotate
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 from imulab.io import motion, units
 from imulab.io.columns import UNIT_SCALE
@@ -450,8 +453,6 @@ def _quaternion(
 def _gravity_up(q: np.ndarray, acc: np.ndarray, still: np.ndarray) -> float:
     """Median earth-frame up component of the unit specific force rotated by q (wxyz, sensor
     to earth) over the ``still`` samples: about +1 when q follows this project's convention."""
-    from imulab.core.quaternion import qrotate
-
     a = acc[still] / np.linalg.norm(acc[still], axis=1, keepdims=True)
     return float(np.median(qrotate(q[still], a)[:, 2]))
 
@@ -467,7 +468,7 @@ def _check_quaternion_order(
     line up with the accelerometer (another earth frame, or earth-to-sensor quaternions).
     """
     norm = np.linalg.norm(acc, axis=1)
-    still = np.isfinite(q).all(axis=1) & (np.abs(norm - 9.80665) < 0.03 * 9.80665)
+    still = np.isfinite(q).all(axis=1) & (np.abs(norm - GRAVITY) < 0.03 * GRAVITY)
     if int(still.sum()) < 50:
         return q
     as_given = _gravity_up(q, acc, still)
@@ -482,8 +483,6 @@ def _check_quaternion_order(
         return reordered
     if as_given > 0.9:
         return q
-    from imulab.io.frames import ned_quaternion_to_enu
-
     for body_frd, what in ((False, "body -> NED"), (True, "FRD body -> NED")):
         converted = ned_quaternion_to_enu(q, body_frd=body_frd)
         if _gravity_up(converted, acc, still) > 0.98:
@@ -550,7 +549,7 @@ def finish(
 
     ``format_name`` names the format in ``meta["format"]`` unless the format set it.
     ``mapping["frame"] == "ned"`` (``--frame ned``) converts sensors (FRD -> FLU) and the
-    reference (body -> NED to body -> ENU) with :func:`imulab.io.frames.ned_to_enu`.
+    reference (body -> NED to body -> ENU) with :func:`imulab.core.frames.ned_log_to_enu`.
     """
     if log.meta.get("finished"):  # idempotent: a format's read may have run it already
         return log
@@ -588,14 +587,12 @@ def finish(
 def _frame_override(
     log: ImuLog, frame: str, meta: dict[str, Any], warnings: list[str]
 ) -> dict[str, Any]:
-    from imulab.io.frames import ned_to_enu
-
     if frame not in ("enu", "ned"):
         raise InputError(f"--frame / mapping frame must be enu or ned, not {frame!r}")
     if frame == "enu" or meta.get("frame") == "ned":  # already converted by the format
         return {}
     meta["frame"] = "ned"
-    acc, gyr, mag, q = ned_to_enu(log.acc, log.gyr, log.mag, log.q_ref, body_frd=True)
+    acc, gyr, mag, q = ned_log_to_enu(log.acc, log.gyr, log.mag, log.q_ref, body_frd=True)
     warnings.append(
         "--frame ned: sensors converted FRD -> FLU (x, -y, -z) and the reference NED -> ENU"
     )

@@ -32,7 +32,7 @@ adis16405 (Analog Devices ADIS16405, a factory-calibrated tactical-grade MEMS IM
     gyro: angle random walk 2.0 deg/sqrt(h) (N = 2 / 60 deg/s/sqrt(Hz)), in-run bias stability
     0.007 deg/s (datasheet, 1 sigma; Analog Devices quotes the Allan deviation minimum, so
     B = 0.007 / 0.6643 deg/s), K 1e-5 rad/s^2/sqrt(Hz) (read from the published Allan deviation
-    of a real unit, the Calgary 10,000 s recording in ../shared/data/adis16405, whose minimum is
+    of a real unit, the Calgary 10,000 s recording (shared data, adis16405), whose minimum is
     0.007 deg/s near 80 s), range +-300 deg/s, LSB 0.05 deg/s, initial bias error 3 deg/s
     (1 sigma), misalignment 0.05 deg, sensitivity 1 sigma 0.1 % (representative).
     accel: velocity random walk 0.2 m/s/sqrt(h) (N = 0.2 / 60 m/s^2/sqrt(Hz)), in-run bias
@@ -51,8 +51,10 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from imulab.core.jsonable import finite_or_none, float_list
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.sim.field import GRAVITY, moving_hard_iron, room_disturbances
+from imulab.sim.field import moving_hard_iron, room_disturbances
 from imulab.sim.sensor import BIAS_INSTABILITY_FACTOR, TriadErrors
 
 _DEG = np.pi / 180.0
@@ -97,13 +99,11 @@ class SensorModel:
 
 
 def _triad_dict(errors: TriadErrors) -> dict[str, object]:
-    out: dict[str, object] = {}
-    for key, value in asdict(errors).items():
-        if isinstance(value, tuple):
-            out[key] = [float(v) for v in value]
-        else:
-            out[key] = float(value) if np.isfinite(value) else None
-    return out
+    """The triad's error terms as JSON values (tuples as float lists, non-finite as None)."""
+    return {
+        key: float_list(value) if isinstance(value, tuple) else finite_or_none(value)
+        for key, value in asdict(errors).items()
+    }
 
 
 PHONE = SensorModel(

@@ -26,12 +26,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
+from imulab.core.frames import Q_ENU_FROM_NWU
 from imulab.core.log import ImuLog
 from imulab.core.quaternion import qmul
+from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.io.columns import G0
 from imulab.io.formats import LoadOptions, LogFormat, register
-from imulab.io.frames import Q_ENU_FROM_NWU
 from imulab.io.normalize import MIN_SAMPLES
 
 if TYPE_CHECKING:  # annotations only: the loader imports the format registry
@@ -60,6 +60,7 @@ def _read(
     archive: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, limit: Budget
 ) -> dict[str, np.ndarray]:
     """The numeric columns of one member (``time`` as int64 ns), by lower-case name."""
+    # lazy: archive imports the format registry
     from imulab.io.archive import _read_member
 
     data = _read_member(archive, info, name, limit)
@@ -199,7 +200,7 @@ def _specific_force(
                 f"{'iOS (g, inertial-force sign)' if ios else 'Android (m/s^2)'} from its norm"
             )
         if ios:
-            v = -G0 * v
+            v = -GRAVITY * v
             warnings.append(
                 f"{info.filename}: iOS g with inertial-force sign -> m/s^2, sign flipped"
             )
@@ -277,6 +278,7 @@ def _sniff(head: bytes, name: str) -> bool:
 
 def _read_path(path: Path, options: LoadOptions) -> ImuLog:
     """A Sensor Logger zip from its path (the loader's zip reader, then its last steps)."""
+    # lazy: archive and the loader import the format registry
     from imulab.io.archive import load_zip
     from imulab.io.loader import _read_bytes, text_limit
     from imulab.io.normalize import finish
