@@ -64,8 +64,14 @@ def test_a_log_without_time_names_the_option_then_loads_with_it(tmp_path, capsys
 
 def test_map_units_and_mapping_file_build_the_api_object(tmp_path, capsys) -> None:
     path = _ximu(tmp_path)
+    # a header that says g: an override that contradicts it is refused, naming both units
+    code, _, err = _info(capsys, str(path), "--rate", "100", "--units", "acc=mg")
+    assert code == 2 and "contradicts the header" in err and "'g'" in err
+    silent = tmp_path / "silent.csv"  # the same numbers under unit-less names: mg applies
+    lines = path.read_text().splitlines()
+    silent.write_text("\n".join(["n,gx,gy,gz,ax,ay,az", *lines[1:]]) + "\n")
     code, info, _ = _info(
-        capsys, str(path), "--rate", "100", "--map", "gyr_x=", "--units", "acc=mg"
+        capsys, str(silent), "--rate", "100", "--map", "gyr_x=", "--units", "acc=mg"
     )
     assert code == 0 and info["sensors"] == ["acc"] and info["units"]["acc"] == "mg"
     spec = tmp_path / "m.json"
