@@ -320,3 +320,13 @@ def test_evaluate_tune_command(tmp_path, sim_log, tuned, capsys):
     text = capsys.readouterr().out
     assert "filter tuning for thesis-ekf: inclination RMSE" in text and "(* = chosen)" in text
     assert "held-out" in text and "thesis preset" in text
+
+
+def test_a_log_that_never_moves_is_tuned_on_all_its_samples() -> None:
+    """A static recording with a reference marks no sample as movement: the search scores every
+    valid sample, as the RMSE table does, instead of refusing for want of moving samples (the
+    dashboard's default preset on such a log)."""
+    log = simulate(duration=20.0, rate=50.0, profile="static", sensor="mpu6050", seed=4).log
+    log = dataclasses.replace(log, movement=np.zeros(log.n, dtype=bool))
+    result = tune_filter_for_attitude(log, estimator="imulab")
+    assert result.to_json()["verdict"]

@@ -87,12 +87,15 @@ def _split_halves(log: ImuLog) -> tuple[np.ndarray, int]:
         )
     q_ref = clean_quaternions(log.q_ref, "q_ref", n=log.n)
     scored = np.isfinite(q_ref).all(axis=1)
-    if log.movement is not None:
-        scored &= np.asarray(log.movement).astype(bool)
+    moving = None if log.movement is None else np.asarray(log.movement).astype(bool)
+    if moving is not None and moving.any():  # a log that never moves is scored whole, as the
+        scored &= moving  # RMSE table scores it (eval.metrics.attitude_errors)
+    else:
+        moving = None
     idx = np.nonzero(scored)[0]
     need = 2 * MIN_SCORED_PER_HALF
     if idx.size < need:
-        what = "a valid reference and movement" if log.movement is not None else "a valid reference"
+        what = "a valid reference and movement" if moving is not None else "a valid reference"
         raise InputError(
             f"q_ref: only {idx.size} samples with {what}; tuning needs at least {need} "
             f"({MIN_SCORED_PER_HALF} in each half)"
