@@ -1,5 +1,5 @@
-/* Tests of Watson's EKF (include/imucore/ekf_thesis.h) on synthetic, noise-free sensor signals whose
- * true orientation is known in closed form: the estimate must converge to it. */
+/* Tests of Watson's EKF (include/imucore/ekf_thesis.h) on synthetic, noise-free sensor signals
+ * whose true orientation is known in closed form: the estimate must converge to it. */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
