@@ -14,6 +14,7 @@ column, the line of the file (1-based) or the limit, and the option that fixes i
 from __future__ import annotations
 
 import dataclasses
+import io
 import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -290,7 +291,9 @@ def _decompress(raw: bytes, name: str, limit: int | Budget) -> bytes:
         if name.lower().endswith(".gz"):
             raise InputError(f"{name}: the name ends in .gz but the content is not gzip")
         return raw
-    out: list[bytes] = []
+    # BytesIO grows one buffer in place and getvalue() hands it over without a copy (a list of
+    # chunks joined at the end would hold the text twice).
+    out = io.BytesIO()
     guard = _LineGuard(name)
     data = raw
     try:
@@ -300,7 +303,7 @@ def _decompress(raw: bytes, name: str, limit: int | Budget) -> bytes:
                 chunk = d.decompress(data, DECOMPRESS_STEP)
                 budget.charge(len(chunk), name)
                 guard.feed(chunk)
-                out.append(chunk)
+                out.write(chunk)
                 if d.eof or not d.unconsumed_tail:
                     break
                 data = d.unconsumed_tail
@@ -310,4 +313,4 @@ def _decompress(raw: bytes, name: str, limit: int | Budget) -> bytes:
     except (EOFError, zlib.error) as exc:
         reason = "truncated" if isinstance(exc, EOFError) else f"corrupt ({exc})"
         raise InputError(f"{name}: gzip data is {reason}") from None
-    return b"".join(out)
+    return out.getvalue()

@@ -10,7 +10,6 @@ of the file (1-based).
 from __future__ import annotations
 
 import csv
-import io
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -310,9 +309,19 @@ def looks_numeric(line: str) -> bool:
 # -- parsing ----------------------------------------------------------------------------------
 
 
-def body_of(text: Text) -> bytes:
-    body = text.data[text.data_offset :]
-    if b"\n#" in body or body.startswith(b"#"):
+def body_of(text: Text) -> bytes | memoryview:
+    """The data rows of ``text`` (after the header) as pyarrow reads them.
+
+    A plain body (no comment line, comma or tab delimiter, decimal points) is a memoryview of
+    ``text.data``: no copy of a text of hundreds of MB. Otherwise a rewritten copy (bytes).
+    """
+    start = text.data_offset
+    data = text.data
+    comments = data.find(b"\n#", start) >= 0 or data.startswith(b"#", start)
+    if not comments and text.delimiter != " " and not text.decimal_comma:
+        return memoryview(data)[start:]
+    body = data[start:]
+    if comments:
         body = re.sub(rb"(?m)^[ \t]*#[^\n]*\n?", b"", body)
     if text.delimiter == " ":
         body = re.sub(rb"(?m)^[ \t]+|[ \t]+$", b"", body.replace(b"\r", b""))
@@ -320,6 +329,16 @@ def body_of(text: Text) -> bytes:
     elif text.decimal_comma:
         body = body.replace(b",", b".")
     return body
+
+
+def _blank(body: bytes | memoryview) -> bool:
+    """True when ``body`` holds only whitespace (found without copying it)."""
+    return re.search(rb"[^ \t\r\n\x0b\x0c]", body) is None
+
+
+def _reader(body: bytes | memoryview) -> pa.BufferReader:
+    """A zero-copy pyarrow stream over ``body``."""
+    return pa.BufferReader(pa.py_buffer(body))
 
 
 def data_lines(text: Text) -> np.ndarray:
@@ -348,9 +367,9 @@ def parse(
     text: Text, channels: dict[str, int], max_rows: int | None, warnings: list[str]
 ) -> pa.Table:
     body = body_of(text)
-    if not body.strip():
+    if _blank(body):
         raise no_data(text)
-    if max_rows is not None and body.count(b"\n") > 2 * max_rows + 1000:
+    if max_rows is not None and _count_lines(body) > 2 * max_rows + 1000:
         raise InputError(f"{text.name}: more than {max_rows} rows (the limit)", status_code=413)
     names = unique(text.names)
     used = sorted(set(channels.values()))
@@ -369,7 +388,7 @@ def parse(
     def read(column_types: dict[str, pa.DataType]) -> pa.Table:
         bad_rows.clear()
         return pacsv.read_csv(
-            io.BytesIO(body),
+            _reader(body),
             read_options=pacsv.ReadOptions(column_names=names, block_size=_BLOCK_BYTES),
             parse_options=pacsv.ParseOptions(delimiter=delimiter, invalid_row_handler=on_invalid),
             convert_options=pacsv.ConvertOptions(
@@ -390,6 +409,8 @@ def parse(
             table = read({**types, names[channels["t"]]: pa.string()})
         except pa.ArrowInvalid:
             raise text_error(text, body, names, include) from None
+    # mimalloc keeps the parse blocks' pages for reuse; hand them back (about 3x the table).
+    pa.default_memory_pool().release_unused()
     if bad_rows:
         report_bad_rows(text, bad_rows, len(names), table.num_rows, warnings)
     if table.num_rows == 0:
@@ -400,6 +421,13 @@ def parse(
             status_code=413,
         )
     return table
+
+
+def _count_lines(body: bytes | memoryview) -> int:
+    """Line breaks in ``body``, counted in 4 MiB steps (no copy of the whole body)."""
+    view = memoryview(body)
+    step = 1 << 22
+    return sum(bytes(view[i : i + step]).count(b"\n") for i in range(0, len(view), step))
 
 
 def no_data(text: Text) -> InputError:
@@ -458,12 +486,14 @@ def _first_long_line(text: Text, limit: int) -> int:
     return int(long[0]) + 1 if long.size else text.header_line + 1
 
 
-def text_error(text: Text, body: bytes, names: list[str], include: list[str]) -> InputError:
+def text_error(
+    text: Text, body: bytes | memoryview, names: list[str], include: list[str]
+) -> InputError:
     """The first cell of a numeric column that is not a number, as an InputError."""
     delimiter = "," if text.delimiter == " " else text.delimiter
     try:
         table = pacsv.read_csv(
-            io.BytesIO(body),
+            _reader(body),
             read_options=pacsv.ReadOptions(column_names=names, block_size=_BLOCK_BYTES),
             parse_options=pacsv.ParseOptions(
                 delimiter=delimiter, invalid_row_handler=lambda row: "skip"

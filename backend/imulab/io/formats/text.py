@@ -6,6 +6,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
+
 from imulab.core.log import ImuLog
 from imulab.io.channels import choose_columns
 from imulab.io.formats import LoadOptions, LogFormat, register
@@ -30,7 +32,10 @@ def read_text(
         warnings.append("decimal commas read as decimal points")
     channels, units = choose_columns(text, mapping, warnings)
     table = parse(text, channels, max_rows, warnings)
-    return build(text, table, channels, units, mapping, warnings)
+    result = build(text, table, channels, units, mapping, warnings)
+    del table  # the log holds numpy copies; the Arrow columns go back to the pool now
+    pa.default_memory_pool().release_unused()
+    return result
 
 
 def _sniff(head: bytes, name: str) -> bool:
