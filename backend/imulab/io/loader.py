@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import zlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -42,6 +42,7 @@ MAX_TEXT_BYTES = 4 << 30
 MAX_LINE_BYTES = 16 << 20
 #: Most bytes one decompression step produces (the bomb check runs between steps).
 DECOMPRESS_STEP = 1 << 20
+GUNZIP_INPUT_STEP = 1 << 16  # compressed bytes fed to zlib at a time
 
 Source = str | Path | bytes | bytearray | memoryview | IO[bytes]
 
@@ -277,6 +278,35 @@ def check_line_lengths(data: bytes, name: str) -> None:
         guard.feed(view[start : start + DECOMPRESS_STEP])
 
 
+def _take(chunk: bytes, budget: Budget, guard: _LineGuard, out: IO[bytes], name: str) -> None:
+    """One step of gunzip output: charged to the budget, scanned for lines, kept."""
+    budget.charge(len(chunk), name)
+    guard.feed(chunk)
+    out.write(chunk)
+
+
+def _gunzip_member(view: memoryview, pos: int, sink: Callable[[bytes], None]) -> int:
+    """Gunzip the member starting at byte ``pos`` of ``view`` into ``sink``, in steps of at
+    most ``DECOMPRESS_STEP`` output bytes; the offset just after the member.
+
+    The input goes in ``GUNZIP_INPUT_STEP``-byte slices, so zlib's ``unconsumed_tail`` (a copy)
+    stays small: feeding all of a 186 MB gzip at once copied its rest at every output step.
+    EOFError when the input ends inside the member.
+    """
+    d = zlib.decompressobj(wbits=31)
+    pending: bytes | memoryview = b""
+    while not d.eof:
+        if not pending:
+            pending = view[pos : pos + GUNZIP_INPUT_STEP]
+            pos += len(pending)
+        chunk = d.decompress(pending, DECOMPRESS_STEP)
+        if not chunk and not pending:
+            raise EOFError
+        sink(chunk)
+        pending = d.unconsumed_tail
+    return pos - len(d.unused_data)
+
+
 def _decompress(raw: bytes, name: str, limit: int | Budget) -> bytes:
     """Gunzip ``raw`` (every member) when it starts with the gzip magic, refusing > limit bytes.
 
@@ -295,21 +325,11 @@ def _decompress(raw: bytes, name: str, limit: int | Budget) -> bytes:
     # chunks joined at the end would hold the text twice).
     out = io.BytesIO()
     guard = _LineGuard(name)
-    data = raw
+    view = memoryview(raw)
+    pos = 0  # where the next gzip member starts in raw
     try:
-        while data[:2] == b"\x1f\x8b":
-            d = zlib.decompressobj(wbits=31)
-            while True:
-                chunk = d.decompress(data, DECOMPRESS_STEP)
-                budget.charge(len(chunk), name)
-                guard.feed(chunk)
-                out.write(chunk)
-                if d.eof or not d.unconsumed_tail:
-                    break
-                data = d.unconsumed_tail
-            if not d.eof:
-                raise EOFError
-            data = d.unused_data
+        while view[pos : pos + 2] == b"\x1f\x8b":
+            pos = _gunzip_member(view, pos, lambda chunk: _take(chunk, budget, guard, out, name))
     except (EOFError, zlib.error) as exc:
         reason = "truncated" if isinstance(exc, EOFError) else f"corrupt ({exc})"
         raise InputError(f"{name}: gzip data is {reason}") from None
