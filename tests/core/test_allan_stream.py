@@ -4,7 +4,6 @@ bit for bit, the C noise identification and edf equal their numpy twins, Parquet
 
 from __future__ import annotations
 
-import io
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,7 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from imulab import _core
-from imulab.cli.allan import ProgressBar, analyse_parquet, open_parquet
+from imulab.cli.allan import analyse_parquet, open_parquet
 from imulab.core.allan import (
     ALL_TAUS_MAX_SAMPLES,
     AllanResult,
@@ -222,15 +221,10 @@ def test_cli_parquet_single_channel_rate_sources_and_messages(
     assert "expected acc_x..acc_z" in capsys.readouterr().err
 
 
-def test_progress_bar_draws_on_its_stream(tmp_path: Path) -> None:
+def test_parquet_without_progress_equals_in_memory(tmp_path: Path) -> None:
     y = static_signal(5_000, 1, seed=4)[:, 0]
     path = tmp_path / "p.parquet"
     write_parquet(path, {"acc_z": y}, row_group=1_000, rate=10.0)
-    buf = io.StringIO()
-    bar = ProgressBar("allan acc", stream=buf)
-    bar(10_000, 10_000)
-    bar.close()
-    assert "100.0 %" in buf.getvalue() and buf.getvalue().endswith("\n")
     out = analyse_parquet(open_parquet(path, None), "octave", show_progress=False)
     assert np.array_equal(np.array(out["acc"]["adev"][0]), allan_deviation(y, 10.0).adev)
 

@@ -8,7 +8,8 @@ per-sample units, and for gyros in deg/sqrt(h) and deg/h. ``--json`` prints one 
 A Parquet file (columns acc_x .. gyr_z, as the dashboard's store writes them) is read column by
 column in batches and streamed through the C core twice, so a log larger than memory works; its
 sample rate comes from --rate, the schema metadata key ``rate`` or the ``t`` column [s]. Long
-runs show a progress bar on stderr (off with --quiet, --json, or when stderr is not a tty).
+runs show a progress bar on stderr (:mod:`imulab.cli.progress`: off with --quiet, --json, or
+when stderr is not a tty).
 """
 
 from __future__ import annotations
@@ -16,17 +17,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
 
 from imulab.cli.loadopts import add_load_options, load_log
+from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.allan import (
     AllanResult,
     ChunkSource,
@@ -87,7 +87,7 @@ def register(sub: Any) -> None:
         "comma-separated averaging times in s",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    add_progress_option(p)
     p.add_argument("--kalibr", metavar="OUT.yaml", help="write a Kalibr imu.yaml here")
     p.add_argument(
         "--plot",
@@ -160,10 +160,13 @@ def sensor_entry(name: str, result: AllanResult, motion: str | None) -> dict[str
     }
 
 
-def analyse(log: Any, taus: str | np.ndarray) -> dict[str, Any]:
-    """Allan deviation and noise fit of every sensor of ``log``; plain-Python JSON-ready dict."""
+def analyse(log: Any, taus: str | np.ndarray, phases: Phases | None = None) -> dict[str, Any]:
+    """Allan deviation and noise fit of every sensor of ``log``; plain-Python JSON-ready dict.
+    ``phases`` (optional) is advanced once per sensor."""
     sensors: dict[str, Any] = {}
     for name in SENSOR_UNITS:
+        if phases is not None:
+            phases.step(f"Allan {name}")
         samples, rate = log.own_samples(name)  # a held channel: its own updates and rate
         if samples is None:
             continue
@@ -178,8 +181,6 @@ def analyse(log: Any, taus: str | np.ndarray) -> dict[str, Any]:
 
 #: Rows per batch read from a Parquet column (8 MiB of float64).
 BATCH_ROWS = 1 << 20
-#: The progress bar appears only for runs over this many samples (both passes, all columns).
-PROGRESS_MIN_SAMPLES = 20_000_000
 
 
 @dataclass(frozen=True)
@@ -275,47 +276,19 @@ def open_parquet(path: str | Path, rate: float | None) -> ParquetLog:
     return ParquetLog(path=p, n=n, rate=float(rate), columns=columns)
 
 
-class ProgressBar:
-    """A one-line progress bar on a stream (stderr), redrawn at most every 0.2 s."""
-
-    def __init__(self, label: str, stream: TextIO | None = None) -> None:
-        self.label = label
-        self.stream = sys.stderr if stream is None else stream
-        self.t0 = time.monotonic()
-        self.last = 0.0
-
-    def __call__(self, done: int, total: int) -> None:
-        now = time.monotonic()
-        if now - self.last < 0.2 and done < total:
-            return
-        self.last = now
-        frac = done / total if total else 1.0
-        bar = "#" * int(30 * frac)
-        self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f} % {now - self.t0:6.1f} s")
-        self.stream.flush()
-
-    def close(self) -> None:
-        """End the line."""
-        self.stream.write("\n")
-        self.stream.flush()
-
-
 def analyse_parquet(log: ParquetLog, taus: str | np.ndarray, show_progress: bool) -> dict[str, Any]:
-    """:func:`analyse` of a Parquet log, streamed column by column in bounded memory."""
+    """:func:`analyse` of a Parquet log, streamed column by column in bounded memory; with
+    ``show_progress``, a bar per sensor counting the samples of both passes."""
     sensors: dict[str, Any] = {}
     for name, cols in log.columns.items():
 
         def source(col: str) -> ChunkSource:
             return lambda: _batches(log.path, col)
 
-        bar = ProgressBar(f"allan {name}") if show_progress else None
-        try:
+        with Phases(f"allan {name}", 1, show_progress, unit="sample") as bar:
             result = allan_deviation_chunked(
-                [source(c) for c in cols], log.n, log.rate, taus, progress=bar
+                [source(c) for c in cols], log.n, log.rate, taus, progress=bar.counter("passes")
             )
-        finally:
-            if bar is not None:
-                bar.close()
         sensors[name] = sensor_entry(name, result, None)
     return sensors
 
@@ -379,16 +352,12 @@ def run(args: argparse.Namespace) -> int:
                 "--plot: draws CSV and other in-memory logs; a Parquet log is streamed"
             )
         log = open_parquet(args.file, float(args.rate) if args.rate else None)
-        show = (
-            not args.quiet
-            and not args.json
-            and sys.stderr.isatty()
-            and 2 * log.n * sum(len(c) for c in log.columns.values()) >= PROGRESS_MIN_SAMPLES
-        )
-        sensors = analyse_parquet(log, taus, show)
+        sensors = analyse_parquet(log, taus, wanted(args))
     else:
-        log = load_log(args, "allan")
-        sensors = analyse(log, taus)
+        with Phases("allan", 1 + len(SENSOR_UNITS), wanted(args)) as phases:
+            phases.step("load")
+            log = load_log(args, "allan")
+            sensors = analyse(log, taus, phases)
     if args.kalibr:
         if "acc" not in sensors or "gyr" not in sensors:
             raise InputError("--kalibr: needs both accelerometer and gyroscope columns")

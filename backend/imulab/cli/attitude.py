@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from imulab.cli.loadopts import add_load_options, load_log
+from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
 from imulab.core.estimators import DEFAULT_ESTIMATOR
 from imulab.core.jsonable import jsonable
@@ -30,6 +31,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument("file", help="CSV or CSV.gz log")
     add_load_options(p)
+    add_progress_option(p)
     p.add_argument("-o", "--output", help="output CSV (gzip when it ends in .gz)")
     p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, choices=ESTIMATORS)
     p.add_argument("--input", default="raw", choices=INPUTS, help="raw or Kalman-filtered signals")
@@ -78,14 +80,17 @@ def run(args: argparse.Namespace) -> int:
     # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.eval.metrics import attitude_errors
 
-    log = load_log(args, "attitude")
-    res = estimate_attitude(
-        log,
-        estimator=args.estimator,
-        input=args.input,
-        filter_preset=args.preset,
-        mag=not args.no_mag,
-    )
+    with Phases("attitude", 2, wanted(args)) as phases:
+        phases.step("load")
+        log = load_log(args, "attitude")
+        phases.step(args.estimator)
+        res = estimate_attitude(
+            log,
+            estimator=args.estimator,
+            input=args.input,
+            filter_preset=args.preset,
+            mag=not args.no_mag,
+        )
     summary: dict[str, Any] = {
         "file": str(args.file),
         "estimator": res.estimator,

@@ -10,9 +10,9 @@ results file.
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
+from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.spec import load_spec
 from imulab.errors import InputError
 from imulab.service.batch import report, run_batch
@@ -39,26 +39,8 @@ def register(sub: Any) -> None:
     p.add_argument("--workers", type=int, help="local cluster size (default: the core count)")
     p.add_argument("--spec", metavar="SPEC.yaml", help="datasheet limits: pass/fail columns")
     p.add_argument("--report", action="store_true", help="print a summary table at the end")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_progress_option(p)
     p.set_defaults(func=run)
-
-
-def _progress_bar(quiet: bool) -> Any:
-    """A callback drawing a progress bar on stderr, or None when quiet or not a terminal."""
-    if quiet or not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm  # only for an interactive terminal
-
-    bar: dict[str, Any] = {}
-
-    def update(done: int, total: int) -> None:
-        if "bar" not in bar:
-            bar["bar"] = tqdm(total=total, unit="log", file=sys.stderr)
-        bar["bar"].update(done - bar["bar"].n)
-        if done == total:
-            bar["bar"].close()
-
-    return update
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,14 +48,15 @@ def run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: must be at least 1, got {args.workers}")
     limits = load_spec(args.spec) if args.spec else ()
-    frame = run_batch(
-        args.paths,
-        out=args.output,
-        scheduler=args.scheduler,
-        limits=limits,
-        workers=args.workers,
-        progress=_progress_bar(args.quiet),
-    )
+    with Phases("batch", 1, wanted(args), unit="log") as bar:
+        frame = run_batch(
+            args.paths,
+            out=args.output,
+            scheduler=args.scheduler,
+            limits=limits,
+            workers=args.workers,
+            progress=bar.counter("logs"),
+        )
     logs = frame["path"].nunique()
     failed = frame.loc[frame["status"] != "ok", "path"].nunique()
     print(f"{logs} logs ({failed} failed), {len(frame)} rows written to {args.output}")

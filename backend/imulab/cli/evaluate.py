@@ -8,6 +8,7 @@ import math
 from typing import Any
 
 from imulab.cli.loadopts import add_load_options, load_log
+from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.attitude import ESTIMATORS, INPUTS
 from imulab.core.kalman import DEFAULT_PRESET, PRESETS
 from imulab.core.log import SENSORS
@@ -27,6 +28,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument("file", help="CSV or CSV.gz log with qw, qx, qy, qz")
     add_load_options(p)
+    add_progress_option(p)
     p.add_argument(
         "--estimators",
         help=f"comma-separated among {', '.join(ESTIMATORS)} (default "
@@ -81,14 +83,17 @@ def run(args: argparse.Namespace) -> int:
         _split(args.estimators, ESTIMATORS, "estimator") if args.estimators else DEFAULT_ESTIMATORS
     )
     inputs = _split(args.inputs, INPUTS, "input")
-    log = load_log(args, "evaluate")
-    ev = evaluate_log(
-        log,
-        estimators=estimators,
-        inputs=inputs,
-        filter_preset=args.preset,
-        skip_missing=not args.estimators,
-    )
+    with Phases("evaluate", 1 + len(estimators), wanted(args)) as phases:
+        phases.step("load")
+        log = load_log(args, "evaluate")
+        ev = evaluate_log(
+            log,
+            estimators=estimators,
+            inputs=inputs,
+            filter_preset=args.preset,
+            skip_missing=not args.estimators,
+            progress=phases.step,
+        )
     tunings = _tune(log, args, [e for e in estimators if e not in ev.skipped]) if args.tune else {}
     if args.json:
         out = ev.to_json()

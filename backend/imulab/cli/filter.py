@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from imulab.cli.loadopts import add_load_options, load_log
+from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.kalman import DEFAULT_PRESET, FILTER_PRESETS, PRESETS, filter_log
 from imulab.errors import InputError
 
@@ -39,6 +40,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument("file", metavar="FILE", help="input log (.csv or .csv.gz)")
     add_load_options(p)
+    add_progress_option(p)
     p.add_argument(
         "-o",
         "--output",
@@ -106,9 +108,6 @@ def comment_lines(preset: str, smooth: bool, params: dict[str, dict[str, Any]]) 
 
 def run(args: argparse.Namespace) -> int:
     """Load, filter, write; returns 0."""
-    # lazy: the CLI imports every command to build its parser; this loads only when it runs
-    from imulab.io.export import write_csv
-
     if args.preset not in PRESETS:
         raise InputError(f"--preset must be one of {', '.join(PRESETS)}, got {args.preset!r}")
     cutoff = None
@@ -125,7 +124,21 @@ def run(args: argparse.Namespace) -> int:
         if name not in SENSOR_CHOICES:
             raise InputError(f"--sensor must be one of {', '.join(SENSOR_CHOICES)}, got {name!r}")
 
-    log = load_log(args, "filter")
+    with Phases("filter", 3, wanted(args)) as phases:
+        phases.step("load")
+        log = load_log(args, "filter")
+        result = _filter(log, args, q, r, cutoff, phases)
+    _report(args, log, result)
+    return 0
+
+
+def _filter(
+    log: Any, args: argparse.Namespace, q: Any, r: Any, cutoff: float | None, phases: Phases
+) -> Any:
+    """Filter the chosen sensors of ``log`` and write OUTPUT; returns the filter_log result."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
+    from imulab.io.export import write_csv
+
     chosen = args.sensor or list(log.sensors())
     missing = [s for s in chosen if log.sensor(s) is None]
     if missing:
@@ -143,7 +156,9 @@ def run(args: argparse.Namespace) -> int:
         if cutoff is not None:
             o["cutoff_hz"] = cutoff
         overrides[sensor] = o
+    phases.step("filter")
     result = filter_log(log, preset=args.preset, smooth=args.smooth, overrides=overrides)
+    phases.step("write")
     # -- robotics (issue 12): a bag output (.bag, .mcap, a ROS 2 folder) gets <topic>/filtered
     from imulab.io.formats.bagexport import is_bag_export, write_filtered_bag
 
@@ -153,6 +168,11 @@ def run(args: argparse.Namespace) -> int:
         write_csv(
             args.output, result.log, comments=comment_lines(args.preset, args.smooth, result.params)
         )
+    return result
+
+
+def _report(args: argparse.Namespace, log: Any, result: Any) -> None:
+    """Print the JSON object or the comment lines and a one-line summary."""
     if args.json:
         out = {
             "output": str(args.output),
@@ -169,4 +189,3 @@ def run(args: argparse.Namespace) -> int:
         for line in comment_lines(args.preset, args.smooth, result.params):
             print(line)
         print(f"wrote {log.n} samples to {args.output}")
-    return 0

@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.errors import InputError
 from imulab.sim.presets import PRESETS
 from imulab.sim.trajectory import PROFILES
@@ -47,6 +48,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument("-o", "--output", required=True, help="output CSV (.csv or .csv.gz)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_progress_option(p)
     p.set_defaults(func=run)
 
 
@@ -106,28 +108,14 @@ def comment_lines(params: dict[str, Any]) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Simulate, write OUT and OUT.truth.json."""
     # lazy: the CLI imports every command to build its parser; this loads only when it runs
-    from imulab.io.export import write_csv
     from imulab.sim.field import MagneticDisturbance
-    from imulab.sim.simulation import simulate
 
     disturbances = [MagneticDisturbance.parse(text) for text in args.disturbance]
-    sim = simulate(
-        duration=_number(args.duration, "duration"),
-        rate=_number(args.rate, "rate"),
-        profile=args.profile,
-        sensor=args.sensor,
-        seed=_seed(args.seed),
-        field_ut=_number(args.field, "field"),
-        dip_deg=_number(args.dip, "dip"),
-        disturbance=disturbances or None,
-    )
-    out = Path(args.output)
-    side = truth_path(out)
-    try:
-        write_csv(out, sim.log, comments=comment_lines(sim.params))
-        side.write_text(json.dumps(sim.params, indent=2) + "\n")
-    except OSError as exc:
-        raise InputError(f"cannot write {exc.filename or out}: {exc.strerror}") from None
+    with Phases("simulate", 2, wanted(args)) as phases:
+        phases.step("simulate")
+        sim = _simulate(args, disturbances)
+        phases.step("write")
+        out, side = _write(args, sim)
     summary = {
         "output": str(out),
         "truth": str(side),
@@ -141,3 +129,35 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {out} ({sim.log.n} samples, {sim.log.source}) and {side}")
     return 0
+
+
+def _simulate(args: argparse.Namespace, disturbances: list[Any]) -> Any:
+    """The simulation the options ask for (an :class:`imulab.sim.simulation` result)."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
+    from imulab.sim.simulation import simulate
+
+    return simulate(
+        duration=_number(args.duration, "duration"),
+        rate=_number(args.rate, "rate"),
+        profile=args.profile,
+        sensor=args.sensor,
+        seed=_seed(args.seed),
+        field_ut=_number(args.field, "field"),
+        dip_deg=_number(args.dip, "dip"),
+        disturbance=disturbances or None,
+    )
+
+
+def _write(args: argparse.Namespace, sim: Any) -> tuple[Path, Path]:
+    """Write OUT and OUT.truth.json; returns both paths."""
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
+    from imulab.io.export import write_csv
+
+    out = Path(args.output)
+    side = truth_path(out)
+    try:
+        write_csv(out, sim.log, comments=comment_lines(sim.params))
+        side.write_text(json.dumps(sim.params, indent=2) + "\n")
+    except OSError as exc:
+        raise InputError(f"cannot write {exc.filename or out}: {exc.strerror}") from None
+    return out, side

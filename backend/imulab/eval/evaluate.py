@@ -10,7 +10,7 @@ available, and plain-language verdicts on what filtering did to each estimator.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -180,6 +180,7 @@ def evaluate_log(
     filter_preset: str = "thesis",
     align_heading: bool | None = None,
     skip_missing: bool = True,
+    progress: Callable[[str], None] | None = None,
 ) -> Evaluation:
     """Run every estimator on every input of a log and measure it against the log's reference.
 
@@ -199,6 +200,8 @@ def evaluate_log(
     skip_missing : bool
         Skip (and list in ``skipped``) estimators whose optional package is missing, instead of
         raising.
+    progress : callable, optional
+        Called with each estimator's name before it runs (a progress bar's phases).
 
     Raises
     ------
@@ -212,6 +215,8 @@ def evaluate_log(
     results: dict[tuple[str, str], AttitudeResult] = {}
     skipped: dict[str, str] = {}
     for est in estimators:
+        if progress is not None:
+            progress(est)
         for inp in inputs:
             try:
                 res = estimate_attitude(sources[inp], est, "raw")
