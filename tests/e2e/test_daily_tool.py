@@ -528,3 +528,39 @@ def test_broad_07_default_preset_does_not_worsen_attitude(page) -> None:
     strip = page.text_content('[data-testid="result-strip"]')
     assert f"{raw:.3g}"[:3] in strip
     page.screenshot(path=str(artifacts_dir() / "daily-broad07-1280x720.png"))
+
+
+#: Serious findings inside viser's own panel that its server API cannot reach (viser 1.1): the
+#: time slider's handle and its number box carry no name of their own (the visible "Time (s)"
+#: label points elsewhere), and its notification close button and panel icon button have no
+#: text or aria-label. Everything else, colour contrast included, must pass.
+VISER_UNFIXABLE = {"aria-input-field-name", "label", "button-name"}
+
+
+def test_viser_panel_passes_axe_but_for_what_viser_cannot_set(browser, demo_server) -> None:
+    axe = pytest.importorskip("axe_playwright_python", reason="pip install axe-playwright-python")
+    source = (Path(axe.__file__).parent / "axe.min.js").read_text(encoding="utf-8")
+    pg = _open_demo(browser, demo_server, (1280, 720))
+    try:
+        pg.goto(demo_server.url + "/")
+        _wait_ready_without_eval(pg)
+        frame = pg.wait_for_selector('[data-testid="attitude-3d"] iframe', timeout=30000)
+        view = frame.content_frame()
+        assert view is not None
+        view.wait_for_selector('label:text-is("Time (s)")', timeout=30000)
+        pg.wait_for_timeout(1000)  # the panel's elements arrive one message at a time
+        view.add_script_tag(content=source)
+        result = view.evaluate(
+            """async () => {
+              const r = await axe.run(document, {
+                runOnly: {type: 'tag', values: ['wcag2a', 'wcag2aa', 'wcag21a', 'wcag21aa']},
+              });
+              return r.violations.map(v => ({id: v.id, impact: v.impact,
+                nodes: v.nodes.slice(0, 3).map(n => n.target.join(' '))}));
+            }"""
+        )
+        serious = [v for v in result if v["impact"] in ("serious", "critical")]
+        assert not [v for v in serious if v["id"] not in VISER_UNFIXABLE], serious
+        pg.screenshot(path=str(artifacts_dir() / "daily-viser-panel-1280x720.png"))
+    finally:
+        pg.context.close()

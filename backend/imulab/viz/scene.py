@@ -40,6 +40,14 @@ TRACK_COLORS: dict[str, tuple[int, int, int]] = {
     "filtered": (0, 114, 178),
 }
 _PALETTE = ((204, 121, 167), (0, 158, 115), (86, 180, 233))
+#: The panel's brand colour. viser makes a 10-shade palette with it as shade 8 and fills buttons
+#: with the lighter shade 6: here #1465ba, 5.8:1 against their white text (viser's default blue
+#: gives 3.55:1, which fails WCAG AA).
+PANEL_BRAND_RGB = (12, 60, 110)
+#: viser draws its control labels in Mantine's "dimmed" grey (#868e96, 3.32:1 on white); its
+#: theme has no option for it, so the panel's first HTML element (rendered as markup inside the
+#: panel's document) sets that colour to Mantine gray 7 (#495057, 8.2:1).
+PANEL_STYLE_HTML = "<style>:root{--mantine-color-dimmed:#495057 !important}</style>"
 TRACK_TITLES = {
     "reference": "reference",
     "raw": "estimate from raw signals",

@@ -91,7 +91,9 @@ class AttitudeView:
         # The share button and its handler reach an outside service: hide it and make the
         # handler (looked up on the instance at call time) a no-op.
         self.server.request_share_url = sc._no_share_url  # type: ignore[method-assign]
-        self.server.gui.configure_theme(show_share_button=False, show_logo=False)
+        self.server.gui.configure_theme(
+            show_share_button=False, show_logo=False, brand_color=sc.PANEL_BRAND_RGB
+        )
         sc.set_initial_camera(self.server)
         sc.build_world(self.server.scene)
         self.bodies = sc.add_bodies(self.server.scene, tracks)
@@ -165,6 +167,7 @@ class AttitudeView:
 
     def _build_gui(self) -> None:
         gui = self.server.gui
+        gui.add_html(sc.PANEL_STYLE_HTML)
         gui.add_html(sc.legend_html(self.tracks))
         step = _slider_step(self.t_max - self.t_min)
         self.play_button = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
