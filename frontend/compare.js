@@ -28,6 +28,9 @@ function row(sensor, symbol) {
   return (sensor.table || []).find((/** @type {any} */ r) => r.symbol === symbol) || null;
 }
 
+/** What the panel shows in place of its plot until two datasets are compared. */
+const EMPTY_HINT = "Tick two or more datasets and press compare: their Allan curves appear here.";
+
 export class ComparePanel {
   /** @param {HTMLElement} root the panel's host (data-testid="compare-panel") */
   constructor(root) {
@@ -41,12 +44,14 @@ export class ComparePanel {
         <label>baseline <select data-testid="compare-baseline"></select></label>
         <button type="button" class="button" data-testid="compare-run">compare</button>
       </div>
-      <div class="plot compare-plot" data-testid="compare-plot"></div>
+      <p class="hint compare-empty" data-testid="compare-empty">${EMPTY_HINT}</p>
+      <div class="plot compare-plot" data-testid="compare-plot" hidden></div>
       <div class="noise-table" data-testid="compare-table"></div>`;
     this.picker = /** @type {HTMLElement} */ (root.querySelector('[data-testid="compare-picker"]'));
     this.baseline = /** @type {HTMLSelectElement} */ (root.querySelector('[data-testid="compare-baseline"]'));
     this.plot = /** @type {HTMLElement} */ (root.querySelector('[data-testid="compare-plot"]'));
     this.table = /** @type {HTMLElement} */ (root.querySelector('[data-testid="compare-table"]'));
+    this.empty = /** @type {HTMLElement} */ (root.querySelector('[data-testid="compare-empty"]'));
     /** @type {Record<string, string>} */
     this.names = {};
     root.querySelector('[data-testid="compare-run"]')?.addEventListener("click", () => this.compare());
@@ -80,13 +85,27 @@ export class ComparePanel {
   async compare() {
     const ids = this.ticked();
     if (ids.length < 2) {
+      this.showPlot(false);
       this.table.innerHTML = "<p class=\"warn\">Tick at least two datasets to compare.</p>";
       return;
     }
     const answers = await Promise.all(ids.map((id) => api(`/datasets/${id}/allan`)));
     const sets = ids.map((id, i) => ({ id, name: this.names[id] || id, allan: answers[i], color: COLORS[i % COLORS.length] }));
+    this.showPlot(true);
     this.draw(sets);
     this.renderTable(sets, this.baseline.value || ids[0]);
+  }
+
+  /**
+   * The plot area only while two or more datasets are compared; the one-line hint otherwise
+   * (an empty 360 px plot would push the page down for nothing).
+   * @param {boolean} shown
+   */
+  showPlot(shown) {
+    this.plot.hidden = !shown;
+    this.empty.hidden = shown;
+    // @ts-ignore Plotly is a global from /vendor/plotly.min.js
+    if (!shown && this.plot.data) Plotly.purge(this.plot);
   }
 
   /**

@@ -94,11 +94,22 @@ def _open_main(page, server) -> None:
 def test_compare_two_datasets(page, server, stored) -> None:
     _open_main(page, server)
     panel = page.locator('[data-testid="compare-panel"]')
-    for name in ("log0", "log1"):
-        panel.locator(f'input[value="{stored[name]}"]').check()
+    plot = panel.locator('[data-testid="compare-plot"]')
+    hint = panel.locator('[data-testid="compare-empty"]')
+    # nothing compared: a one-line hint, no empty plot area
+    assert hint.is_visible() and not plot.is_visible()
+    assert "Tick two or more datasets" in hint.text_content()
+    panel.screenshot(path=str(artifacts_dir() / "compare-empty.png"))
+    panel.locator(f'input[value="{stored["log0"]}"]').check()
+    panel.locator('[data-testid="compare-run"]').click()  # one is not a comparison
+    page.wait_for_selector('[data-testid="compare-table"] .warn', timeout=10000)
+    assert hint.is_visible() and not plot.is_visible()
+    panel.locator(f'input[value="{stored["log1"]}"]').check()
     page.select_option('[data-testid="compare-baseline"]', stored["log0"])
     panel.locator('[data-testid="compare-run"]').click()
     page.wait_for_selector('[data-testid="compare-terms"]', timeout=30000)
+    assert plot.is_visible() and not hint.is_visible()
+    assert plot.bounding_box()["height"] >= 300  # the plot keeps its full height once shown
     datasets = page.evaluate(
         """[...new Set(document.querySelector('[data-testid="compare-plot"]').data
              .filter(t => t.meta.kind === 'adev').map(t => t.meta.dataset))]"""
