@@ -42,6 +42,8 @@ ALLOWED: dict[tuple[str, str], str] = {
         "branch's; a rosbag/ package split is left"
     ),
     ("module-lines", "backend/imulab/io/normalize.py"): _FORMATS,
+    ("module-lines", "backend/imulab/io/textread.py"): _FORMATS
+    + " (526 lines with the no-copy CSV body path of the streaming work, issue 13)",
     ("module-lines", "backend/imulab/service/store.py"): _STORE,
     ("py-function-lines", "backend/imulab/api/upload.py:receive_to_file"): _HARDEN,
     ("py-function-lines", "backend/imulab/api/viser_routes.py:create_router"): _HARDEN,

@@ -39,9 +39,13 @@ DURATION = 10.0  # s
 REQUESTS = 40
 
 
+#: The benchmark's dataset id (the one id pattern: 16 hex digits).
+BENCH_ID = "be0c4be0c4be0c4b"
+
+
 def _attitude(dataset_id: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """A yaw ramp (0 to 90 deg over 10 s) as the reference: {name: (t (n,) s, q (n, 4))}."""
-    if dataset_id != "bench":
+    if dataset_id != BENCH_ID:
         raise KeyError(dataset_id)
     t = np.arange(0.0, DURATION, 1.0 / RATE)
     half = np.deg2rad(t / DURATION * 90.0) / 2.0
@@ -137,7 +141,7 @@ def _viewer(base: str, stop: threading.Event) -> threading.Thread:
 def run(quick: bool) -> list[BenchRow]:
     """One row: median health latency while playing vs idle (ms in the note)."""
     stop = threading.Event()
-    cursor = "/api/v1/datasets/bench/cursor"
+    cursor = f"/api/v1/datasets/{BENCH_ID}/cursor"
     # viser prints a banner when the view's server starts: keep it out of the table
     with contextlib.redirect_stdout(io.StringIO()), _live_server() as base:
         host, port = base.split(":")
