@@ -67,7 +67,9 @@ def run_api(cases: list[corpus.Case], folder: Path) -> dict[str, tuple[int, str]
         max_samples=SAMPLE_LIMIT,
     )
     out = {}
-    with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+    with TestClient(
+        create_app(settings), base_url="http://127.0.0.1", raise_server_exceptions=False
+    ) as client:
         for case in cases:
             r = client.post(
                 "/api/v1/datasets", files={"file": (case.filename, case.data, "text/csv")}
