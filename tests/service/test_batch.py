@@ -18,6 +18,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+import imulab
 from imulab.cli import main
 from imulab.core.spec import parse_spec
 from imulab.errors import InputError
@@ -167,7 +168,9 @@ def dask_cluster(tmp_path):
     """A real scheduler and two single-threaded workers on 127.0.0.1; yields its address."""
     bindir = Path(sys.executable).parent
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).parents[2] / "backend"), *sys.path])
+    # the workers import the imulab this test imported (the installed wheel in CI, the source
+    # tree with its built extension in development)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(imulab.__file__).parents[1]), *sys.path])
     sched_file = tmp_path / "scheduler.json"
     procs = [
         subprocess.Popen(
