@@ -18,7 +18,7 @@ import argparse
 import json
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -192,6 +192,7 @@ class ParquetLog:
     rate: float
     columns: dict[str, list[str]]  # sensor -> its column names, in axis order
     warnings: tuple[str, ...] = ()
+    mapping: dict[str, str] = field(default_factory=dict)  # as ImuLog's (a Parquet log: none)
 
     @property
     def duration(self) -> float:
@@ -361,7 +362,7 @@ def run(args: argparse.Namespace) -> int:
     if args.kalibr:
         if "acc" not in sensors or "gyr" not in sensors:
             raise InputError("--kalibr: needs both accelerometer and gyroscope columns")
-        topic = getattr(log, "mapping", {}).get("rostopic", "/imu0")  # a bag's IMU topic
+        topic = log.mapping.get("rostopic", "/imu0")  # a bag's IMU topic
         text = kalibr_yaml(sensors["acc"]["_params"], sensors["gyr"]["_params"], log.rate, topic)
         try:
             Path(args.kalibr).write_text(text)
