@@ -1,15 +1,23 @@
 #!/usr/bin/env python3
-"""Peak resident memory (RSS) of one upload, stage by stage: load, then store.
+"""Peak resident memory (RSS) and time of one upload: in this process stage by stage, or in a
+real server over the whole request.
 
-Runs in one process what ``POST /api/v1/datasets`` does with a file: ``imulab.io.loader.load``
-(decompress, parse, convert) and ``Store.add_dataset`` (Parquet + catalog). Before each stage
-the process's high-water mark is reset (``5 > /proc/self/clear_refs``, Linux) and read back
-(``VmHWM`` of ``/proc/self/status``) after it, so each line is the peak of that stage alone,
-measured by the kernel, not sampled.
+In-process (default): runs what ``POST /api/v1/datasets`` does with a file,
+``imulab.io.loader.load`` (decompress, parse, convert) then ``Store.add_dataset`` (Parquet +
+catalog). Before each stage the process's high-water mark is reset (``5 > /proc/self/clear_refs``,
+Linux) and read back (``VmHWM`` of ``/proc/self/status``) after it, so each line is the peak of
+that stage alone, measured by the kernel, not sampled.
+
+``--server``: starts ``imulab serve`` (empty data folder, no demo) on a free loopback port,
+resets the server process's high-water mark, then does what the page does: the dry-run upload
+(parse and preview), the confirmation (stored), then the first plots (the Allan answer and the
+raw window of every channel). It prints each step's time and the server's peak RSS over all of
+them (``VmHWM`` of ``/proc/PID/status``).
 
 Usage::
 
     python scripts/upload_memory.py FILE.csv.gz [--json]
+    python scripts/upload_memory.py --server FILE.csv.gz [--json]
     python scripts/upload_memory.py --quick      # simulates a 200,000-row CSV.gz first (CI)
 
 Output: one line per stage ``load: peak RSS 812.3 MB, 3.21 s`` (with --json an object with
@@ -21,6 +29,9 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import os
+import socket
+import subprocess
 import sys
 import tempfile
 import time
@@ -75,21 +86,111 @@ def measure(path: Path) -> dict[str, Any]:
     return {"file_bytes": path.stat().st_size, "rows": rows, "stages": [first, second]}
 
 
+def _pid_kb(pid: int, field: str) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    raise RuntimeError(f"no {field} for process {pid}")
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def measure_server(path: Path) -> dict[str, Any]:
+    """The page's upload of ``path`` against a fresh ``imulab serve``: per-step times and the
+    server's peak RSS over the whole request sequence."""
+    import httpx  # lazy: only the server mode needs it
+
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}/api/v1"
+    with tempfile.TemporaryDirectory() as data_dir:
+        cmd = [sys.executable, "-m", "imulab", "serve", "--port", str(port), "--no-demo"]
+        cmd += ["--data-dir", data_dir, "--log-level", "warning"]
+        server = subprocess.Popen(cmd, env=os.environ.copy())
+        try:
+            with httpx.Client(timeout=600) as client:
+                for _ in range(600):
+                    try:
+                        if client.get(f"{base}/health").status_code == 200:
+                            break
+                    except httpx.TransportError:
+                        time.sleep(0.1)
+                idle = _pid_kb(server.pid, "VmRSS") * 1024
+                Path(f"/proc/{server.pid}/clear_refs").write_text("5")
+                steps = _page_upload(client, base, path)
+            peak = _pid_kb(server.pid, "VmHWM") * 1024
+        finally:
+            server.terminate()
+            server.wait(30)
+    return {
+        "file_bytes": path.stat().st_size,
+        "rows": steps.pop("rows"),
+        "idle_rss_bytes": idle,
+        "peak_rss_bytes": peak,
+        "steps": steps,
+    }
+
+
+def _page_upload(client: Any, base: str, path: Path) -> dict[str, Any]:
+    """Dry run, confirm, Allan and the raw windows, as the page asks for them; seconds each."""
+    steps: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    with open(path, "rb") as fh:
+        r = client.post(
+            f"{base}/datasets",
+            params={"dry_run": 1, "filename": path.name},
+            content=fh,
+            headers={"Content-Type": "application/octet-stream"},
+        )
+    r.raise_for_status()
+    answer = r.json()
+    steps["parsed_s"] = time.perf_counter() - t0
+    r = client.post(f"{base}/uploads/{answer['upload_id']}/confirm", json={})
+    r.raise_for_status()
+    dataset = r.json()["dataset"]
+    steps["stored_s"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    client.get(f"{base}/datasets/{dataset['id']}/allan").raise_for_status()
+    channels = ",".join(answer["preview"]["channels"])
+    r = client.get(f"{base}/datasets/{dataset['id']}/window", params={"channels": channels})
+    r.raise_for_status()
+    steps["first_plots_s"] = time.perf_counter() - t1
+    steps["rows"] = dataset["n"]
+    return steps
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("file", nargs="?", type=Path, help="the log to upload (CSV, CSV.gz, ...)")
     parser.add_argument("--quick", action="store_true", help=f"simulate {QUICK_ROWS} rows first")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--server", action="store_true", help="measure a real `imulab serve` over the request"
+    )
     args = parser.parse_args(argv)
     if args.file is None and not args.quick:
         parser.error("give a FILE or --quick")
     with tempfile.TemporaryDirectory() as folder:
         path = quick_file(Path(folder), QUICK_ROWS) if args.quick else args.file
-        result = measure(path)
+        result = measure_server(path) if args.server else measure(path)
     if args.json:
         print(json.dumps(result))
         return 0
     print(f"{result['rows']} rows, {result['file_bytes'] / 1e6:.1f} MB file")
+    if args.server:
+        steps = result["steps"]
+        print(
+            f"server: idle RSS {result['idle_rss_bytes'] / 1e6:.1f} MB, peak RSS "
+            f"{result['peak_rss_bytes'] / 1e6:.1f} MB over the upload and the first plots"
+        )
+        print(
+            f"parsed {steps['parsed_s']:.2f} s, stored {steps['stored_s']:.2f} s, first plots "
+            f"{steps['first_plots_s']:.2f} s after that"
+        )
+        return 0
     for s in result["stages"]:
         print(
             f"{s['name']}: peak RSS {s['peak_rss_bytes'] / 1e6:.1f} MB "

@@ -43,7 +43,7 @@ from imulab.api.serving import exposure_warning, uvicorn_options  # noqa: E402
 from imulab.app import create_app  # noqa: E402
 from imulab.errors import InputError  # noqa: E402
 from imulab.io.loader import MAX_LINE_BYTES, load  # noqa: E402
-from imulab.service.settings import MIB, Settings  # noqa: E402
+from imulab.service.settings import MIB, TEXT_PER_UPLOAD, Settings  # noqa: E402
 from imulab.service.store import check_id  # noqa: E402
 from imulab.viz.server import VIEW_SECRET_HEADER  # noqa: E402
 
@@ -122,10 +122,12 @@ def test_gzip_bomb_stops_at_the_limit_with_bounded_memory() -> None:
 
 def test_server_limit_derives_from_the_upload_limit(tmp_path: Path) -> None:
     settings = Settings(data_dir=tmp_path, max_upload_bytes=8 * MIB)
-    assert settings.max_text_bytes == 16 * MIB  # not min(4 GiB, 2 KiB x 20 M rows)
+    assert settings.max_text_bytes == TEXT_PER_UPLOAD * 8 * MIB  # not 512 B x 20 M rows
     with client(tmp_path, max_upload_bytes=8 * MIB) as c:
-        r = upload(c, gzip_stream(256 << 20), "bomb.csv.gz")
-        assert r.status_code == 413 and str(16 * MIB) in one_line(r)
+        # a header, then rows without end: the decompressed-size limit stops it while streaming
+        bomb = gzip.compress(b"t,acc_x,acc_y,acc_z\n") + gzip_stream(256 << 20, b"0,0,0,0\n")
+        r = upload(c, bomb, "bomb.csv.gz")
+        assert r.status_code == 413 and str(TEXT_PER_UPLOAD * 8 * MIB) in one_line(r)
 
 
 def test_one_line_gzip_is_refused_while_streaming() -> None:

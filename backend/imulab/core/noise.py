@@ -564,6 +564,28 @@ def second_difference_noise(samples: np.ndarray) -> np.ndarray:
 
 #: ``motion_index`` above this means the log moves: its Allan deviation shows the motion.
 MOTION_INDEX_LIMIT = 20.0
+#: Samples beyond which ``motion_index`` takes its noise floor from blocks of
+#: ``MOTION_BLOCK`` consecutive samples spread evenly over the log (this many in all), so a
+#: log of millions of samples costs a few MB and a fraction of a second, not several copies.
+MOTION_SAMPLES = 1 << 20
+MOTION_BLOCK = 4096
+
+
+def _spread_blocks(y: np.ndarray) -> list[np.ndarray]:
+    """[y] when it has at most ``MOTION_SAMPLES`` rows, else blocks of it (views)."""
+    n = y.shape[0]
+    if n <= MOTION_SAMPLES:
+        return [y]
+    starts = np.linspace(0, n - MOTION_BLOCK, MOTION_SAMPLES // MOTION_BLOCK).astype(np.int64)
+    return [y[s : s + MOTION_BLOCK] for s in starts]
+
+
+def _blockwise_std(y: np.ndarray, block: int = 1 << 18) -> np.ndarray:
+    """``y.std(axis=0)`` (population) in two passes over blocks of rows (small temporaries)."""
+    n = y.shape[0]
+    mean = sum(y[i : i + block].sum(axis=0) for i in range(0, n, block)) / n
+    sq = sum(((y[i : i + block] - mean) ** 2).sum(axis=0) for i in range(0, n, block))
+    return np.sqrt(np.asarray(sq) / n)
 
 
 def motion_index(samples: Any) -> float:
@@ -585,11 +607,14 @@ def motion_index(samples: Any) -> float:
     """
     y = np.asarray(samples, dtype=np.float64)
     y = y.reshape(y.shape[0], -1)
-    floor = np.sqrt(second_difference_noise(y))
+    long = y.shape[0] > MOTION_SAMPLES  # the noise floor from blocks spread over the log
+    d2 = np.concatenate([np.diff(b, n=2, axis=0) for b in _spread_blocks(y)])
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    floor = np.sqrt((1.4826 * mad) ** 2 / 6.0)  # as second_difference_noise
     # a coarsely quantized axis can have a zero median second difference: use its RMS instead
-    rms = np.sqrt(np.mean(np.diff(y, n=2, axis=0) ** 2, axis=0) / 6.0)
+    rms = np.sqrt(np.mean(d2**2, axis=0) / 6.0)
     floor = np.where(floor > 0, floor, rms)
-    spread = y.std(axis=0)
+    spread = _blockwise_std(y) if long else y.std(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(floor > 0, spread / floor, np.where(spread > 0, np.inf, 0.0))
     return float(np.max(ratio))

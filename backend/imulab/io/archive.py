@@ -17,7 +17,8 @@ from typing import Any
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import formats
-from imulab.io.loader import DECOMPRESS_STEP, Budget, _decompress, _LineGuard, load_text
+from imulab.io.loader import _decompress, load_text
+from imulab.io.stream import DECOMPRESS_STEP, Budget, LineGuard
 
 _LOG_SUFFIXES = (".csv", ".csv.gz", ".txt", ".tsv")
 #: Most members a zip may list (a Sensor Logger export has about 15).
@@ -98,7 +99,7 @@ def _read_member(
             status_code=413,
         )
     parts: list[bytes] = []
-    guard = _LineGuard(member)
+    guard = LineGuard(member)
     gzipped = False
     try:
         with archive.open(info) as fh:

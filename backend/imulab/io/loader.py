@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -32,17 +32,24 @@ from imulab.io.formats import (  # noqa: F401  (the imports register the formats
 )
 from imulab.io.formats.source import claimed_path
 from imulab.io.normalize import MIN_SAMPLES, finish
+from imulab.io.stream import (  # noqa: F401  (re-exported: the loader's limits and budget)
+    DECOMPRESS_STEP,
+    GUNZIP_INPUT_STEP,
+    GZIP_MAGIC,
+    MAX_LINE_BYTES,
+    WHOLE_TEXT_BYTES,
+    Budget,
+    LineGuard,
+    TextSource,
+    open_text,
+)
 
 __all__ = ["MIN_SAMPLES", "MAX_TEXT_BYTES", "load", "load_text", "text_limit"]
 
-#: Largest decompressed text accepted (bytes); with ``max_rows``, 2 KiB a row at most (this
-#: bounds a gzip or zip bomb).
-MAX_TEXT_BYTES = 4 << 30
-#: Longest line accepted (bytes): a header of 200 000 columns fits, a one-line bomb does not.
-MAX_LINE_BYTES = 16 << 20
-#: Most bytes one decompression step produces (the bomb check runs between steps).
-DECOMPRESS_STEP = 1 << 20
-GUNZIP_INPUT_STEP = 1 << 16  # compressed bytes fed to zlib at a time
+#: Largest decompressed text accepted (bytes); with ``max_rows``, 2 KiB a row at most. A CSV
+#: is parsed chunk by chunk (:mod:`imulab.io.stream`), so this bounds the time a bomb costs,
+#: not the memory.
+MAX_TEXT_BYTES = 64 << 30
 
 Source = str | Path | bytes | bytearray | memoryview | IO[bytes]
 
@@ -108,21 +115,38 @@ def load(
             binary, path = claim
             options = dataclasses.replace(options, filename=filename or path.name)
             return finish(binary.read(path, options), mapping, binary.name)
-    raw, name = _read_bytes(path_or_buffer, filename)
     budget = Budget(text_limit(max_rows) if max_bytes is None else max_bytes)
-    data = _decompress(raw, name, budget)
-    if data[:4] == b"PK\x03\x04":
+    with open_text(path_or_buffer, filename, budget) as source:
+        log = _load_source(source, mapping, max_rows, budget, options)
+    return finish(log, mapping)
+
+
+def _load_source(
+    source: TextSource,
+    mapping: Mapping[str, Any] | None,
+    max_rows: int | None,
+    budget: Budget,
+    options: LoadOptions,
+) -> ImuLog:
+    """A zip, a text format of the registry, or CSV text (chunk by chunk when long)."""
+    name = source.name
+    head = source.head()
+    if head[:4] == b"PK\x03\x04":
         # lazy: archive's formats call back into the loader
         from imulab.io.archive import load_zip
 
-        return finish(load_zip(data, name, mapping, max_rows, budget), mapping)
-    if data is raw:  # plain text: the same budget and line limit as decompressed text
-        budget.charge(len(data), name)
-        check_line_lengths(data, name)
-    fmt = formats.detect(data[:4096], name)
+        members = Budget(min(budget.left, WHOLE_TEXT_BYTES))  # a zip's members are held whole
+        return finish(load_zip(source.read_all(), name, mapping, max_rows, members), mapping)
+    fmt = formats.detect(head[:4096], name)
     reader = fmt.extra.get("read_bytes") if fmt is not None else None
-    log = reader(data, name, options)[0] if reader else load_text(data, name, mapping, max_rows)[0]
-    return finish(log, mapping)
+    if reader is not None:
+        return reader(source.read_all(), name, options)[0]  # type: ignore[no-any-return]
+    if source.single:
+        return load_text(head, name, mapping, max_rows)[0]
+    # lazy: the text format calls back into the loader
+    from imulab.io.formats.text import read_text_chunks
+
+    return read_text_chunks(head, source.rest(), name, mapping, max_rows)[0]
 
 
 def load_text(
@@ -204,133 +228,23 @@ def _read_bytes(source: Source, filename: str | None) -> tuple[bytes, str]:
     return bytes(content), Path(name).name if name and not name.startswith("<") else name
 
 
-class Budget:
-    """How many decompressed bytes are left for one upload, over every layer of it.
-
-    A gzip inside a zip inside a gzip draws on one budget: each layer's output is charged, so
-    the whole file can never expand past the limit it started with (bytes).
-    """
-
-    def __init__(self, limit: int) -> None:
-        self.limit = limit
-        self.left = limit
-
-    def charge(self, n: int, name: str) -> None:
-        """Take ``n`` bytes; InputError 413 once more than ``limit`` bytes were taken."""
-        self.left -= n
-        if self.left < 0:
-            raise InputError(
-                f"{name}: decompresses to more than {self.limit} bytes (the limit)",
-                status_code=413,
-            )
-
-
-class _LineGuard:
-    """Refuses a line longer than ``MAX_LINE_BYTES`` while the text is produced chunk by chunk
-    (a one-line file would otherwise be decompressed in full and then scanned for a header)."""
-
-    def __init__(self, name: str) -> None:
-        self.name = name
-        self.run = 0  # bytes since the last line break
-        self.breaks = 0  # line breaks seen so far: the current line is number breaks + 1
-
-    def feed(self, chunk: bytes | memoryview) -> None:
-        chunk = bytes(chunk) if isinstance(chunk, memoryview) else chunk
-        first = _first_break(chunk)
-        if first < 0:
-            self.run += len(chunk)
-        else:
-            self.run += first
-            self._check()
-            self.breaks += chunk.count(b"\n") or chunk.count(b"\r")  # LF, else CR-only ends
-            self.run = len(chunk) - 1 - max(chunk.rfind(b"\n"), chunk.rfind(b"\r"))
-        self._check()
-
-    def _check(self) -> None:
-        if self.run > MAX_LINE_BYTES:
-            raise InputError(
-                f"{self.name}: line {self.breaks + 1} is longer than {MAX_LINE_BYTES >> 20} MiB, "
-                "the line length limit; no IMU log has lines this long (is it one line without "
-                "line breaks?)",
-                status_code=413,
-            )
-
-
-def _first_break(chunk: bytes) -> int:
-    hits = [i for i in (chunk.find(b"\n"), chunk.find(b"\r")) if i >= 0]
-    return min(hits) if hits else -1
-
-
-def cr_to_lf(data: bytes) -> bytes:
-    """Old Mac line ends (CR only, no LF anywhere in the first 64 KiB) turned into LF."""
-    head = data[:65536]
-    if b"\n" in head or b"\r" not in head:
-        return data
-    return data.replace(b"\r", b"\n")
-
-
-def check_line_lengths(data: bytes, name: str) -> None:
-    """InputError 413 when ``data`` holds a line longer than ``MAX_LINE_BYTES`` (checked in
-    steps of ``DECOMPRESS_STEP`` bytes: memchr-fast, no copy of the whole text)."""
-    guard = _LineGuard(name)
-    view = memoryview(data)
-    for start in range(0, len(data), DECOMPRESS_STEP):
-        guard.feed(view[start : start + DECOMPRESS_STEP])
-
-
-def _take(chunk: bytes, budget: Budget, guard: _LineGuard, out: IO[bytes], name: str) -> None:
-    """One step of gunzip output: charged to the budget, scanned for lines, kept."""
-    budget.charge(len(chunk), name)
-    guard.feed(chunk)
-    out.write(chunk)
-
-
-def _gunzip_member(view: memoryview, pos: int, sink: Callable[[bytes], None]) -> int:
-    """Gunzip the member starting at byte ``pos`` of ``view`` into ``sink``, in steps of at
-    most ``DECOMPRESS_STEP`` output bytes; the offset just after the member.
-
-    The input goes in ``GUNZIP_INPUT_STEP``-byte slices, so zlib's ``unconsumed_tail`` (a copy)
-    stays small: feeding all of a 186 MB gzip at once copied its rest at every output step.
-    EOFError when the input ends inside the member.
-    """
-    d = zlib.decompressobj(wbits=31)
-    pending: bytes | memoryview = b""
-    while not d.eof:
-        if not pending:
-            pending = view[pos : pos + GUNZIP_INPUT_STEP]
-            pos += len(pending)
-        chunk = d.decompress(pending, DECOMPRESS_STEP)
-        if not chunk and not pending:
-            raise EOFError
-        sink(chunk)
-        pending = d.unconsumed_tail
-    return pos - len(d.unused_data)
-
-
 def _decompress(raw: bytes, name: str, limit: int | Budget) -> bytes:
     """Gunzip ``raw`` (every member) when it starts with the gzip magic, refusing > limit bytes.
 
-    The output is produced in steps of at most ``DECOMPRESS_STEP`` bytes
-    (``zlib.decompressobj().decompress(data, max_length)``), each charged to the budget and
-    scanned for line breaks, so a bomb stops at the limit, and a one-line file at
-    ``MAX_LINE_BYTES``, without ever holding more than the limit. ``limit`` is a byte count or
-    the :class:`Budget` shared with the outer layers of the file.
+    The output is produced in steps of at most ``DECOMPRESS_STEP`` bytes, each charged to the
+    budget and scanned for line breaks (:func:`imulab.io.stream.text_blocks`), so a bomb stops
+    at the limit, and a one-line file at ``MAX_LINE_BYTES``. ``limit`` is a byte count or the
+    :class:`Budget` shared with the outer layers of the file. Plain data is returned as it is.
     """
     budget = limit if isinstance(limit, Budget) else Budget(limit)
-    if raw[:2] != b"\x1f\x8b":
+    if raw[:2] != GZIP_MAGIC:
         if name.lower().endswith(".gz"):
             raise InputError(f"{name}: the name ends in .gz but the content is not gzip")
         return raw
     # BytesIO grows one buffer in place and getvalue() hands it over without a copy (a list of
     # chunks joined at the end would hold the text twice).
     out = io.BytesIO()
-    guard = _LineGuard(name)
-    view = memoryview(raw)
-    pos = 0  # where the next gzip member starts in raw
-    try:
-        while view[pos : pos + 2] == b"\x1f\x8b":
-            pos = _gunzip_member(view, pos, lambda chunk: _take(chunk, budget, guard, out, name))
-    except (EOFError, zlib.error) as exc:
-        reason = "truncated" if isinstance(exc, EOFError) else f"corrupt ({exc})"
-        raise InputError(f"{name}: gzip data is {reason}") from None
+    with open_text(raw, name, budget) as source:
+        for block in source.blocks():
+            out.write(block)
     return out.getvalue()

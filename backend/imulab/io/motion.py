@@ -32,7 +32,14 @@ def quietest_std(values: np.ndarray, rate: float) -> float:
     if k < 2:
         return float("nan")
     blocks = values[: k * w].reshape(k, w, values.shape[1])
-    return float(np.min(blocks.std(axis=1).max(axis=1)))
+    step = max(1, WINDOWS_AT_ONCE)
+    return float(
+        min(np.min(blocks[i : i + step].std(axis=1).max(axis=1)) for i in range(0, k, step))
+    )
+
+
+#: Windows whose std is taken at once (bounds the temporaries on a log of millions of samples).
+WINDOWS_AT_ONCE = 4096
 
 
 def never_rests(group: str, values: np.ndarray, rate: float) -> str | None:

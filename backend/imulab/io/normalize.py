@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
@@ -19,7 +20,7 @@ from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 from imulab.io import motion, units
 from imulab.io.columns import UNIT_SCALE
-from imulab.io.textread import Text, line_of, unique
+from imulab.io.textread import PARSE_POOL, Text, line_of, unique
 
 #: Fewest samples a log may have.
 MIN_SAMPLES = 10
@@ -45,6 +46,49 @@ def _float_column(table: pa.Table, name: str) -> np.ndarray:
     else:
         out = column.to_numpy()
     return np.asarray(out, dtype=np.float64)
+
+
+def _stack(table: pa.Table, names: list[str]) -> np.ndarray:
+    """The float columns ``names`` of ``table`` as one new (n, len(names)) float64 array,
+    filled chunk by chunk (no concatenated copy of a column on the way)."""
+    out = np.empty((table.num_rows, len(names)), dtype=np.float64)
+    for j, name in enumerate(names):
+        row = 0
+        for chunk in table.column(name).chunks:
+            values = chunk.to_numpy(zero_copy_only=False)
+            out[row : row + values.shape[0], j] = values
+            row += values.shape[0]
+    return out
+
+
+class Parsed:
+    """The parsed columns handed to :func:`build`, which drops each column once it holds its
+    converted copy: the log's arrays replace the parsed ones instead of adding to them.
+
+    ``uses`` counts the channels read from each column (a column mapped to two channels is
+    dropped after the second).
+    """
+
+    def __init__(self, table: pa.Table) -> None:
+        self.table = table
+        self.uses: Counter[str] = Counter()
+
+    def take(self, names: list[str]) -> np.ndarray:
+        """The float columns ``names`` as an (n, k) float64 array, then :meth:`drop` them."""
+        values = _stack(self.table, names)
+        self.drop(names)
+        return values
+
+    def drop(self, names: list[str]) -> None:
+        """One use of each of ``names`` done; a column without uses left leaves the table."""
+        gone = []
+        for name in names:
+            self.uses[name] -= 1
+            if self.uses[name] <= 0 and name in self.table.column_names and name not in gone:
+                gone.append(name)
+        if gone:
+            self.table = self.table.drop_columns(gone)
+            PARSE_POOL.release_unused()
 
 
 def _time_column(text: Text, table: pa.Table, name: str) -> tuple[np.ndarray, bool, np.ndarray]:
@@ -76,22 +120,31 @@ def _time_column(text: Text, table: pa.Table, name: str) -> tuple[np.ndarray, bo
 
 def build(
     text: Text,
-    table: pa.Table,
+    parsed: pa.Table | Parsed,
     channels: dict[str, int],
     units: dict[str, str | None],
     mapping: Mapping[str, Any] | None,
     warnings: list[str],
 ) -> tuple[ImuLog, float]:
+    """The log (and its first timestamp as written, s) from the parsed columns.
+
+    Given a :class:`Parsed`, its columns are dropped as they are converted (pass it without
+    keeping another reference to its table, and the peak memory is the log plus one triad).
+    """
+    holder = parsed if isinstance(parsed, Parsed) else Parsed(parsed)
     names = unique(text.names)
-    n = table.num_rows
+    holder.uses = Counter(names[i] for i in channels.values())
+    n = holder.table.num_rows
     if n < MIN_SAMPLES:
         raise InputError(f"{text.name}: {n} samples, at least {MIN_SAMPLES} are needed")
     src_mapping = {key: text.names[index] for key, index in channels.items()}
     column = None
     if "t" in channels:
-        table, column = _drop_repeats(text, table, channels, names, warnings)
+        holder.table, column = _drop_repeats(text, holder.table, channels, names, warnings)
 
-    t, t_unit, t0 = _time(text, table, channels, names, units, mapping, warnings, column)
+    t, t_unit, t0 = _time(text, holder.table, channels, names, units, mapping, warnings, column)
+    if "t" in channels:
+        holder.drop([names[channels["t"]]])
     out_units: dict[str, str] = {"t": t_unit}
     sensors: dict[str, np.ndarray | None] = {}
     for group in _SENSORS:
@@ -111,9 +164,10 @@ def build(
             )
             for a in _AXES:
                 src_mapping.pop(f"acc_{a}", None)
+            holder.drop(cols)
             sensors[group] = None
             continue
-        values = np.column_stack([_float_column(table, c) for c in cols])
+        values = holder.take(cols)
         _check_finite(text, values, cols)
         acc_si = sensors.get("acc")
         values, out_units[group] = _convert(
@@ -124,16 +178,16 @@ def build(
     q_ref = None
     if "qw" in channels:
         cols = [names[channels[k]] for k in _Q_KEYS]
-        q_ref = _quaternion(text, table, cols, src_mapping, warnings)
+        q_ref = _quaternion(text, holder.take(cols), cols, src_mapping, warnings)
         if q_ref is None:
             for k in _Q_KEYS:
                 src_mapping.pop(k, None)
 
     movement = None
     if "movement" in channels:
-        movement = _movement(
-            text, table.column(names[channels["movement"]]), text.names[channels["movement"]]
-        )
+        name = names[channels["movement"]]
+        movement = _movement(text, holder.table.column(name), text.names[channels["movement"]])
+        holder.drop([name])
 
     dt = np.diff(t)
     median_dt = float(np.median(dt))
@@ -343,7 +397,7 @@ def _convert(
         return values, "unknown"
     scale = UNIT_SCALE[group][unit]
     if scale != 1.0:
-        values = values * scale
+        values *= scale  # build's own array: scaled in place (no second copy of a triad)
         warnings.append(f"{group} converted from {unit} to {target} (x {scale:.10g})")
     return values, unit
 
@@ -397,12 +451,13 @@ _WORDS = {"acc": "accelerometer", "gyr": "gyroscope", "mag": "magnetometer"}
 
 def _quaternion(
     text: Text,
-    table: pa.Table,
+    q: np.ndarray,
     cols: list[str],
     src_mapping: dict[str, str],
     warnings: list[str],
 ) -> np.ndarray | None:
-    q = np.column_stack([_float_column(table, c) for c in cols])
+    """The reference (n, 4) wxyz from the columns ``cols`` read into ``q`` (changed in place):
+    all-zero rows NaN (missing), renormalized; None when the columns hold no quaternion."""
     inf = np.isinf(q)
     if inf.any():
         rows, axes = np.nonzero(inf)
@@ -432,7 +487,7 @@ def _quaternion(
     if zero.any():
         q[zero] = np.nan
         warnings.append(f"{int(zero.sum())} all-zero quaternion rows treated as missing (NaN)")
-    norm = np.linalg.norm(q, axis=1)
+    norm = _row_norms(q)
     dev = np.abs(norm - 1.0)
     valid = ~np.isnan(dev)
     worst = int(np.flatnonzero(valid)[np.argmax(dev[valid])])
@@ -442,12 +497,24 @@ def _quaternion(
             f"(|q| = {norm[worst]:.6g} at line {line_of(text, worst)})"
         )
     if dev[worst] > 1e-6:
-        q = q / norm[:, None]
+        q /= norm[:, None]
         warnings.append(f"quaternions renormalized (largest | |q| - 1 | was {dev[worst]:.2g})")
     n_missing = int(missing.sum())
     if n_missing:
         warnings.append(f"reference quaternion missing (NaN) in {n_missing} of {q.shape[0]} rows")
     return np.ascontiguousarray(q)
+
+
+def _row_norms(values: np.ndarray, block: int = 1 << 20) -> np.ndarray:
+    """|row| of an (n, k) array, computed in blocks of rows (no (n, k) temporary)."""
+    out = np.empty(values.shape[0])
+    for start in range(0, values.shape[0], block):
+        out[start : start + block] = np.linalg.norm(values[start : start + block], axis=1)
+    return out
+
+
+#: Most still samples the quaternion-order check looks at (evenly spread over the log).
+ORDER_CHECK_SAMPLES = 200_000
 
 
 def _gravity_up(q: np.ndarray, acc: np.ndarray, still: np.ndarray) -> float:
@@ -467,10 +534,15 @@ def _check_quaternion_order(
     reordered with a warning; where it fails both ways, a warning says the reference does not
     line up with the accelerometer (another earth frame, or earth-to-sensor quaternions).
     """
-    norm = np.linalg.norm(acc, axis=1)
+    norm = _row_norms(acc)
     still = np.isfinite(q).all(axis=1) & (np.abs(norm - GRAVITY) < 0.03 * GRAVITY)
-    if int(still.sum()) < 50:
+    count = int(still.sum())
+    if count < 50:
         return q
+    if count > ORDER_CHECK_SAMPLES:  # a median of the up component: a spread sample is enough
+        picked = np.flatnonzero(still)[:: -(-count // ORDER_CHECK_SAMPLES)]
+        still = np.zeros_like(still)
+        still[picked] = True
     as_given = _gravity_up(q, acc, still)
     if as_given > 0.98:  # within about 11 deg (mounting, linear acceleration)
         return q

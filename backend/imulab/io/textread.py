@@ -45,6 +45,42 @@ class Text:
     decimal_comma: bool
     unit_comments: dict[str, str]
     notes: tuple[str, ...] = ()  # what reading the layout did (comment styles, dropped rows)
+    line_offset: int = 0  # lines of the file before ``data`` (a later chunk of a long file)
+    row_lines: RowLines | None = None  # the file's line of every data row (chunked reads)
+    rewritten: bool = False  # ``data`` is a table made from another layout (not the file's lines)
+
+
+class RowLines:
+    """The 1-based file line of each data row of a file read in chunks, kept compactly.
+
+    A chunk whose data rows follow each other line by line (no blank or comment line among
+    them) is two numbers; only a chunk with such lines keeps its rows' line numbers.
+    """
+
+    def __init__(self) -> None:
+        self._starts: list[int] = []  # first data row of each chunk
+        self._runs: list[int | np.ndarray] = []  # first line, or the line of every row
+
+    def add(self, first_row: int, text: Text, rows: int, breaks: int) -> None:
+        """The ``rows`` data rows of chunk ``text`` (which holds ``breaks`` line feeds), the
+        first of them row ``first_row``."""
+        data = text.data
+        count = breaks + (0 if data.endswith(b"\n") or not data else 1)
+        self._starts.append(first_row)
+        if rows == count - text.header_line:  # one row a line: the first line says it all
+            self._runs.append(text.line_offset + text.header_line + 1)
+        else:
+            self._runs.append(data_lines(text)[:rows])
+
+    def line(self, row: int) -> int | None:
+        """The line of data row ``row`` (from 0), or None beyond the rows added."""
+        k = int(np.searchsorted(self._starts, row, side="right")) - 1
+        if k < 0:
+            return None
+        run, local = self._runs[k], row - self._starts[k]
+        if isinstance(run, int):
+            return run + local
+        return int(run[local]) if local < run.size else None
 
 
 # -- header, delimiter ------------------------------------------------------------------------
@@ -143,12 +179,16 @@ def clean(data: bytes) -> tuple[bytes, list[str]]:
         data = data.replace(b"\r", b"\n")
         notes.append("CR-only line endings read as line breaks")
     # The regular expressions run only when their marks occur at all (a large clean file skips).
-    if (b"\n " in data or b"\n\t" in data or data[:1] in b" \t") and re.search(
-        rb"(?m)^[ \t]+\r?$", data
+    # (one-byte checks first: memchr-fast, where a two-byte search costs 1 ms a MB)
+    spaced = b" " in data or b"\t" in data
+    if (
+        spaced
+        and (b"\n " in data or b"\n\t" in data or data[:1] in b" \t")
+        and re.search(rb"(?m)^[ \t]+\r?$", data)
     ):
         data = re.sub(rb"(?m)^[ \t]+(\r?)$", rb"\1", data)
     pattern = rb"(?m)^[ \t]*(?:%|//)(?=[ \t]|\r?$|[^,;\t\r\n]*\r?$)"
-    if (b"%" in data or b"//" in data) and re.search(pattern, data):
+    if (b"%" in data or (b"/" in data and b"//" in data)) and re.search(pattern, data):
         count = len(re.findall(pattern, data))
         data = re.sub(pattern, b"#", data)
         notes.append(f"{count} comment lines starting with % or // skipped")
@@ -225,7 +265,7 @@ def locate(data: bytes, name: str, mapping: Mapping[str, Any] | None = None) -> 
             table = None if columns else android_table(data[start:])
             if table is not None:
                 found = locate(table[0], name)
-                return replace(found, notes=(*notes, *table[1], *found.notes))
+                return replace(found, notes=(*notes, *table[1], *found.notes), rewritten=True)
             named = headerless(name, number, rows, columns)
             data, more = trailing_notes(data, named.delimiter, start)
             return Text(
@@ -317,7 +357,7 @@ def body_of(text: Text) -> bytes | memoryview:
     """
     start = text.data_offset
     data = text.data
-    comments = data.find(b"\n#", start) >= 0 or data.startswith(b"#", start)
+    comments = b"#" in data and (data.find(b"\n#", start) >= 0 or data.startswith(b"#", start))
     if not comments and text.delimiter != " " and not text.decimal_comma:
         return memoryview(data)[start:]
     body = data[start:]
@@ -355,19 +395,39 @@ def data_lines(text: Text) -> np.ndarray:
     blank = (length == 0) | ((length == 1) & (first == 13))
     comment = first == ord("#")
     mask = (numbers > text.header_line) & ~blank & ~comment
-    return numbers[mask]
+    return numbers[mask] + text.line_offset
 
 
 def line_of(text: Text, row: int) -> int:
+    """The 1-based file line of data row ``row`` (from 0) of ``text``."""
+    if text.row_lines is not None:
+        found = text.row_lines.line(row)
+        if found is not None:
+            return found
     lines = data_lines(text)
-    return int(lines[row]) if 0 <= row < lines.size else text.header_line + 1 + row
+    if 0 <= row < lines.size:
+        return int(lines[row])
+    return text.line_offset + text.header_line + 1 + row
 
 
 def parse(
-    text: Text, channels: dict[str, int], max_rows: int | None, warnings: list[str]
+    text: Text,
+    channels: dict[str, int],
+    max_rows: int | None,
+    warnings: list[str],
+    *,
+    last: bool = True,
 ) -> pa.Table:
+    """The channels' columns of ``text``'s data rows (sensor columns float64).
+
+    ``last`` is False for a chunk of a long file that more chunks follow: its last row is then
+    not the file's (an incomplete last row is dropped only at the end of the file), and a chunk
+    without data rows is an empty table, not an error.
+    """
     body = body_of(text)
     if _blank(body):
+        if not last or text.line_offset:
+            return pa.table({})
         raise no_data(text)
     if max_rows is not None and _count_lines(body) > 2 * max_rows + 1000:
         raise InputError(f"{text.name}: more than {max_rows} rows (the limit)", status_code=413)
@@ -381,25 +441,10 @@ def parse(
         types[names[channels["movement"]]] = pa.string()
     bad_rows: list[str] = []
 
-    def on_invalid(row: Any) -> str:
-        bad_rows.append(row.text)
-        return "skip"
-
     def read(column_types: dict[str, pa.DataType]) -> pa.Table:
         bad_rows.clear()
-        return pacsv.read_csv(
-            _reader(body),
-            read_options=pacsv.ReadOptions(column_names=names, block_size=_BLOCK_BYTES),
-            parse_options=pacsv.ParseOptions(delimiter=delimiter, invalid_row_handler=on_invalid),
-            convert_options=pacsv.ConvertOptions(
-                include_columns=include,
-                column_types=column_types,
-                null_values=list(_NULLS),
-                strings_can_be_null=False,
-            ),
-        )
+        return _read_csv(text, body, names, include, column_types, bad_rows)
 
-    delimiter = "," if text.delimiter == " " else text.delimiter
     try:
         table = read(types)
     except pa.ArrowInvalid:
@@ -410,10 +455,10 @@ def parse(
         except pa.ArrowInvalid:
             raise text_error(text, body, names, include) from None
     # mimalloc keeps the parse blocks' pages for reuse; hand them back (about 3x the table).
-    pa.default_memory_pool().release_unused()
+    PARSE_POOL.release_unused()
     if bad_rows:
-        report_bad_rows(text, bad_rows, len(names), table.num_rows, warnings)
-    if table.num_rows == 0:
+        report_bad_rows(text, bad_rows, len(names), warnings, last)
+    if table.num_rows == 0 and not text.line_offset:
         raise no_data(text)
     if max_rows is not None and table.num_rows > max_rows:
         raise InputError(
@@ -421,6 +466,41 @@ def parse(
             status_code=413,
         )
     return table
+
+
+def _read_csv(
+    text: Text,
+    body: bytes | memoryview,
+    names: list[str],
+    include: list[str],
+    column_types: dict[str, pa.DataType],
+    bad_rows: list[str],
+) -> pa.Table:
+    """pyarrow's parse of ``body``: the ``include`` columns with ``column_types``; rows with
+    another field count are skipped and their text appended to ``bad_rows``."""
+
+    def on_invalid(row: Any) -> str:
+        bad_rows.append(row.text)
+        return "skip"
+
+    # Without a quote character in the text, quoting needs no handling (the parse is 40 %
+    # faster); memchr-fast to check.
+    quote: str | bool = '"' if b'"' in text.data else False
+    delimiter = "," if text.delimiter == " " else text.delimiter
+    return pacsv.read_csv(
+        _reader(body),
+        memory_pool=PARSE_POOL,
+        read_options=pacsv.ReadOptions(column_names=names, block_size=_BLOCK_BYTES),
+        parse_options=pacsv.ParseOptions(
+            delimiter=delimiter, quote_char=quote, invalid_row_handler=on_invalid
+        ),
+        convert_options=pacsv.ConvertOptions(
+            include_columns=include,
+            column_types=column_types,
+            null_values=list(_NULLS),
+            strings_can_be_null=False,
+        ),
+    )
 
 
 def _count_lines(body: bytes | memoryview) -> int:
@@ -445,14 +525,16 @@ def unique(names: list[str]) -> list[str]:
 
 
 def report_bad_rows(
-    text: Text, bad_rows: list[str], n_fields: int, n_good: int, warnings: list[str]
+    text: Text, bad_rows: list[str], n_fields: int, warnings: list[str], last: bool = True
 ) -> None:
+    """Warn of an incomplete last row of the file (dropped); InputError for any other row whose
+    field count differs from the header's."""
     lines = data_lines(text)
     delimiter = text.delimiter
     all_lines = text.data.split(b"\n")
     counts = []
     for i, number in enumerate(lines):
-        line = decode(all_lines[int(number) - 1].rstrip(b"\r"))
+        line = decode(all_lines[int(number) - 1 - text.line_offset].rstrip(b"\r"))
         fields = len(split(line, delimiter))
         if fields != n_fields:
             counts.append((i, int(number), fields))
@@ -462,7 +544,7 @@ def report_bad_rows(
         raise InputError(f"{text.name}: {len(bad_rows)} rows do not have {n_fields} fields")
     row, number, fields = counts[0]
     last_row = lines.size - 1
-    if len(counts) == 1 and row == last_row:
+    if len(counts) == 1 and row == last_row and last:
         warnings.append(
             f"dropped the incomplete last row (line {number}: {fields} of {n_fields} fields)"
         )
@@ -476,6 +558,21 @@ def report_bad_rows(
 _BLOCK_BYTES = 1 << 22  # pyarrow's parse block: the longest line it can read
 
 
+def _parse_pool() -> pa.MemoryPool:
+    """The pool parsed columns live in: jemalloc returning freed pages at once (decay 0),
+    where pyarrow has it, so a column dropped once converted leaves the resident memory too
+    (mimalloc, pyarrow's default, keeps freed pages for reuse); else the default pool."""
+    try:
+        pool = pa.jemalloc_memory_pool()
+        pa.jemalloc_set_decay_ms(0)
+    except (NotImplementedError, pa.ArrowNotImplementedError):
+        return pa.default_memory_pool()
+    return pool
+
+
+PARSE_POOL = _parse_pool()
+
+
 def _first_long_line(text: Text, limit: int) -> int:
     """1-based number of the file's first line longer than ``limit`` bytes (else the first
     data line)."""
@@ -483,7 +580,8 @@ def _first_long_line(text: Text, limit: int) -> int:
     ends = np.concatenate((np.flatnonzero(buf == 10), [buf.size]))
     starts = np.concatenate(([0], ends[:-1] + 1))
     long = np.flatnonzero(ends - starts > limit)
-    return int(long[0]) + 1 if long.size else text.header_line + 1
+    first = int(long[0]) + 1 if long.size else text.header_line + 1
+    return first + text.line_offset
 
 
 def text_error(

@@ -9,8 +9,9 @@ from pathlib import Path
 from imulab.errors import InputError
 
 MIB = 1024 * 1024
-#: Decompressed bytes allowed per byte of the upload limit (see ``Settings.max_text_bytes``).
-TEXT_PER_UPLOAD = 2
+#: Decompressed bytes allowed per byte of the upload limit (see ``Settings.max_text_bytes``):
+#: CSV gzips 6 to 8 times; the text is streamed, so this bounds time (about 3 s a GB), not memory.
+TEXT_PER_UPLOAD = 16
 #: Decompressed bytes allowed per sample of the sample limit (a row of 14 numbers of 20
 #: characters is 300 bytes).
 TEXT_BYTES_PER_ROW = 512
@@ -81,8 +82,10 @@ class Settings:
         """Largest decompressed size of one upload in bytes, over every gzip / zip layer.
 
         Derived from the limits: at most ``TEXT_PER_UPLOAD`` times the upload limit (a
-        compressed upload may expand to what twice the largest plain one holds) and at most
-        ``TEXT_BYTES_PER_ROW`` bytes per accepted sample.
+        gzipped CSV of the largest upload) and at most ``TEXT_BYTES_PER_ROW`` bytes per
+        accepted sample. A CSV is parsed chunk by chunk, so the limit bounds the time an upload
+        (or a bomb) costs; text held whole (zip members) stops at 1 GiB
+        (``imulab.io.stream.WHOLE_TEXT_BYTES``).
         """
         return min(
             TEXT_PER_UPLOAD * self.max_upload_bytes,

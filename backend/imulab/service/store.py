@@ -182,42 +182,82 @@ def _log_from_columns(meta: dict[str, Any], cols: dict[str, np.ndarray]) -> ImuL
 
 
 def _nbytes(value: Any) -> int:
-    """Bytes held by the arrays of a cached DatasetArrays / RunArrays."""
+    """Bytes held by the arrays of a cached DatasetArrays / RunArrays (a view of another
+    array counts once, with the array it views)."""
     arrays = list(value.columns.values())
     log = getattr(value, "_log", None)
     if log is not None:
-        arrays += [a for a in (log.acc, log.gyr, log.mag, log.q_ref) if a is not None]
-    total = sum(int(a.nbytes) for a in arrays)
+        arrays += [a for a in (log.t, log.acc, log.gyr, log.mag, log.q_ref) if a is not None]
+    roots = {id(root): root for root in map(_root, arrays)}
+    total = sum(int(a.nbytes) for a in roots.values())
     for ov in value.overviews.values():
         if ov is not None:
             total += sum(int(x.nbytes) for level in ov.levels for x in level[1:])
     return total
 
 
-def table_columns(log: ImuLog) -> dict[str, np.ndarray]:
-    """The stored columns of ``log``: t, acc_x..mag_z, qw..qz, movement (uint8), contiguous."""
-    return log.to_columns()
+def _root(array: np.ndarray) -> np.ndarray:
+    while isinstance(array.base, np.ndarray):
+        array = array.base
+    return array
 
 
-def write_parquet_atomic(table: pa.Table, final: Path, tmp_dir: Path) -> None:
-    """Write ``table`` to ``final`` through a temporary file and ``os.replace``.
+def log_columns(log: ImuLog) -> dict[str, np.ndarray]:
+    """The stored columns of ``log`` (t, acc_x..mag_z, qw..qz, movement) as views of its
+    arrays where it can (a column of an (n, 3) triad is a strided view: no copy)."""
+    cols: dict[str, np.ndarray] = {"t": log.t}
+    for sensor in log.sensors():
+        arr = log.sensor(sensor)
+        for i, axis in enumerate("xyz"):
+            cols[f"{sensor}_{axis}"] = arr[:, i]  # type: ignore[index]
+    if log.q_ref is not None:
+        for i, name in enumerate(("qw", "qx", "qy", "qz")):
+            cols[name] = log.q_ref[:, i]
+    if log.movement is not None:
+        cols["movement"] = np.asarray(log.movement, dtype=np.uint8)
+    return cols
 
-    Uncompressed, one row group: reads back as one contiguous chunk per column.
+
+ROW_GROUP_ROWS = 1 << 20
+"""Rows per Parquet row group: a write holds one group's contiguous copy, a read can skip."""
+
+
+def write_parquet_atomic(
+    table: pa.Table | dict[str, np.ndarray], final: Path, tmp_dir: Path
+) -> None:
+    """Write ``table`` (or equal-length (n,) columns, views allowed) to ``final`` through a
+    temporary file and ``os.replace``.
+
+    Uncompressed, in row groups of ``ROW_GROUP_ROWS``: each group of columns is made
+    contiguous and written in turn, so the write holds one group beyond the data.
     """
     tmp = tmp_dir / f"{final.name}.{secrets.token_hex(4)}.tmp"
     try:
-        pq.write_table(
-            table,
-            tmp,
-            compression="none",
-            row_group_size=max(table.num_rows, 1),
-            use_dictionary=False,
-        )
+        if isinstance(table, dict):
+            _write_columns(table, tmp)
+        else:
+            pq.write_table(
+                table, tmp, compression="none", use_dictionary=False, row_group_size=ROW_GROUP_ROWS
+            )
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, final)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def _write_columns(columns: dict[str, np.ndarray], path: Path) -> None:
+    """Equal-length (n,) columns to a Parquet file, one row group at a time."""
+    schema = pa.table({k: v[:0] for k, v in columns.items()}).schema
+    n = len(next(iter(columns.values()))) if columns else 0
+    with pq.ParquetWriter(
+        path, schema, compression="none", use_dictionary=False, write_statistics=["t"]
+    ) as writer:  # statistics of t only: a time range finds its row groups
+        for start in range(0, max(n, 1), ROW_GROUP_ROWS):
+            stop = start + ROW_GROUP_ROWS
+            writer.write_table(
+                pa.table({k: np.ascontiguousarray(v[start:stop]) for k, v in columns.items()})
+            )
 
 
 def read_parquet_columns(path: Path) -> dict[str, np.ndarray]:
@@ -228,6 +268,46 @@ def read_parquet_columns(path: Path) -> dict[str, np.ndarray]:
         col = table.column(name).combine_chunks()
         out[name] = np.ascontiguousarray(col.to_numpy(zero_copy_only=False))
     return out
+
+
+def read_dataset_log(path: Path, meta: dict[str, Any]) -> ImuLog:
+    """A stored dataset as an ImuLog, read a sensor at a time (its three columns, then the
+    (n, 3) triad), so the read holds the log plus one triad's columns."""
+    pfile = pq.ParquetFile(path, memory_map=True)
+    names = set(pfile.schema_arrow.names)
+
+    def read(columns: list[str]) -> dict[str, np.ndarray]:
+        table = pfile.read(columns=columns)
+        return {c: table.column(c).to_numpy() for c in columns}
+
+    cols: dict[str, np.ndarray] = {"t": np.ascontiguousarray(read(["t"])["t"], dtype=np.float64)}
+    arrays: dict[str, np.ndarray | None] = {}
+    for sensor, axes in [
+        *[(s, [f"{s}_{a}" for a in "xyz"]) for s in SENSORS],
+        ("q_ref", ["qw", "qx", "qy", "qz"]),
+    ]:
+        if axes[0] not in names:
+            arrays[sensor] = None
+            continue
+        part = read(axes)
+        arrays[sensor] = np.ascontiguousarray(
+            np.column_stack([part[c] for c in axes]), dtype=np.float64
+        )
+        del part
+    movement = read(["movement"])["movement"].astype(bool) if "movement" in names else None
+    return ImuLog(
+        t=cols["t"],
+        acc=arrays["acc"],
+        gyr=arrays["gyr"],
+        mag=arrays["mag"],
+        q_ref=arrays["q_ref"],
+        rate=float(meta["rate"]),
+        movement=movement,
+        units=dict(meta["units"]),
+        mapping=dict(meta["mapping"]),
+        warnings=tuple(meta["warnings"]),
+        source=meta["name"],
+    )
 
 
 class Store:
@@ -386,8 +466,7 @@ class Store:
         """Store ``log`` (Parquet, then the catalog row) and return its metadata."""
         dataset_id = check_id(dataset_id or new_id(), "dataset")
         rel = f"datasets/{dataset_id}.parquet"
-        cols = table_columns(log)
-        write_parquet_atomic(pa.table(cols), self.data_dir / rel, self.tmp_dir)
+        write_parquet_atomic(log_columns(log), self.data_dir / rel, self.tmp_dir)
         channels = channel_names(log)
         try:
             with self._tx() as db:
@@ -424,18 +503,17 @@ class Store:
                 raise InputError(f"dataset {dataset_id!r} already exists", 400) from None
             raise InputError(f"the log cannot be stored: {exc}", 400) from None
         meta = self.dataset(dataset_id)
-        # the log as a read-back gives it (same values; the loader's arrays, no copies)
+        # the log as a read-back gives it: the loader's arrays (C-contiguous float64 triads)
         same = dataclasses.replace(
             log,
             acc=None if log.acc is None else np.ascontiguousarray(log.acc, dtype=np.float64),
             gyr=None if log.gyr is None else np.ascontiguousarray(log.gyr, dtype=np.float64),
             mag=None if log.mag is None else np.ascontiguousarray(log.mag, dtype=np.float64),
             q_ref=None if log.q_ref is None else np.ascontiguousarray(log.q_ref, dtype=np.float64),
-            movement=None if log.movement is None else cols["movement"].astype(bool),
-            t=cols["t"],
+            t=np.ascontiguousarray(log.t, dtype=np.float64),
             source=meta["name"],
         )
-        self._remember(f"d:{dataset_id}", self._decoded(meta, cols, same))
+        self._remember(f"d:{dataset_id}", self._decoded(meta, same))
         return meta
 
     def is_empty(self) -> bool:
@@ -511,16 +589,14 @@ class Store:
                 return hit  # type: ignore[no-any-return]
         meta = self.dataset(dataset_id)
         row = self._dataset_row(dataset_id)
-        value = self._decoded(meta, read_parquet_columns(self.data_dir / row["file"]))
+        value = self._decoded(meta, read_dataset_log(self.data_dir / row["file"], meta))
         self._remember(key, value)
         return value
 
     @staticmethod
-    def _decoded(
-        meta: dict[str, Any], cols: dict[str, np.ndarray], log: ImuLog | None = None
-    ) -> DatasetArrays:
-        """A dataset's columns (and its ImuLog when at hand) for the LRU."""
-        return DatasetArrays(columns=cols, meta=meta, _log=log)
+    def _decoded(meta: dict[str, Any], log: ImuLog) -> DatasetArrays:
+        """A dataset's log and its columns (views of the log's arrays) for the LRU."""
+        return DatasetArrays(columns=log_columns(log), meta=meta, _log=log)
 
     def _remember(self, key: str, value: Any) -> None:
         """Keep ``value`` in the LRU; evict the oldest beyond ``cache_size`` datasets (and as

@@ -103,7 +103,7 @@ def decimate(
             local = _DOWNSAMPLER.downsample(ot[j0:j1], oy[j0:j1], n_out=points)
             return ot[j0:j1][local], oy[j0:j1][local]
         else:
-            ts, ys = t[i0:i1], y[i0:i1]
+            ts, ys = t[i0:i1], np.ascontiguousarray(y[i0:i1])  # a column may be a strided view
             if np.isnan(ys).any():
                 keep = np.flatnonzero(~np.isnan(ys))
                 if keep.shape[0] <= points:

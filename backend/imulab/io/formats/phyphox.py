@@ -14,7 +14,7 @@ import csv
 import re
 import zipfile
 from pathlib import Path, PurePosixPath
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -23,9 +23,7 @@ from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.formats.text import read_file, read_text
 from imulab.io.normalize import MIN_SAMPLES
-
-if TYPE_CHECKING:  # annotations only: the loader imports the format registry
-    from imulab.io.loader import Budget
+from imulab.io.stream import Budget
 
 Members = dict[str, zipfile.ZipInfo]
 

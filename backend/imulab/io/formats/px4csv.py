@@ -13,7 +13,6 @@ from __future__ import annotations
 import zipfile
 from dataclasses import replace
 from pathlib import Path, PurePosixPath
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,9 +21,7 @@ from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.formats.text import read_file, read_text
-
-if TYPE_CHECKING:  # annotations only: the loader imports the format registry
-    from imulab.io.loader import Budget
+from imulab.io.stream import Budget
 
 _MARKS = (b"gyro_rad[0]", b"accelerometer_m_s2[0]")
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import io
 import zipfile
 from pathlib import Path, PurePosixPath
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -33,9 +33,7 @@ from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.normalize import MIN_SAMPLES
-
-if TYPE_CHECKING:  # annotations only: the loader imports the format registry
-    from imulab.io.loader import Budget
+from imulab.io.stream import Budget
 
 #: Files per role, best first (lower-case base names).
 ACC_FILES = ("accelerometeruncalibrated.csv", "totalacceleration.csv", "accelerometer.csv")

@@ -2,17 +2,28 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 
 from imulab.core.log import ImuLog
+from imulab.errors import InputError
 from imulab.io.channels import choose_columns
 from imulab.io.formats import LoadOptions, LogFormat, register
-from imulab.io.normalize import build
-from imulab.io.textread import locate, parse
+from imulab.io.normalize import Parsed, build
+from imulab.io.textread import (
+    PARSE_POOL,
+    RowLines,
+    Text,
+    clean,
+    locate,
+    no_data,
+    parse,
+    trailing_notes,
+)
 
 
 def read_text(
@@ -31,11 +42,101 @@ def read_text(
     if text.decimal_comma:
         warnings.append("decimal commas read as decimal points")
     channels, units = choose_columns(text, mapping, warnings)
-    table = parse(text, channels, max_rows, warnings)
-    result = build(text, table, channels, units, mapping, warnings)
-    del table  # the log holds numpy copies; the Arrow columns go back to the pool now
-    pa.default_memory_pool().release_unused()
+    result = build(
+        text, Parsed(parse(text, channels, max_rows, warnings)), channels, units, mapping, warnings
+    )
+    PARSE_POOL.release_unused()  # the parse's pages go back now
     return result
+
+
+def read_text_chunks(
+    head: bytes,
+    rest: Iterator[tuple[bytes, bool]],
+    name: str,
+    mapping: Mapping[str, Any] | None = None,
+    max_rows: int | None = None,
+) -> tuple[ImuLog, float]:
+    """:func:`read_text` for a text given as line-aligned chunks (``head``, then ``rest``):
+    the header, delimiter and columns come from the first chunk; each chunk is parsed as it
+    arrives (its lines numbered as in the file) and dropped, so memory is the parsed columns
+    plus one chunk, never the whole text. The same log as :func:`read_text` on the joined text.
+    """
+    utf16 = head[:2] in (b"\xff\xfe", b"\xfe\xff")  # line breaks are two bytes: not cut here
+    text = None if utf16 else locate(head, name, mapping)
+    if text is None or text.rewritten:  # or a layout rewritten as a table (Android streaming)
+        return read_text(head + b"".join(c for c, _ in rest), name, mapping, max_rows)
+    warnings: list[str] = list(text.notes)
+    if text.decimal_comma:
+        warnings.append("decimal commas read as decimal points")
+    channels, units = choose_columns(text, mapping, warnings)
+    tables, lines = _parse_chunks(text, rest, channels, max_rows, warnings)
+    found = replace(text, row_lines=lines)
+    return build(found, Parsed(_join(tables, found)), channels, units, mapping, warnings)
+
+
+def _parse_chunks(
+    first: Text,
+    rest: Iterator[tuple[bytes, bool]],
+    channels: dict[str, int],
+    max_rows: int | None,
+    warnings: list[str],
+) -> tuple[list[pa.Table], RowLines]:
+    """Each chunk's parsed table (``first`` located, then ``rest`` as it comes) and where
+    their rows are in the file; InputError 413 as soon as the rows pass ``max_rows``."""
+    tables: list[pa.Table] = []
+    lines = RowLines()
+    rows = 0
+    text: Text | None = first
+    last = False
+    while text is not None:
+        table = parse(text, channels, None, warnings, last=last)
+        breaks = text.data.count(b"\n")
+        if table.num_columns:
+            lines.add(rows, text, table.num_rows, breaks)
+            rows += table.num_rows
+            tables.append(table)
+        if max_rows is not None and rows > max_rows:
+            raise InputError(
+                f"{first.name}: more than {max_rows} rows (the limit)", status_code=413
+            )
+        offset = text.line_offset + breaks
+        text = None  # this chunk's text goes before the next one comes
+        step = next(rest, None)
+        if step is not None:
+            chunk, last = step
+            text = _chunk_text(first, chunk, offset, last, warnings)
+            del chunk, step
+    return tables, lines
+
+
+def _chunk_text(first: Text, chunk: bytes, offset: int, last: bool, warnings: list[str]) -> Text:
+    """A later chunk as a :class:`Text` with the first chunk's header, numbered from line
+    ``offset + 1``; its layout quirks evened out as :func:`locate` does for the first."""
+    data, notes = clean(chunk)
+    if last:
+        data, more = trailing_notes(data, first.delimiter, 0)
+        notes += more
+    warnings.extend(n for n in notes if n not in warnings)
+    return replace(first, data=data, header_line=0, data_offset=0, line_offset=offset, notes=())
+
+
+def _join(tables: list[pa.Table], text: Text) -> pa.Table:
+    """The chunks' tables as one (their columns chunked, nothing copied); a time column read
+    as integers in some chunks and as decimals in others is decimal throughout (text if any
+    chunk read it as text)."""
+    if not tables:
+        raise no_data(text)
+    types = {name: {t.schema.field(name).type for t in tables} for name in tables[0].column_names}
+    for name, kinds in types.items():
+        if len(kinds) == 1:
+            continue
+        target = pa.string() if pa.string() in kinds else pa.float64()
+        for i, t in enumerate(tables):
+            index = t.schema.get_field_index(name)
+            tables[i] = t.set_column(index, name, t.column(name).cast(target))
+    joined = pa.concat_tables(tables)
+    tables.clear()
+    return joined
 
 
 def _sniff(head: bytes, name: str) -> bool:

@@ -1,0 +1,351 @@
+"""A log file's decompressed text as a stream of bounded, line-aligned chunks.
+
+A long log (10 million rows is over a GB of CSV) is never held as one text: :func:`open_text`
+reads the file (or buffer) in small blocks, gunzips it on the fly (every member of a
+multi-member gzip) and hands out chunks of about ``CHUNK_BYTES`` that end at a line break.
+Every decompressed block is charged to the upload's :class:`Budget` and scanned by a
+:class:`LineGuard` as it is produced, so a decompression bomb stops at the budget, and a file
+of one endless line at ``MAX_LINE_BYTES``, after work proportional to the limit, not the bomb.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import types
+import zlib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import IO, Any
+
+from imulab.errors import InputError
+
+#: Longest line accepted (bytes): a header of 200 000 columns fits, a one-line bomb does not.
+MAX_LINE_BYTES = 16 << 20
+#: Most bytes one decompression step produces (the bomb check runs between steps).
+DECOMPRESS_STEP = 1 << 20
+GUNZIP_INPUT_STEP = 1 << 16  # compressed bytes fed to zlib at a time
+#: Size of the line-aligned text chunks a long log is parsed in (bytes).
+CHUNK_BYTES = 32 << 20
+#: Largest text held whole (bytes): a zip's members, the formats that parse all at once. A CSV
+#: is streamed and has only the budget as its limit.
+WHOLE_TEXT_BYTES = 1 << 30
+GZIP_MAGIC = b"\x1f\x8b"
+
+_inflate: types.ModuleType = zlib
+try:  # zlib-ng inflates about twice as fast as zlib, with the same interface and output
+    from zlib_ng import zlib_ng
+
+    _inflate = zlib_ng
+except ImportError:  # pragma: no cover - a dependency; zlib does the same, slower
+    pass
+INFLATE_ERRORS: tuple[type[BaseException], ...] = (zlib.error, _inflate.error)
+
+
+class Budget:
+    """How many decompressed bytes are left for one upload, over every layer of it.
+
+    A gzip inside a zip inside a gzip draws on one budget: each layer's output is charged, so
+    the whole file can never expand past the limit it started with (bytes).
+    """
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.left = limit
+
+    def charge(self, n: int, name: str) -> None:
+        """Take ``n`` bytes; InputError 413 once more than ``limit`` bytes were taken."""
+        self.left -= n
+        if self.left < 0:
+            raise InputError(
+                f"{name}: decompresses to more than {self.limit} bytes (the limit)",
+                status_code=413,
+            )
+
+
+class LineGuard:
+    """Refuses a line longer than ``MAX_LINE_BYTES`` while the text is produced block by block
+    (a one-line file would otherwise be decompressed in full and then scanned for a header)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.run = 0  # bytes since the last line break
+        self.breaks = 0  # line breaks seen so far: the current line is number breaks + 1
+
+    def feed(self, chunk: bytes | memoryview) -> None:
+        chunk = bytes(chunk) if isinstance(chunk, memoryview) else chunk
+        mark = b"\n" if b"\n" in chunk else b"\r"  # LF, else CR-only line ends
+        first = chunk.find(mark)
+        if first < 0:
+            self.run += len(chunk)
+        else:
+            self.run += first
+            self._check()
+            self.breaks += chunk.count(mark)
+            self.run = len(chunk) - 1 - chunk.rfind(mark)
+        self._check()
+
+    def _check(self) -> None:
+        if self.run > MAX_LINE_BYTES:
+            raise InputError(
+                f"{self.name}: line {self.breaks + 1} is longer than {MAX_LINE_BYTES >> 20} MiB, "
+                "the line length limit; no IMU log has lines this long (is it one line without "
+                "line breaks?)",
+                status_code=413,
+            )
+
+
+Reader = Callable[[int], bytes]
+
+
+def gunzip_blocks(read: Reader) -> Iterator[bytes]:
+    """The decompressed bytes of the gzip that ``read(n)`` delivers, in blocks of at most
+    ``DECOMPRESS_STEP`` bytes; every member of a multi-member gzip, up to the first bytes that
+    do not start another member.
+
+    Compressed input goes to zlib ``GUNZIP_INPUT_STEP`` bytes at a time, so its
+    ``unconsumed_tail`` (a copy) stays small. EOFError when the input ends inside a member.
+    """
+    data = read(GUNZIP_INPUT_STEP)
+    while data[:2] == GZIP_MAGIC:
+        d = _inflate.decompressobj(wbits=31)
+        while not d.eof:
+            if not data:
+                data = read(GUNZIP_INPUT_STEP)
+                if not data:
+                    raise EOFError
+            block = d.decompress(data, DECOMPRESS_STEP)
+            data = d.unconsumed_tail
+            if block:
+                yield block
+        data = d.unused_data
+        if len(data) < 2:
+            data += read(GUNZIP_INPUT_STEP)
+
+
+def text_blocks(read: Reader, name: str, budget: Budget, first: bytes) -> Iterator[bytes]:
+    """The text of a source whose first bytes are ``first`` (then ``read`` for the rest):
+    gunzipped when it starts with the gzip magic; every block charged to ``budget`` and scanned
+    for over-long lines. InputError for a truncated or corrupt gzip and for a ``.gz`` name
+    whose content is not gzip."""
+    guard = LineGuard(name)
+    pending = [first]
+
+    def again(n: int) -> bytes:
+        return pending.pop() if pending else read(n)
+
+    if first[:2] != GZIP_MAGIC:
+        if name.lower().endswith(".gz"):
+            raise InputError(f"{name}: the name ends in .gz but the content is not gzip")
+        blocks: Iterator[bytes] = iter(lambda: again(DECOMPRESS_STEP), b"")
+    else:
+        blocks = gunzip_blocks(again)
+    try:
+        for block in blocks:
+            budget.charge(len(block), name)
+            guard.feed(block)
+            yield block
+    except EOFError:
+        raise InputError(f"{name}: gzip data is truncated") from None
+    except INFLATE_ERRORS as exc:
+        raise InputError(f"{name}: gzip data is corrupt ({exc})") from None
+
+
+def line_chunks(blocks: Iterator[bytes], size: int = CHUNK_BYTES) -> Iterator[bytes]:
+    """The concatenated ``blocks`` cut into chunks of about ``size`` bytes, each ending just
+    after a line break (LF; CR for a text without LF); the last chunk holds the rest. Only
+    the blocks of the chunk being filled are held, and each byte is copied once."""
+    held: list[bytes] = []
+    count = 0
+    for block in blocks:
+        held.append(block)
+        count += len(block)
+        while count >= size:
+            cut = _line_end(block, size - (count - len(block)))
+            if cut < 0:  # no line break in this block: the chunk grows by the next one
+                break
+            chunk = b"".join([*held[:-1], block[:cut]])
+            block = block[cut:]
+            held, count = [block], len(block)
+            yield chunk
+    if count:
+        yield b"".join(held)
+
+
+def _line_end(block: bytes, at: int) -> int:
+    """Where to cut ``block``: just after its last line break before ``at`` (else the first
+    after it); -1 when it has none (LF; CR only in a text without LF)."""
+    mark = b"\n" if b"\n" in block else b"\r"
+    cut = block.rfind(mark, 0, max(at, 0))
+    if cut < 0:
+        cut = block.find(mark, max(at, 0))
+    return cut + 1 if cut >= 0 else -1
+
+
+class Prefetch:
+    """The items of an iterator produced by a background thread, one ahead of the consumer.
+
+    File reads and zlib release the GIL, so a text is decompressed while the previous chunk
+    is parsed. An exception in the thread is raised where the consumer takes the item it
+    failed on; :meth:`close` stops the thread (and waits for it) when the consumer stops early.
+    """
+
+    _DONE = object()
+
+    def __init__(self, items: Iterator[bytes]) -> None:
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=1)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(
+            target=self._work, args=(items,), name="imulab-text", daemon=True
+        )
+        self._thread.start()
+
+    def _put(self, item: Any) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._queue.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _work(self, items: Iterator[bytes]) -> None:
+        try:
+            for item in items:
+                if not self._put(item):
+                    return
+            self._put(self._DONE)
+        except BaseException as exc:  # handed to the consumer, raised there
+            self._put(exc)
+
+    def __iter__(self) -> Iterator[bytes]:
+        return self
+
+    def __next__(self) -> bytes:
+        item = self._queue.get()
+        if item is self._DONE:
+            self._queue.put(item)  # later calls end too
+            raise StopIteration
+        if isinstance(item, BaseException):
+            raise item
+        return item  # type: ignore[no-any-return]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+class TextSource:
+    """The decompressed text of a path, bytes or binary file object, chunk by chunk.
+
+    ``head()`` gives the first chunk (reading only as much as it needs); ``single`` tells
+    whether it is the whole text; ``rest()`` iterates the chunks after it with whether each
+    is the last; ``read_all()`` joins everything (for formats that need the whole text at
+    once); ``blocks()`` gives the text as decompressed, unchunked. At most three chunks are
+    held at a time: the one being parsed, the next, and the one being decompressed.
+    """
+
+    def __init__(self, read: Reader, name: str, budget: Budget, closer: Any = None) -> None:
+        self.name = name
+        self._close = closer
+        first = read(GUNZIP_INPUT_STEP)
+        self._blocks = text_blocks(read, name, budget, first)
+        self._chunks: Prefetch | None = None
+        self._head: bytes | None = None
+        self._next: bytes | None = None
+
+    def blocks(self) -> Iterator[bytes]:
+        """The text as the blocks it is decompressed in (instead of :meth:`head` and
+        :meth:`rest`: one way of reading a source)."""
+        return self._blocks
+
+    def head(self) -> bytes:
+        """The first chunk of text (b"" for an empty file)."""
+        if self._head is None:
+            self._chunks = Prefetch(line_chunks(self._blocks, CHUNK_BYTES))
+            self._head = next(self._chunks, b"")
+            self._next = next(self._chunks, None)
+        return self._head
+
+    @property
+    def single(self) -> bool:
+        """True when the first chunk is the whole text."""
+        self.head()
+        return self._next is None
+
+    def rest(self) -> Iterator[tuple[bytes, bool]]:
+        """(chunk, is it the last) for the chunks after :meth:`head`."""
+        self.head()
+        while self._next is not None:
+            chunk = self._next
+            self._next = None  # held by the caller now, not twice
+            assert self._chunks is not None
+            self._next = next(self._chunks, None)
+            yield chunk, self._next is None
+
+    def read_all(self) -> bytes:
+        """The whole text as one bytes object; InputError 413 beyond ``WHOLE_TEXT_BYTES``."""
+        head = self.head()
+        if self._next is None:
+            return head
+        out = bytearray(head)
+        for chunk, _ in self.rest():
+            out += chunk
+            if len(out) > WHOLE_TEXT_BYTES:
+                raise InputError(
+                    f"{self.name}: decompresses to more than {WHOLE_TEXT_BYTES} bytes, the "
+                    "limit for a file read whole (a zip or an app export); a plain or gzipped "
+                    "CSV has no such limit",
+                    status_code=413,
+                )
+        return bytes(out)
+
+    def close(self) -> None:
+        if self._chunks is not None:
+            self._chunks.close()
+        if self._close is not None:
+            self._close()
+
+    def __enter__(self) -> TextSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_text(source: Any, filename: str | None, budget: Budget) -> TextSource:
+    """A :class:`TextSource` over a path, bytes or a binary file object; ``filename`` names it
+    in messages (default: the path's name, ``<bytes>`` or the file object's name)."""
+    if isinstance(source, (str, Path)):
+        path = Path(source)
+        try:
+            fh: IO[bytes] = open(path, "rb")  # noqa: SIM115 - closed by TextSource.close
+        except FileNotFoundError:
+            raise InputError(f"{path}: no such file", status_code=404) from None
+        except IsADirectoryError:
+            raise InputError(f"{path}: is a directory, not a log file") from None
+        except OSError as exc:
+            raise InputError(f"{path}: cannot be read ({exc.strerror})") from None
+        return TextSource(fh.read, filename or path.name, budget, fh.close)
+    if isinstance(source, (bytes, bytearray, memoryview)):
+        view = memoryview(source)
+        pos = 0
+
+        def read_view(n: int) -> bytes:
+            nonlocal pos
+            out = bytes(view[pos : pos + n])
+            pos += len(out)
+            return out
+
+        return TextSource(read_view, filename or "<bytes>", budget)
+    read = getattr(source, "read", None)
+    if read is None:
+        raise InputError(f"cannot read a log from a {type(source).__name__}")
+    name = filename or str(getattr(source, "name", "") or "<buffer>")
+    name = Path(name).name if name and not name.startswith("<") else name
+
+    def read_file(n: int) -> bytes:
+        out = read(n)
+        return out.encode("utf-8") if isinstance(out, str) else bytes(out)
+
+    return TextSource(read_file, name, budget)

@@ -1,0 +1,220 @@
+"""A long text log read chunk by chunk gives what the whole text gives.
+
+The oracle is the loader's whole-text path (``CHUNK_BYTES`` larger than the file): the same
+arrays bit for bit, the same units and warnings, and for a broken file the same message,
+naming the same line, wherever the chunk boundaries fall. Then the stream itself: gzip members,
+the budget and the row limit stop it early, and a chunk never ends inside a line.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import zlib
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+
+from imulab.core.log import ImuLog
+from imulab.errors import InputError
+from imulab.io import stream
+from imulab.io.export import write_csv
+from imulab.io.loader import load
+from imulab.sim import simulate
+
+FIELDS = ("t", "acc", "gyr", "mag", "q_ref", "movement")
+SMALL_CHUNK = 8192  # bytes: a 30 s log at 100 Hz (about 700 kB of text) is some 90 chunks
+
+
+def _csv(duration: float = 30.0, sensor: str = "mpu6050") -> bytes:
+    buf = io.BytesIO()
+    log = simulate(duration=duration, rate=100.0, profile="static", sensor=sensor).log
+    write_csv(buf, log)
+    return buf.getvalue()
+
+
+def _lines(data: bytes) -> tuple[list[bytes], int]:
+    """The lines of ``data`` and the index of its first data row."""
+    lines = data.split(b"\n")
+    return lines, next(i for i, line in enumerate(lines) if line[:1].isdigit())
+
+
+def _both(
+    monkeypatch: pytest.MonkeyPatch, read: Callable[[], ImuLog], chunk: int = SMALL_CHUNK
+) -> tuple[ImuLog | str, ImuLog | str]:
+    """(whole-text result, chunked result): a log or the InputError's message."""
+    out: list[ImuLog | str] = []
+    for size in (1 << 40, chunk):
+        monkeypatch.setattr(stream, "CHUNK_BYTES", size)
+        try:
+            out.append(read())
+        except InputError as exc:
+            out.append(str(exc))
+    return out[0], out[1]
+
+
+def _assert_same(whole: ImuLog | str, chunked: ImuLog | str) -> None:
+    assert type(whole) is type(chunked), (whole, chunked)
+    if isinstance(whole, str):
+        assert chunked == whole
+        return
+    assert isinstance(chunked, ImuLog)
+    for field in FIELDS:
+        a, b = getattr(whole, field), getattr(chunked, field)
+        assert (a is None) == (b is None), field
+        if a is not None:
+            np.testing.assert_array_equal(a, b, err_msg=field)
+    assert chunked.rate == whole.rate
+    assert dict(chunked.units) == dict(whole.units)
+    assert dict(chunked.mapping) == dict(whole.mapping)
+    assert list(chunked.warnings) == list(whole.warnings)
+
+
+def test_chunked_log_is_the_whole_text_log(monkeypatch: pytest.MonkeyPatch) -> None:
+    data = _csv()
+    whole, chunked = _both(monkeypatch, lambda: load(data, filename="x.csv"))
+    _assert_same(whole, chunked)
+    assert isinstance(chunked, ImuLog) and chunked.n == 3000
+
+
+@pytest.mark.parametrize("chunk", [4096, 5000, 65536])
+def test_gzip_chunked_at_any_size_is_the_same(monkeypatch: pytest.MonkeyPatch, chunk: int) -> None:
+    data = gzip.compress(_csv(20.0))
+    whole, chunked = _both(monkeypatch, lambda: load(data, filename="x.csv.gz"), chunk)
+    _assert_same(whole, chunked)
+
+
+def test_comments_blank_lines_and_integer_time(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Comment and blank lines in later chunks, nanosecond integer time: same log, and a later
+    error still names its line in the file."""
+    lines, first = _lines(_csv(20.0))
+    header = lines[first - 1].split(b",")
+    assert header[0] == b"t"
+    rows = []
+    for k, line in enumerate(lines[first:]):
+        if not line:
+            continue
+        cells = line.split(b",")
+        cells[0] = str(1_700_000_000_000_000_000 + 10_000_000 * k).encode()
+        rows.append(b",".join(cells))
+        if k % 400 == 7:
+            rows += [b"# a note in the middle", b""]
+    text = b"\n".join([b"t_ns," + b",".join(header[1:]), *rows]) + b"\n"
+    whole, chunked = _both(monkeypatch, lambda: load(text, filename="ns.csv"))
+    _assert_same(whole, chunked)
+    broken = text.replace(rows[-30], rows[-30].replace(b",", b",x", 1))
+    whole, chunked = _both(monkeypatch, lambda: load(broken, filename="ns.csv"))
+    _assert_same(whole, chunked)
+    assert isinstance(chunked, str) and "holds text" in chunked and "line" in chunked
+
+
+@pytest.mark.parametrize(
+    "damage",
+    ["nan", "backwards", "fields", "incomplete_last", "quaternion", "text_time"],
+)
+def test_a_fault_late_in_the_file_gets_the_same_message(
+    monkeypatch: pytest.MonkeyPatch, damage: str
+) -> None:
+    lines, first = _lines(_csv(20.0))
+    k = first + 1700  # well past the first chunk
+    cells = lines[k].split(b",")
+    if damage == "nan":
+        cells[2] = b"nan"
+    elif damage == "backwards":
+        cells[0] = b"1.0"
+    elif damage == "fields":
+        cells = cells[:-2]
+    elif damage == "quaternion":
+        cells[10] = b"3.0"
+    elif damage == "text_time":
+        cells[0] = b"noon"
+    if damage == "incomplete_last":
+        while not lines[-1]:
+            lines.pop()
+        lines[-1] = b",".join(lines[-1].split(b",")[:4])
+    else:
+        lines[k] = b",".join(cells)
+    data = b"\n".join(lines)
+    whole, chunked = _both(monkeypatch, lambda: load(data, filename="late.csv"))
+    _assert_same(whole, chunked)
+    if damage != "incomplete_last":
+        assert isinstance(chunked, str) and f"line {k + 1}" in chunked, chunked
+
+
+def test_trailing_note_rows_in_the_last_chunk(monkeypatch: pytest.MonkeyPatch) -> None:
+    data = _csv(20.0).rstrip(b"\n") + b"\n,,,,,,,,,,,,,,\nStep: 0.01 = 1/100,,,,,,,,,,,,,,\n"
+    whole, chunked = _both(monkeypatch, lambda: load(data, filename="notes.csv"))
+    _assert_same(whole, chunked)
+    assert isinstance(chunked, ImuLog)
+    assert any("note rows" in w for w in chunked.warnings)
+
+
+def test_row_limit_stops_the_stream_early(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A file over the row limit is refused after about the limit's rows, not all of them."""
+    data = gzip.compress(_csv(60.0))
+    seen = []
+    real = stream.line_chunks
+
+    def counting(blocks: Iterator[bytes], size: int) -> Iterator[bytes]:
+        for chunk in real(blocks, size):
+            seen.append(len(chunk))
+            yield chunk
+
+    monkeypatch.setattr(stream, "CHUNK_BYTES", SMALL_CHUNK)
+    monkeypatch.setattr(stream, "line_chunks", counting)
+    with pytest.raises(InputError, match="more than 2000 rows") as exc:
+        load(data, filename="long.csv.gz", max_rows=2000)  # of 6000
+    assert exc.value.status_code == 413
+    assert sum(seen) < len(gzip.decompress(data)) / 2
+
+
+def test_budget_stops_the_gunzip_at_the_limit() -> None:
+    bomb = gzip.compress(b"t,acc_x,acc_y,acc_z\n" + b"0,0,0,0\n" * 4_000_000)  # 32 MB of text
+    source = stream.open_text(bomb, "bomb.csv.gz", stream.Budget(1 << 20))
+    with pytest.raises(InputError, match="decompresses to more than 1048576 bytes"):
+        source.read_all()
+
+
+def test_gunzip_blocks_read_every_member_and_stop_at_garbage() -> None:
+    parts = [b"a,b\n" * 1000, b"1,2\n" * 70000, b"3,4\n"]
+    blob = b"".join(gzip.compress(p) for p in parts) + b"trailing"
+    pos = 0
+
+    def read(n: int) -> bytes:
+        nonlocal pos
+        out = blob[pos : pos + n]
+        pos += len(out)
+        return out
+
+    blocks = list(stream.gunzip_blocks(read))
+    assert b"".join(blocks) == b"".join(parts)
+    assert max(len(b) for b in blocks) <= stream.DECOMPRESS_STEP
+    truncated = gzip.compress(parts[1])[:-20]
+    with pytest.raises(InputError, match="truncated"):
+        stream.open_text(truncated, "t.csv.gz", stream.Budget(1 << 30)).read_all()
+    corrupt = bytearray(gzip.compress(parts[1]))
+    corrupt[40:60] = b"\xff" * 20
+    with pytest.raises(InputError, match="corrupt"):
+        stream.open_text(bytes(corrupt), "c.csv.gz", stream.Budget(1 << 30)).read_all()
+    assert zlib  # the module the stream decompresses with
+
+
+def test_line_chunks_end_at_line_breaks() -> None:
+    text = b"".join(b"%d,%d\n" % (i, i * i) for i in range(20000))
+    blocks = (text[i : i + 777] for i in range(0, len(text), 777))
+    chunks = list(stream.line_chunks(blocks, 4000))
+    assert b"".join(chunks) == text
+    assert all(c.endswith(b"\n") for c in chunks)
+    assert len(chunks) > 20
+
+
+def test_a_path_is_streamed_from_the_file(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: pytest.TempPathFactory
+) -> None:
+    data = _csv(20.0)
+    path = tmp_path / "x.csv.gz"  # type: ignore[operator]
+    path.write_bytes(gzip.compress(data))
+    whole, chunked = _both(monkeypatch, lambda: load(path))
+    _assert_same(whole, chunked)
+    _assert_same(load(data, filename="x.csv"), chunked)
