@@ -99,9 +99,11 @@ def _free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def measure_server(path: Path) -> dict[str, Any]:
-    """The page's upload of ``path`` against a fresh ``imulab serve``: per-step times and the
-    server's peak RSS over the whole request sequence."""
+def measure_server(path: Path, flow: str = "page") -> dict[str, Any]:
+    """An upload of ``path`` against a fresh ``imulab serve``: per-step times and the server's
+    peak RSS over the whole request sequence. ``flow`` "page": dry run, confirm, first plots
+    (what the dashboard does); "direct": one ``POST /datasets`` (what a script does), then
+    the first plots."""
     import httpx  # lazy: only the server mode needs it
 
     port = _free_port()
@@ -120,7 +122,7 @@ def measure_server(path: Path) -> dict[str, Any]:
                         time.sleep(0.1)
                 idle = _pid_kb(server.pid, "VmRSS") * 1024
                 Path(f"/proc/{server.pid}/clear_refs").write_text("5")
-                steps = _page_upload(client, base, path)
+                steps = _page_upload(client, base, path, flow == "direct", server.pid)
             peak = _pid_kb(server.pid, "VmHWM") * 1024
         finally:
             server.terminate()
@@ -134,24 +136,28 @@ def measure_server(path: Path) -> dict[str, Any]:
     }
 
 
-def _page_upload(client: Any, base: str, path: Path) -> dict[str, Any]:
-    """Dry run, confirm, Allan and the raw windows, as the page asks for them; seconds each."""
+def _page_upload(client: Any, base: str, path: Path, direct: bool, pid: int) -> dict[str, Any]:
+    """Dry run and confirm (or one direct upload), then the Allan answer and the raw windows,
+    as the page asks for them; seconds each, and the server's peak RSS up to stored."""
     steps: dict[str, Any] = {}
     t0 = time.perf_counter()
+    params: dict[str, Any] = {"filename": path.name} if direct else {"dry_run": 1}
     with open(path, "rb") as fh:
         r = client.post(
             f"{base}/datasets",
-            params={"dry_run": 1, "filename": path.name},
+            params={"filename": path.name, **params},
             content=fh,
             headers={"Content-Type": "application/octet-stream"},
         )
     r.raise_for_status()
     answer = r.json()
     steps["parsed_s"] = time.perf_counter() - t0
-    r = client.post(f"{base}/uploads/{answer['upload_id']}/confirm", json={})
-    r.raise_for_status()
+    if not direct:
+        r = client.post(f"{base}/uploads/{answer['upload_id']}/confirm", json={})
+        r.raise_for_status()
     dataset = r.json()["dataset"]
     steps["stored_s"] = time.perf_counter() - t0
+    steps["stored_peak_rss_bytes"] = _pid_kb(pid, "VmHWM") * 1024
     t1 = time.perf_counter()
     client.get(f"{base}/datasets/{dataset['id']}/allan").raise_for_status()
     channels = ",".join(answer["preview"]["channels"])
@@ -170,12 +176,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--server", action="store_true", help="measure a real `imulab serve` over the request"
     )
+    parser.add_argument(
+        "--flow",
+        choices=("page", "direct"),
+        default="page",
+        help="with --server: the page's dry run + confirm, or one direct POST /datasets",
+    )
     args = parser.parse_args(argv)
     if args.file is None and not args.quick:
         parser.error("give a FILE or --quick")
     with tempfile.TemporaryDirectory() as folder:
         path = quick_file(Path(folder), QUICK_ROWS) if args.quick else args.file
-        result = measure_server(path) if args.server else measure(path)
+        result = measure_server(path, args.flow) if args.server else measure(path)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -183,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.server:
         steps = result["steps"]
         print(
-            f"server: idle RSS {result['idle_rss_bytes'] / 1e6:.1f} MB, peak RSS "
+            f"server ({args.flow}): idle RSS {result['idle_rss_bytes'] / 1e6:.1f} MB, peak RSS "
+            f"{steps['stored_peak_rss_bytes'] / 1e6:.1f} MB up to stored, "
             f"{result['peak_rss_bytes'] / 1e6:.1f} MB over the upload and the first plots"
         )
         print(

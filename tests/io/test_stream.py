@@ -71,11 +71,17 @@ def _assert_same(whole: ImuLog | str, chunked: ImuLog | str) -> None:
     assert list(chunked.warnings) == list(whole.warnings)
 
 
-def test_chunked_log_is_the_whole_text_log(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("max_rows", [None, 3000, 10**6])
+def test_chunked_log_is_the_whole_text_log(
+    monkeypatch: pytest.MonkeyPatch, max_rows: int | None
+) -> None:
+    """With a row limit the triads are filled into arrays allocated at the limit, without one
+    chunk blocks are joined: both give the whole-text log."""
     data = _csv()
-    whole, chunked = _both(monkeypatch, lambda: load(data, filename="x.csv"))
+    whole, chunked = _both(monkeypatch, lambda: load(data, filename="x.csv", max_rows=max_rows))
     _assert_same(whole, chunked)
     assert isinstance(chunked, ImuLog) and chunked.n == 3000
+    assert chunked.acc is not None and chunked.acc.flags.c_contiguous
 
 
 @pytest.mark.parametrize("chunk", [4096, 5000, 65536])

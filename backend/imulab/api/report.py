@@ -21,7 +21,6 @@ from imulab.api.deps import ServicesDep
 from imulab.errors import InputError
 from imulab.service import datasheet, report
 from imulab.service.store import Store, check_id
-from imulab.viz.figures import allan_figure, attitude_figure, plt
 
 router = APIRouter(tags=["report"])
 MAX_SPEC_CHARS = 20_000
@@ -29,6 +28,8 @@ MAX_SPEC_CHARS = 20_000
 
 def figure_svg(fig: Any) -> str:
     """A matplotlib figure as an inline ``<svg>`` element (no XML prolog, no metadata block)."""
+    from imulab.viz.figures import plt  # lazy: matplotlib only when a report is drawn
+
     buf = io.StringIO()
     try:
         fig.savefig(buf, format="svg", metadata={"Date": None})
@@ -63,6 +64,8 @@ def render(
     check: dict[str, Any] | None,
 ) -> str:
     """The report's HTML: figures drawn, the newest finished run looked up (CPU: on the pool)."""
+    from imulab.viz.figures import allan_figure, attitude_figure  # lazy: matplotlib
+
     run = report.newest_done_run(store, meta["id"])
     allan_svg = figure_svg(allan_figure(allan)) if allan.get("sensors") else ""
     attitude_svg = ""

@@ -31,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         default=True,
         help="store a simulated demo log when the store is empty (default on)",
     )
-    p.add_argument("--max-upload-mb", type=float, default=None, help="upload limit (default 512)")
+    p.add_argument("--max-upload-mb", type=float, default=None, help="upload limit (default 1024)")
     p.add_argument("--log-level", default="info", help="uvicorn log level (default info)")
     p.set_defaults(func=run)
 

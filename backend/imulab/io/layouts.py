@@ -164,7 +164,7 @@ def _android_groups(line: str) -> tuple[float, dict[int, tuple[str, str, str]]] 
         groups = {}
         for i in range(1, len(cells), 4):
             sid = float(cells[i])
-            if sid != int(sid) or not 0 < sid < 100:
+            if not 0 < sid < 100 or sid != int(sid):  # range first: int(inf) raises
                 return None
             float(cells[i + 1]), float(cells[i + 2]), float(cells[i + 3])
             groups[int(sid)] = (cells[i + 1], cells[i + 2], cells[i + 3])

@@ -65,22 +65,48 @@ class Parsed:
     """The parsed columns handed to :func:`build`, which drops each column once it holds its
     converted copy: the log's arrays replace the parsed ones instead of adding to them.
 
-    ``uses`` counts the channels read from each column (a column mapped to two channels is
-    dropped after the second).
+    ``table`` holds parsed columns; ``stacked`` maps the column names of a sensor or the
+    quaternion to their (n, k) float64 array already stacked (a long text fills these chunk by
+    chunk). ``uses`` counts the channels read from each column (a column mapped to two
+    channels is dropped after the second).
     """
 
-    def __init__(self, table: pa.Table) -> None:
+    def __init__(self, table: pa.Table, stacked: dict[tuple[str, ...], np.ndarray] | None = None):
         self.table = table
+        self.stacked = dict(stacked or {})
         self.uses: Counter[str] = Counter()
+
+    @property
+    def num_rows(self) -> int:
+        if self.table.num_columns or not self.stacked:
+            return int(self.table.num_rows)
+        return int(next(iter(self.stacked.values())).shape[0])
 
     def take(self, names: list[str]) -> np.ndarray:
         """The float columns ``names`` as an (n, k) float64 array, then :meth:`drop` them."""
-        values = _stack(self.table, names)
+        values = self.stacked.pop(tuple(names), None)
+        if values is None:
+            values = _stack(self.table, names)
         self.drop(names)
         return values
 
+    def gather(self, names: list[str]) -> np.ndarray:
+        """The float columns ``names`` as a new (n, k) array (from the table or the stacks)."""
+        where = {c: (arr, j) for key, arr in self.stacked.items() for j, c in enumerate(key)}
+        parts = [
+            where[c][0][:, where[c][1]] if c in where else _float_column(self.table, c)
+            for c in names
+        ]
+        return np.column_stack(parts)
+
+    def keep_rows(self, keep: np.ndarray) -> None:
+        """Keep the rows where the (n,) bool ``keep`` is True, in the table and the stacks."""
+        self.table = self.table.filter(pa.array(keep))
+        self.stacked = {k: np.ascontiguousarray(v[keep]) for k, v in self.stacked.items()}
+
     def drop(self, names: list[str]) -> None:
         """One use of each of ``names`` done; a column without uses left leaves the table."""
+        self.stacked.pop(tuple(names), None)
         gone = []
         for name in names:
             self.uses[name] -= 1
@@ -134,17 +160,16 @@ def build(
     holder = parsed if isinstance(parsed, Parsed) else Parsed(parsed)
     names = unique(text.names)
     holder.uses = Counter(names[i] for i in channels.values())
-    n = holder.table.num_rows
+    n = holder.num_rows
     if n < MIN_SAMPLES:
         raise InputError(f"{text.name}: {n} samples, at least {MIN_SAMPLES} are needed")
     src_mapping = {key: text.names[index] for key, index in channels.items()}
     column = None
     if "t" in channels:
-        holder.table, column = _drop_repeats(text, holder.table, channels, names, warnings)
+        column = _drop_repeats(text, holder, channels, names, warnings)
 
-    t, t_unit, t0 = _time(text, holder.table, channels, names, units, mapping, warnings, column)
-    if "t" in channels:
-        holder.drop([names[channels["t"]]])
+    t, t_unit, t0 = _time(text, holder, channels, names, units, mapping, warnings, column)
+    del column
     out_units: dict[str, str] = {"t": t_unit}
     sensors: dict[str, np.ndarray | None] = {}
     for group in _SENSORS:
@@ -214,39 +239,42 @@ def build(
 
 
 def _drop_repeats(
-    text: Text, table: pa.Table, channels: dict[str, int], names: list[str], warnings: list[str]
-) -> tuple[pa.Table, tuple[np.ndarray, bool, np.ndarray] | None]:
+    text: Text, holder: Parsed, channels: dict[str, int], names: list[str], warnings: list[str]
+) -> tuple[np.ndarray, bool, np.ndarray]:
     """Drop rows that repeat the row before exactly (time and every channel read; x-IMU3 logs
     write some rows twice), with a warning and their count. A repeated time with other values
-    is left for :func:`_time` to refuse (with the options that fix it). Returns the table and
-    its time column (:func:`_time_column`; None when rows were dropped)."""
+    is left for :func:`_time` to refuse (with the options that fix it). Returns the time
+    column (:func:`_time_column`, of the rows kept); the parsed time column leaves the table."""
     tname = names[channels["t"]]
-    column = _time_column(text, table, tname)
+    column = _time_column(text, holder.table, tname)
+    holder.drop([tname])
     raw = column[2]
     if raw.size < 2 or not np.all(np.isfinite(raw)):
-        return table, column
-    same = np.flatnonzero(np.diff(raw) == 0) + 1
+        return column
+    same = np.flatnonzero(raw[1:] == raw[:-1]) + 1  # (finite: == is diff == 0, no temporary)
     if same.size == 0:
-        return table, column
+        return column
     cols = [names[i] for k, i in channels.items() if k not in ("t", "movement")]
     if not cols:
-        return table, column
-    values = np.column_stack([_float_column(table, c) for c in cols])
+        return column
+    values = holder.gather(cols)
     prev, cur = values[same - 1], values[same]
     equal = np.all((cur == prev) | (np.isnan(cur) & np.isnan(prev)), axis=1)
     if not equal.any():
-        return table, column
+        return column
     keep = np.ones(raw.size, bool)
     keep[same[equal]] = False
     warnings.append(
         f"dropped {int(equal.sum())} exact duplicate rows (same time and values as the row before)"
     )
-    return table.filter(pa.array(keep)), None
+    holder.keep_rows(keep)
+    rel, is_int, raw = column  # the first row is never a repeat: rel stays relative to it
+    return rel[keep], is_int, raw[keep]
 
 
 def _time(
     text: Text,
-    table: pa.Table,
+    holder: Parsed,
     channels: dict[str, int],
     names: list[str],
     units: dict[str, str | None],
@@ -256,7 +284,7 @@ def _time(
 ) -> tuple[np.ndarray, str, float]:
     """(t (n,) s from 0, source unit, first timestamp in s as written); ``column`` is the time
     column already read (:func:`_time_column`)."""
-    n = table.num_rows
+    n = holder.num_rows
     if "t" not in channels:
         rate = (mapping or {}).get("rate")
         if rate is None:
@@ -271,7 +299,7 @@ def _time(
         warnings.append(f"no time column: t = i / {float(rate):g} Hz")
         return np.arange(n, dtype=np.float64) / float(rate), "none", float("nan")
     name = names[channels["t"]]
-    rel, _is_int, raw = column if column is not None else _time_column(text, table, name)
+    rel, _is_int, raw = column if column is not None else _time_column(text, holder.table, name)
     bad = ~np.isfinite(raw)
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
@@ -301,18 +329,22 @@ def _time(
         imulab_layout = text.names[channels["t"]] == "t" and any(
             f"{g}_x" in text.names for g in _SENSORS
         )
-        unit = _guess_time_unit(float(np.median(steps)), canonical=imulab_layout)
+        median_step = float(np.median(steps))
+        unit = _guess_time_unit(median_step, canonical=imulab_layout)
         if unit != "s":
             warnings.append(
                 f"time column {name!r} has no unit: read as {unit} from its median step "
-                f"{float(np.median(steps)):.6g}; override with " + units_hint("t")
+                f"{median_step:.6g}; override with " + units_hint("t")
             )
     scale = UNIT_SCALE["t"][unit]
     t = rel * scale if scale != 1.0 else rel
+    del rel
     if unit != "s":
         warnings.append(f"time converted from {unit} to s")
+    if scale != 1.0:  # the steps of t itself (in s), not the scaled steps: the same rate bits
+        steps = np.diff(t)
     with np.errstate(divide="ignore", over="ignore"):
-        rate = 1.0 / float(np.median(np.diff(t)))
+        rate = 1.0 / float(np.median(steps, overwrite_input=True))  # steps are not used again
     check_rate(rate, f"{text.name}: the sample rate (1 / median step of {name!r} in {unit})")
     return np.ascontiguousarray(t, dtype=np.float64), unit, float(raw[0]) * scale
 
@@ -458,22 +490,24 @@ def _quaternion(
 ) -> np.ndarray | None:
     """The reference (n, 4) wxyz from the columns ``cols`` read into ``q`` (changed in place):
     all-zero rows NaN (missing), renormalized; None when the columns hold no quaternion."""
-    inf = np.isinf(q)
-    if inf.any():
+    finite = all(bool(np.isfinite(b).all()) for b in _blocks(q))  # usual: no NaN/inf checks
+    inf = None if finite else np.isinf(q)
+    if inf is not None and inf.any():
         rows, axes = np.nonzero(inf)
         raise InputError(
             f"{text.name}: column {cols[int(axes[0])]!r} is infinite at line "
             f"{line_of(text, int(rows[0]))}"
         )
-    zero = np.all(q == 0.0, axis=1)
-    partial = np.isnan(q).any(axis=1) & ~np.isnan(q).all(axis=1)
+    zero = np.concatenate([np.all(b == 0.0, axis=1) for b in _blocks(q)])
+    nan = None if finite else np.isnan(q)
+    partial = np.zeros(0, bool) if nan is None else nan.any(axis=1) & ~nan.all(axis=1)
     if partial.any():
         row = int(np.flatnonzero(partial)[0])
         raise InputError(
             f"{text.name}: quaternion row at line {line_of(text, row)} is partly NaN "
             f"({', '.join(cols)} must be all numbers or all NaN)"
         )
-    missing = zero | np.isnan(q[:, 0])
+    missing = zero if nan is None else zero | nan[:, 0]
     if missing.all():
         if zero.all() and src_mapping.get("qw", "").lower().startswith("field.orientation"):
             warnings.append(
@@ -488,29 +522,50 @@ def _quaternion(
         q[zero] = np.nan
         warnings.append(f"{int(zero.sum())} all-zero quaternion rows treated as missing (NaN)")
     norm = _row_norms(q)
-    dev = np.abs(norm - 1.0)
-    valid = ~np.isnan(dev)
-    worst = int(np.flatnonzero(valid)[np.argmax(dev[valid])])
-    if dev[worst] > QUAT_NORM_TOL:
+    worst, worst_dev = _farthest_from_one(norm)
+    if worst_dev > QUAT_NORM_TOL:
         raise InputError(
             f"{text.name}: quaternion columns {', '.join(cols)} are not unit norm "
             f"(|q| = {norm[worst]:.6g} at line {line_of(text, worst)})"
         )
-    if dev[worst] > 1e-6:
-        q /= norm[:, None]
-        warnings.append(f"quaternions renormalized (largest | |q| - 1 | was {dev[worst]:.2g})")
+    if worst_dev > 1e-6:
+        for start in range(0, q.shape[0], _BLOCK_ROWS):
+            q[start : start + _BLOCK_ROWS] /= norm[start : start + _BLOCK_ROWS, None]
+        warnings.append(f"quaternions renormalized (largest | |q| - 1 | was {worst_dev:.2g})")
     n_missing = int(missing.sum())
     if n_missing:
         warnings.append(f"reference quaternion missing (NaN) in {n_missing} of {q.shape[0]} rows")
     return np.ascontiguousarray(q)
 
 
-def _row_norms(values: np.ndarray, block: int = 1 << 20) -> np.ndarray:
+_BLOCK_ROWS = 1 << 20  # rows a whole-log check takes at a time (its temporaries stay small)
+
+
+def _blocks(values: np.ndarray) -> list[np.ndarray]:
+    """``values`` as views of ``_BLOCK_ROWS`` rows."""
+    return [values[i : i + _BLOCK_ROWS] for i in range(0, max(values.shape[0], 1), _BLOCK_ROWS)]
+
+
+def _row_norms(values: np.ndarray) -> np.ndarray:
     """|row| of an (n, k) array, computed in blocks of rows (no (n, k) temporary)."""
     out = np.empty(values.shape[0])
-    for start in range(0, values.shape[0], block):
-        out[start : start + block] = np.linalg.norm(values[start : start + block], axis=1)
+    for start in range(0, values.shape[0], _BLOCK_ROWS):
+        stop = start + _BLOCK_ROWS
+        out[start:stop] = np.linalg.norm(values[start:stop], axis=1)
     return out
+
+
+def _farthest_from_one(norm: np.ndarray) -> tuple[int, float]:
+    """(first row, | |q| - 1 |) of the norm farthest from 1, NaN rows skipped (-1, -1: none)."""
+    worst, worst_dev = -1, -1.0
+    for start in range(0, norm.shape[0], _BLOCK_ROWS):
+        dev = np.abs(norm[start : start + _BLOCK_ROWS] - 1.0)
+        if np.isnan(dev).all():
+            continue
+        j = int(np.nanargmax(dev))
+        if dev[j] > worst_dev:
+            worst, worst_dev = start + j, float(dev[j])
+    return worst, worst_dev
 
 
 #: Most still samples the quaternion-order check looks at (evenly spread over the log).
@@ -575,7 +630,8 @@ def _check_quaternion_order(
 
 def _movement(text: Text, column: pa.ChunkedArray, name: str) -> np.ndarray:
     """The (n,) bool mask from a text column of 0/1 (or 0.0/1.0, true/false, yes/no)."""
-    cells = pc.utf8_lower(pc.utf8_trim_whitespace(column))
+    plain = set(pc.unique(column).to_pylist()) <= {"0", "1"}  # the usual case: no rewriting
+    cells = column if plain else pc.utf8_lower(pc.utf8_trim_whitespace(column))
     true = pc.is_in(cells, value_set=pa.array(["1", "1.0", "true", "yes"]))
     false = pc.is_in(cells, value_set=pa.array(["0", "0.0", "false", "no"]))
     first_bad = pc.index(pc.or_(true, false), False).as_py()
@@ -606,6 +662,9 @@ def held_updates(values: np.ndarray) -> np.ndarray | None:
     least ``HELD_MIN_UPDATES`` times.
     """
     if values.shape[0] < 3:
+        return None
+    first = values[1:, 0] == values[:-1, 0]  # a repeat repeats the x axis: an exact bound first
+    if float(first.mean()) <= HELD_SHARE:
         return None
     same = np.all(values[1:] == values[:-1], axis=1)
     if float(same.mean()) <= HELD_SHARE:

@@ -29,6 +29,9 @@ from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 
 SENSOR_UNIT = {"acc": "m/s^2", "gyr": "rad/s"}
+#: Scratch the sensors computed side by side may hold at once (bytes): all three for a log of
+#: up to 7 M samples, one at a time beyond 22 M.
+PARALLEL_BYTES = 512 << 20
 
 
 def _per_axis(value: Any) -> list[float | None]:
@@ -162,8 +165,10 @@ def allan_summary(log: ImuLog, taus: str | np.ndarray = "octave") -> dict[str, A
             return res, None, "; ".join(n for n in (moving, str(exc)) if n)
 
     sensors = log.sensors()
-    # the C core releases the GIL: the sensors run side by side
-    with ThreadPoolExecutor(max_workers=max(1, len(sensors))) as pool:
+    # the C core releases the GIL: the sensors run side by side, as many as PARALLEL_BYTES of
+    # scratch allow (each holds a copy of its (n, 3) samples while the kernel runs)
+    workers = max(1, min(len(sensors), PARALLEL_BYTES // max(1, 24 * log.n)))
+    with ThreadPoolExecutor(max_workers=workers) as pool:
         results = dict(zip(sensors, pool.map(one, sensors), strict=True))
     for sensor, (res, fit, note) in results.items():
         fits[sensor] = fit

@@ -55,7 +55,7 @@ class Settings:
     """
 
     data_dir: Path = field(default_factory=lambda: Path("imulab-data"))
-    max_upload_bytes: int = 512 * MIB
+    max_upload_bytes: int = 1024 * MIB  # a gzipped CSV of 20 M rows (the sample limit) is 750 MB
     max_samples: int = 20_000_000
     max_concurrent_jobs: int = 2
     job_threshold_samples: int = 400_000

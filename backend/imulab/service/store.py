@@ -218,7 +218,7 @@ def log_columns(log: ImuLog) -> dict[str, np.ndarray]:
     return cols
 
 
-ROW_GROUP_ROWS = 1 << 20
+ROW_GROUP_ROWS = 1 << 18
 """Rows per Parquet row group: a write holds one group's contiguous copy, a read can skip."""
 
 

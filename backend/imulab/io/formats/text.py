@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 from imulab.core.log import ImuLog
@@ -23,6 +25,7 @@ from imulab.io.textread import (
     no_data,
     parse,
     trailing_notes,
+    unique,
 )
 
 
@@ -69,9 +72,91 @@ def read_text_chunks(
     if text.decimal_comma:
         warnings.append("decimal commas read as decimal points")
     channels, units = choose_columns(text, mapping, warnings)
-    tables, lines = _parse_chunks(text, rest, channels, max_rows, warnings)
+    stacks = Stacks(_groups(text, channels), max_rows)
+    tables, lines = _parse_chunks(text, rest, channels, max_rows, warnings, stacks)
     found = replace(text, row_lines=lines)
-    return build(found, Parsed(_join(tables, found)), channels, units, mapping, warnings)
+    parsed = Parsed(_join(tables, found), stacks.finish())
+    return build(found, parsed, channels, units, mapping, warnings)
+
+
+def _groups(text: Text, channels: dict[str, int]) -> list[tuple[str, ...]]:
+    """The columns of each sensor triad and of the quaternion as :func:`build` takes them,
+    where no other channel reads them too."""
+    names = unique(text.names)
+    reads = Counter(names[i] for i in channels.values())
+    groups = []
+    for keys in (*(tuple(f"{s}_{a}" for a in "xyz") for s in ("acc", "gyr", "mag")), _QUAT):
+        if all(k in channels for k in keys):
+            cols = tuple(names[channels[k]] for k in keys)
+            if all(reads[c] == 1 for c in cols):
+                groups.append(cols)
+    return groups
+
+
+_QUAT = ("qw", "qx", "qy", "qz")
+
+
+class Stacks:
+    """The (n, k) float64 arrays of column groups (a sensor's x, y, z), filled chunk by chunk.
+
+    Each chunk's columns are copied into place and dropped from its table at once, so a long
+    text never holds its parsed columns twice. With a row limit the arrays are allocated at
+    that size up front (``np.empty``: pages are resident only once written) and cut to the
+    rows read at the end; without one, each chunk's block is kept and the blocks are joined at
+    the end, a group at a time.
+    """
+
+    def __init__(self, groups: list[tuple[str, ...]], max_rows: int | None) -> None:
+        self.groups = groups
+        self.capacity = max_rows
+        self.arrays: dict[tuple[str, ...], np.ndarray] = {}
+        self.blocks: dict[tuple[str, ...], list[np.ndarray]] = {g: [] for g in groups}
+        self.rows = 0
+
+    def add(self, table: pa.Table) -> pa.Table:
+        """Copy the groups' columns of ``table`` in; the table without them."""
+        m = table.num_rows
+        if self.capacity is not None and self.rows + m > self.capacity:
+            return table  # over the row limit: the caller refuses the file
+        for cols in self.groups:
+            if self.capacity is None:
+                block = np.empty((m, len(cols)))
+                self.blocks[cols].append(block)
+                _fill(block, table, cols, 0)
+            else:
+                arr = self.arrays.get(cols)
+                if arr is None:
+                    arr = self.arrays[cols] = np.empty((self.capacity, len(cols)))
+                _fill(arr, table, cols, self.rows)
+            table = table.drop_columns(list(cols))
+        self.rows += m
+        return table
+
+    def finish(self) -> dict[tuple[str, ...], np.ndarray]:
+        """The arrays, each of the rows added (C-contiguous, owning their data)."""
+        out: dict[tuple[str, ...], np.ndarray] = {}
+        for cols in self.groups:
+            if self.capacity is None:
+                blocks = self.blocks.pop(cols)
+                out[cols] = np.concatenate(blocks) if blocks else np.empty((0, len(cols)))
+                blocks.clear()
+            else:
+                arr = self.arrays.pop(cols, None)
+                if arr is None:
+                    arr = np.empty((0, len(cols)))
+                arr.resize((self.rows, len(cols)), refcheck=False)  # shrinks: no copy
+                out[cols] = arr
+        return out
+
+
+def _fill(out: np.ndarray, table: pa.Table, cols: tuple[str, ...], row0: int) -> None:
+    """Write the float columns ``cols`` of ``table`` into ``out`` from row ``row0`` on."""
+    for j, name in enumerate(cols):
+        row = row0
+        for chunk in table.column(name).chunks:
+            values = chunk.to_numpy(zero_copy_only=False)
+            out[row : row + values.shape[0], j] = values
+            row += values.shape[0]
 
 
 def _parse_chunks(
@@ -80,9 +165,11 @@ def _parse_chunks(
     channels: dict[str, int],
     max_rows: int | None,
     warnings: list[str],
+    stacks: Stacks,
 ) -> tuple[list[pa.Table], RowLines]:
-    """Each chunk's parsed table (``first`` located, then ``rest`` as it comes) and where
-    their rows are in the file; InputError 413 as soon as the rows pass ``max_rows``."""
+    """Each chunk's parsed table (``first`` located, then ``rest`` as it comes; the columns
+    of ``stacks``' groups go into it) and where their rows are in the file; InputError 413 as
+    soon as the rows pass ``max_rows``."""
     tables: list[pa.Table] = []
     lines = RowLines()
     rows = 0
@@ -94,7 +181,9 @@ def _parse_chunks(
         if table.num_columns:
             lines.add(rows, text, table.num_rows, breaks)
             rows += table.num_rows
-            tables.append(table)
+            tables.append(stacks.add(table))
+            del table
+            PARSE_POOL.release_unused()
         if max_rows is not None and rows > max_rows:
             raise InputError(
                 f"{first.name}: more than {max_rows} rows (the limit)", status_code=413
@@ -126,6 +215,9 @@ def _join(tables: list[pa.Table], text: Text) -> pa.Table:
     chunk read it as text)."""
     if not tables:
         raise no_data(text)
+    if not tables[0].num_columns:  # every column went into the stacks
+        tables.clear()
+        return pa.table({})
     types = {name: {t.schema.field(name).type for t in tables} for name in tables[0].column_names}
     for name, kinds in types.items():
         if len(kinds) == 1:
