@@ -148,6 +148,21 @@ def test_a_fault_late_in_the_file_gets_the_same_message(
         assert isinstance(chunked, str) and f"line {k + 1}" in chunked, chunked
 
 
+def test_percent_comments_everywhere_are_counted_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    lines, first = _lines(_csv(20.0))
+    body = [ln for ln in lines[first:] if ln]
+    mixed = [*lines[:first]]
+    for k, line in enumerate(body):
+        mixed.append(line)
+        if k % 300 == 5:
+            mixed.append(b"% a MATLAB-style comment")
+    data = b"\n".join(mixed) + b"\n"
+    whole, chunked = _both(monkeypatch, lambda: load(data, filename="pct.csv"))
+    _assert_same(whole, chunked)
+    assert isinstance(chunked, ImuLog)
+    assert any(w.startswith("7 comment lines") for w in chunked.warnings), chunked.warnings
+
+
 def test_trailing_note_rows_in_the_last_chunk(monkeypatch: pytest.MonkeyPatch) -> None:
     data = _csv(20.0).rstrip(b"\n") + b"\n,,,,,,,,,,,,,,\nStep: 0.01 = 1/100,,,,,,,,,,,,,,\n"
     whole, chunked = _both(monkeypatch, lambda: load(data, filename="notes.csv"))

@@ -205,8 +205,23 @@ def _chunk_text(first: Text, chunk: bytes, offset: int, last: bool, warnings: li
     if last:
         data, more = trailing_notes(data, first.delimiter, 0)
         notes += more
-    warnings.extend(n for n in notes if n not in warnings)
+    for note in notes:
+        _merge_note(warnings, note)
     return replace(first, data=data, header_line=0, data_offset=0, line_offset=offset, notes=())
+
+
+def _merge_note(warnings: list[str], note: str) -> None:
+    """Add a later chunk's layout note: a note already there is not repeated, and a counted one
+    ("12 comment lines starting with % or // skipped") adds its count to the earlier one's."""
+    count, _, rest = note.partition(" ")
+    for i, seen in enumerate(warnings):
+        before, _, tail = seen.partition(" ")
+        if count.isdigit() and before.isdigit() and tail == rest:
+            warnings[i] = f"{int(before) + int(count)} {rest}"
+            return
+        if seen == note:
+            return
+    warnings.append(note)
 
 
 def _join(tables: list[pa.Table], text: Text) -> pa.Table:
