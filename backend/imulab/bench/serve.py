@@ -101,8 +101,9 @@ def _latencies(conn: http.client.HTTPConnection) -> list[float]:
     return out
 
 
-def _viewer(base: str, stop: threading.Event) -> threading.Thread:
-    """A viewer connected to the 3D view that receives (and drops) every frame until ``stop``."""
+def _viewer(base: str, stop: threading.Event, frames: list[int]) -> threading.Thread:
+    """A viewer connected to the 3D view that receives (and drops) every frame until ``stop``,
+    counting them in ``frames[0]``."""
     camera = msgspec.msgpack.encode(
         {
             "type": "ViewerCameraMessage",
@@ -120,7 +121,7 @@ def _viewer(base: str, stop: threading.Event) -> threading.Thread:
     ready = threading.Event()
 
     def run() -> None:
-        url = f"ws://{base}/viser/bench"
+        url = f"ws://{base}/viser/{BENCH_ID}"
         with ws_client.connect(
             url, subprotocols=[Subprotocol(f"viser-v{viser.__version__}")]
         ) as ws:
@@ -129,6 +130,7 @@ def _viewer(base: str, stop: threading.Event) -> threading.Thread:
             while not stop.is_set():
                 try:
                     ws.recv(timeout=0.1)
+                    frames[0] += 1
                 except TimeoutError:
                     continue
 
@@ -146,7 +148,8 @@ def run(quick: bool) -> list[BenchRow]:
     with contextlib.redirect_stdout(io.StringIO()), _live_server() as base:
         host, port = base.split(":")
         conn = http.client.HTTPConnection(host, int(port), timeout=10.0)
-        viewer = _viewer(base, stop)
+        frames = [0]
+        viewer = _viewer(base, stop, frames)
         try:
             idle = _latencies(conn)
             _request(conn, "POST", cursor, {"t": 0.0, "playing": True, "speed": 2.0})
@@ -159,7 +162,8 @@ def run(quick: bool) -> list[BenchRow]:
             viewer.join(timeout=5.0)
             conn.close()
     med_idle, med_play = statistics.median(idle), statistics.median(playing)
-    played = bool(state.get("playing")) and float(state.get("t", 0.0)) > 1.0
+    # the viewer got frames: the view streamed to a connected client while health was asked
+    played = bool(state.get("playing")) and float(state.get("t", 0.0)) > 1.0 and frames[0] > 0
     return [
         BenchRow(
             name=f"health request while the 3D view plays ({REQUESTS} requests)",
@@ -170,7 +174,8 @@ def run(quick: bool) -> list[BenchRow]:
             target="idle + 10 ms",
             ok=played and med_play < med_idle + 0.010 and max(playing) < 0.25,
             note=f"max {max(playing) * 1e3:.1f} ms playing, {max(idle) * 1e3:.1f} ms idle; "
-            f"playback {'ran' if played else 'DID NOT RUN'} (t = {state.get('t')})",
+            f"playback {'ran' if played else 'DID NOT RUN'} (t = {state.get('t')}, "
+            f"{frames[0]} frames to the viewer)",
             quick_ok=played and max(playing) < 1.0,
         )
     ]
