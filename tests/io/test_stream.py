@@ -177,10 +177,10 @@ def test_row_limit_stops_the_stream_early(monkeypatch: pytest.MonkeyPatch) -> No
     seen = []
     real = stream.line_chunks
 
-    def counting(blocks: Iterator[bytes], size: int) -> Iterator[bytes]:
-        for chunk in real(blocks, size):
+    def counting(blocks: Iterator[bytes], size: int, name: str) -> Iterator[tuple[bytes, int]]:
+        for chunk, breaks in real(blocks, size, name):
             seen.append(len(chunk))
-            yield chunk
+            yield chunk, breaks
 
     monkeypatch.setattr(stream, "CHUNK_BYTES", SMALL_CHUNK)
     monkeypatch.setattr(stream, "line_chunks", counting)
@@ -224,10 +224,24 @@ def test_gunzip_blocks_read_every_member_and_stop_at_garbage() -> None:
 def test_line_chunks_end_at_line_breaks() -> None:
     text = b"".join(b"%d,%d\n" % (i, i * i) for i in range(20000))
     blocks = (text[i : i + 777] for i in range(0, len(text), 777))
-    chunks = list(stream.line_chunks(blocks, 4000))
+    pairs = list(stream.line_chunks(blocks, 4000))
+    chunks = [c for c, _ in pairs]
     assert b"".join(chunks) == text
     assert all(c.endswith(b"\n") for c in chunks)
+    assert [n for _, n in pairs] == [c.count(b"\n") for c in chunks]
     assert len(chunks) > 20
+
+
+def test_a_long_line_is_refused_with_its_line_number(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The chunker's own line check (the stream counts lines once, per chunk) names the line
+    the whole-text check names."""
+    long = b"9" * (stream.MAX_LINE_BYTES + 1000)
+    text = b"t,acc_x,acc_y,acc_z\n" + b"0,1,2,3\n" * 30_000 + long + b"\n1,2,3,4\n"
+    for size in (4096, 1 << 30):
+        monkeypatch.setattr(stream, "CHUNK_BYTES", size)
+        with pytest.raises(InputError, match="line 30002 is longer than") as exc:
+            load(gzip.compress(text), filename="long-line.csv.gz")
+        assert exc.value.status_code == 413
 
 
 def test_a_path_is_streamed_from_the_file(

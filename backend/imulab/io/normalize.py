@@ -240,15 +240,16 @@ def build(
 
 def _drop_repeats(
     text: Text, holder: Parsed, channels: dict[str, int], names: list[str], warnings: list[str]
-) -> tuple[np.ndarray, bool, np.ndarray]:
+) -> list[Any]:
     """Drop rows that repeat the row before exactly (time and every channel read; x-IMU3 logs
     write some rows twice), with a warning and their count. A repeated time with other values
     is left for :func:`_time` to refuse (with the options that fix it). Returns the time
     column (:func:`_time_column`, of the rows kept); the parsed time column leaves the table."""
     tname = names[channels["t"]]
-    column = _time_column(text, holder.table, tname)
+    rel, is_int, raw = _time_column(text, holder.table, tname)
+    column: list[Any] = [rel, is_int, raw]
+    del rel
     holder.drop([tname])
-    raw = column[2]
     if raw.size < 2 or not np.all(np.isfinite(raw)):
         return column
     same = np.flatnonzero(raw[1:] == raw[:-1]) + 1  # (finite: == is diff == 0, no temporary)
@@ -268,8 +269,8 @@ def _drop_repeats(
         f"dropped {int(equal.sum())} exact duplicate rows (same time and values as the row before)"
     )
     holder.keep_rows(keep)
-    rel, is_int, raw = column  # the first row is never a repeat: rel stays relative to it
-    return rel[keep], is_int, raw[keep]
+    # the first row is never a repeat: rel stays relative to it
+    return [column[0][keep], is_int, raw[keep]]
 
 
 def _time(
@@ -280,10 +281,11 @@ def _time(
     units: dict[str, str | None],
     mapping: Mapping[str, Any] | None,
     warnings: list[str],
-    column: tuple[np.ndarray, bool, np.ndarray] | None = None,
+    column: list[Any] | None = None,
 ) -> tuple[np.ndarray, str, float]:
     """(t (n,) s from 0, source unit, first timestamp in s as written); ``column`` is the time
-    column already read (:func:`_time_column`)."""
+    column already read, [rel, is_int, raw] (:func:`_time_column`): emptied here, so the raw
+    values are freed as soon as they are checked."""
     n = holder.num_rows
     if "t" not in channels:
         rate = (mapping or {}).get("rate")
@@ -300,6 +302,8 @@ def _time(
         return np.arange(n, dtype=np.float64) / float(rate), "none", float("nan")
     name = names[channels["t"]]
     rel, _is_int, raw = column if column is not None else _time_column(text, holder.table, name)
+    if column is not None:
+        column.clear()  # the caller's reference: raw goes once checked
     bad = ~np.isfinite(raw)
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
@@ -307,11 +311,10 @@ def _time(
             f"{text.name}: time column {name!r} has a missing or non-finite value at line "
             f"{line_of(text, row)}"
         )
-    steps = np.diff(rel)
-    nonpositive = np.flatnonzero(steps <= 0)
+    nonpositive = np.flatnonzero(rel[1:] <= rel[:-1])  # diff <= 0, without the diff's copy
     if nonpositive.size:
         row = int(nonpositive[0]) + 1
-        kind = "repeats" if steps[row - 1] == 0 else "goes backwards"
+        kind = "repeats" if rel[row] == rel[row - 1] else "goes backwards"
         same = " with other values" if kind == "repeats" else ""
         raise InputError(
             f"{text.name}: time {kind} at line {line_of(text, row)}{same} "
@@ -319,6 +322,9 @@ def _time(
             "spaced, pass --rate HZ --map t= to ignore the time column (API: mapping fields "
             '"rate" and "t": null)'
         )
+    raw0 = float(raw[0])
+    del raw, nonpositive
+    steps = np.diff(rel)
     unit = units.get("t")
     if unit is not None and unit.startswith("?"):
         raise InputError(
@@ -346,7 +352,7 @@ def _time(
     with np.errstate(divide="ignore", over="ignore"):
         rate = 1.0 / float(np.median(steps, overwrite_input=True))  # steps are not used again
     check_rate(rate, f"{text.name}: the sample rate (1 / median step of {name!r} in {unit})")
-    return np.ascontiguousarray(t, dtype=np.float64), unit, float(raw[0]) * scale
+    return np.ascontiguousarray(t, dtype=np.float64), unit, raw0 * scale
 
 
 def check_rate(rate: float, what: str) -> None:

@@ -67,10 +67,13 @@ class LineGuard:
     """Refuses a line longer than ``MAX_LINE_BYTES`` while the text is produced block by block
     (a one-line file would otherwise be decompressed in full and then scanned for a header)."""
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, line: Callable[[bool], int] | None = None) -> None:
         self.name = name
         self.run = 0  # bytes since the last line break
         self.breaks = 0  # line breaks seen so far: the current line is number breaks + 1
+        # The long line's number, asked only for the message (no counting per block):
+        # line(True) counts the breaks of the block being fed, line(False) those before it.
+        self.line = line
 
     def feed(self, chunk: bytes | memoryview) -> None:
         chunk = bytes(chunk) if isinstance(chunk, memoryview) else chunk
@@ -80,15 +83,17 @@ class LineGuard:
             self.run += len(chunk)
         else:
             self.run += first
-            self._check()
-            self.breaks += chunk.count(mark)
+            self._check(False)  # the line that ends in this block started before it
+            if self.line is None:
+                self.breaks += chunk.count(mark)
             self.run = len(chunk) - 1 - chunk.rfind(mark)
-        self._check()
+        self._check(True)
 
-    def _check(self) -> None:
+    def _check(self, this_block: bool) -> None:
         if self.run > MAX_LINE_BYTES:
+            number = self.breaks + 1 if self.line is None else self.line(this_block)
             raise InputError(
-                f"{self.name}: line {self.breaks + 1} is longer than {MAX_LINE_BYTES >> 20} MiB, "
+                f"{self.name}: line {number} is longer than {MAX_LINE_BYTES >> 20} MiB, "
                 "the line length limit; no IMU log has lines this long (is it one line without "
                 "line breaks?)",
                 status_code=413,
@@ -123,12 +128,14 @@ def gunzip_blocks(read: Reader) -> Iterator[bytes]:
             data += read(GUNZIP_INPUT_STEP)
 
 
-def text_blocks(read: Reader, name: str, budget: Budget, first: bytes) -> Iterator[bytes]:
+def text_blocks(
+    read: Reader, name: str, budget: Budget, first: bytes, guard: bool = True
+) -> Iterator[bytes]:
     """The text of a source whose first bytes are ``first`` (then ``read`` for the rest):
-    gunzipped when it starts with the gzip magic; every block charged to ``budget`` and scanned
-    for over-long lines. InputError for a truncated or corrupt gzip and for a ``.gz`` name
-    whose content is not gzip."""
-    guard = LineGuard(name)
+    gunzipped when it starts with the gzip magic; every block charged to ``budget`` and (with
+    ``guard``; :func:`line_chunks` checks them itself) scanned for over-long lines. InputError
+    for a truncated or corrupt gzip and for a ``.gz`` name whose content is not gzip."""
+    lines = LineGuard(name) if guard else None
     pending = [first]
 
     def again(n: int) -> bytes:
@@ -143,7 +150,8 @@ def text_blocks(read: Reader, name: str, budget: Budget, first: bytes) -> Iterat
     try:
         for block in blocks:
             budget.charge(len(block), name)
-            guard.feed(block)
+            if lines is not None:
+                lines.feed(block)
             yield block
     except EOFError:
         raise InputError(f"{name}: gzip data is truncated") from None
@@ -151,15 +159,27 @@ def text_blocks(read: Reader, name: str, budget: Budget, first: bytes) -> Iterat
         raise InputError(f"{name}: gzip data is corrupt ({exc})") from None
 
 
-def line_chunks(blocks: Iterator[bytes], size: int = CHUNK_BYTES) -> Iterator[bytes]:
-    """The concatenated ``blocks`` cut into chunks of about ``size`` bytes, each ending just
-    after a line break (LF; CR for a text without LF); the last chunk holds the rest. Only
-    the blocks of the chunk being filled are held, and each byte is copied once."""
+def line_chunks(
+    blocks: Iterator[bytes], size: int = CHUNK_BYTES, name: str = "<text>"
+) -> Iterator[tuple[bytes, int]]:
+    """(chunk, its line breaks) for the concatenated ``blocks`` cut into chunks of about
+    ``size`` bytes, each ending just after a line break (LF; CR for a text without LF); the
+    last chunk holds the rest. Only the blocks of the chunk being filled are held, each byte is
+    copied once and counted once; a line longer than ``MAX_LINE_BYTES`` is refused as it
+    grows (:class:`LineGuard`, its number counted only then)."""
     held: list[bytes] = []
     count = 0
+    before = 0  # line breaks in the chunks handed out
+
+    def line(this_block: bool) -> int:
+        blocks = held if this_block else held[:-1]
+        return before + sum(_breaks(b) for b in blocks) + 1
+
+    guard = LineGuard(name, line)
     for block in blocks:
         held.append(block)
         count += len(block)
+        guard.feed(block)
         while count >= size:
             cut = _line_end(block, size - (count - len(block)))
             if cut < 0:  # no line break in this block: the chunk grows by the next one
@@ -167,9 +187,17 @@ def line_chunks(blocks: Iterator[bytes], size: int = CHUNK_BYTES) -> Iterator[by
             chunk = b"".join([*held[:-1], block[:cut]])
             block = block[cut:]
             held, count = [block], len(block)
-            yield chunk
+            breaks = _breaks(chunk)
+            before += breaks
+            yield chunk, breaks
     if count:
-        yield b"".join(held)
+        chunk = b"".join(held)
+        yield chunk, _breaks(chunk)
+
+
+def _breaks(chunk: bytes) -> int:
+    """Line breaks in ``chunk``: LF, or CR in a chunk without LF."""
+    return chunk.count(b"\n") or chunk.count(b"\r")
 
 
 def _line_end(block: bytes, at: int) -> int:
@@ -192,7 +220,7 @@ class Prefetch:
 
     _DONE = object()
 
-    def __init__(self, items: Iterator[bytes]) -> None:
+    def __init__(self, items: Iterator[Any]) -> None:
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=1)
         self._stop = threading.Event()
         self._thread = threading.Thread(
@@ -209,7 +237,7 @@ class Prefetch:
                 continue
         return False
 
-    def _work(self, items: Iterator[bytes]) -> None:
+    def _work(self, items: Iterator[Any]) -> None:
         try:
             for item in items:
                 if not self._put(item):
@@ -218,17 +246,17 @@ class Prefetch:
         except BaseException as exc:  # handed to the consumer, raised there
             self._put(exc)
 
-    def __iter__(self) -> Iterator[bytes]:
+    def __iter__(self) -> Iterator[Any]:
         return self
 
-    def __next__(self) -> bytes:
+    def __next__(self) -> Any:
         item = self._queue.get()
         if item is self._DONE:
             self._queue.put(item)  # later calls end too
             raise StopIteration
         if isinstance(item, BaseException):
             raise item
-        return item  # type: ignore[no-any-return]
+        return item
 
     def close(self) -> None:
         self._stop.set()
@@ -249,21 +277,24 @@ class TextSource:
         self.name = name
         self._close = closer
         first = read(GUNZIP_INPUT_STEP)
-        self._blocks = text_blocks(read, name, budget, first)
+        self._read, self._budget, self._first = read, budget, first
+        self._blocks: Iterator[bytes] | None = None
         self._chunks: Prefetch | None = None
         self._head: bytes | None = None
-        self._next: bytes | None = None
+        self._next: tuple[bytes, int] | None = None
 
     def blocks(self) -> Iterator[bytes]:
-        """The text as the blocks it is decompressed in (instead of :meth:`head` and
-        :meth:`rest`: one way of reading a source)."""
-        return self._blocks
+        """The text as the blocks it is decompressed in, line-checked (instead of
+        :meth:`head` and :meth:`rest`: one way of reading a source)."""
+        return text_blocks(self._read, self.name, self._budget, self._first)
 
     def head(self) -> bytes:
         """The first chunk of text (b"" for an empty file)."""
         if self._head is None:
-            self._chunks = Prefetch(line_chunks(self._blocks, CHUNK_BYTES))
-            self._head = next(self._chunks, b"")
+            blocks = text_blocks(self._read, self.name, self._budget, self._first, guard=False)
+            self._chunks = Prefetch(line_chunks(blocks, CHUNK_BYTES, self.name))
+            first = next(self._chunks, None)
+            self._head = b"" if first is None else first[0]
             self._next = next(self._chunks, None)
         return self._head
 
@@ -273,15 +304,15 @@ class TextSource:
         self.head()
         return self._next is None
 
-    def rest(self) -> Iterator[tuple[bytes, bool]]:
-        """(chunk, is it the last) for the chunks after :meth:`head`."""
+    def rest(self) -> Iterator[tuple[bytes, int, bool]]:
+        """(chunk, its line breaks, is it the last) for the chunks after :meth:`head`."""
         self.head()
         while self._next is not None:
-            chunk = self._next
+            chunk, breaks = self._next
             self._next = None  # held by the caller now, not twice
             assert self._chunks is not None
             self._next = next(self._chunks, None)
-            yield chunk, self._next is None
+            yield chunk, breaks, self._next is None
 
     def read_all(self) -> bytes:
         """The whole text as one bytes object; InputError 413 beyond ``WHOLE_TEXT_BYTES``."""
@@ -289,7 +320,7 @@ class TextSource:
         if self._next is None:
             return head
         out = bytearray(head)
-        for chunk, _ in self.rest():
+        for chunk, _, _ in self.rest():
             out += chunk
             if len(out) > WHOLE_TEXT_BYTES:
                 raise InputError(

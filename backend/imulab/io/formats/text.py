@@ -54,7 +54,7 @@ def read_text(
 
 def read_text_chunks(
     head: bytes,
-    rest: Iterator[tuple[bytes, bool]],
+    rest: Iterator[tuple[bytes, int, bool]],
     name: str,
     mapping: Mapping[str, Any] | None = None,
     max_rows: int | None = None,
@@ -67,7 +67,7 @@ def read_text_chunks(
     utf16 = head[:2] in (b"\xff\xfe", b"\xfe\xff")  # line breaks are two bytes: not cut here
     text = None if utf16 else locate(head, name, mapping)
     if text is None or text.rewritten:  # or a layout rewritten as a table (Android streaming)
-        return read_text(head + b"".join(c for c, _ in rest), name, mapping, max_rows)
+        return read_text(head + b"".join(c for c, _, _ in rest), name, mapping, max_rows)
     warnings: list[str] = list(text.notes)
     if text.decimal_comma:
         warnings.append("decimal commas read as decimal points")
@@ -161,7 +161,7 @@ def _fill(out: np.ndarray, table: pa.Table, cols: tuple[str, ...], row0: int) ->
 
 def _parse_chunks(
     first: Text,
-    rest: Iterator[tuple[bytes, bool]],
+    rest: Iterator[tuple[bytes, int, bool]],
     channels: dict[str, int],
     max_rows: int | None,
     warnings: list[str],
@@ -175,9 +175,9 @@ def _parse_chunks(
     rows = 0
     text: Text | None = first
     last = False
+    breaks = first.data.count(b"\n")
     while text is not None:
         table = parse(text, channels, None, warnings, last=last)
-        breaks = text.data.count(b"\n")
         if table.num_columns:
             lines.add(rows, text, table.num_rows, breaks)
             rows += table.num_rows
@@ -190,24 +190,32 @@ def _parse_chunks(
             )
         offset = text.line_offset + breaks
         text = None  # this chunk's text goes before the next one comes
-        step = next(rest, None)
-        if step is not None:
-            chunk, last = step
-            text = _chunk_text(first, chunk, offset, last, warnings)
-            del chunk, step
+        prepared = _next_text(first, rest, offset)
+        if prepared is not None:
+            text, breaks, last, notes = prepared
+            for note in notes:
+                _merge_note(warnings, note)
     return tables, lines
 
 
-def _chunk_text(first: Text, chunk: bytes, offset: int, last: bool, warnings: list[str]) -> Text:
-    """A later chunk as a :class:`Text` with the first chunk's header, numbered from line
-    ``offset + 1``; its layout quirks evened out as :func:`locate` does for the first."""
+def _next_text(
+    first: Text, rest: Iterator[tuple[bytes, int, bool]], offset: int
+) -> tuple[Text, int, bool, list[str]] | None:
+    """The next chunk of ``rest`` as a :class:`Text` with the first chunk's header, numbered
+    from line ``offset + 1``, its layout quirks evened out as :func:`locate` does for the
+    first: (text, its line breaks, is it the last, layout notes); None after the last."""
+    step = next(rest, None)
+    if step is None:
+        return None
+    chunk, breaks, last = step
     data, notes = clean(chunk)
     if last:
         data, more = trailing_notes(data, first.delimiter, 0)
         notes += more
-    for note in notes:
-        _merge_note(warnings, note)
-    return replace(first, data=data, header_line=0, data_offset=0, line_offset=offset, notes=())
+    if data is not chunk:  # rewritten (CR-only line ends become LF): count again
+        breaks = data.count(b"\n")
+    text = replace(first, data=data, header_line=0, data_offset=0, line_offset=offset, notes=())
+    return text, breaks, last, notes
 
 
 def _merge_note(warnings: list[str], note: str) -> None:
