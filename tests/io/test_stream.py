@@ -253,3 +253,19 @@ def test_a_path_is_streamed_from_the_file(
     whole, chunked = _both(monkeypatch, lambda: load(path))
     _assert_same(whole, chunked)
     _assert_same(load(data, filename="x.csv"), chunked)
+
+
+def test_quietest_window_search_stops_once_quiet_enough() -> None:
+    """The never-rests check stops at the first quiet group of windows; without a bound it is
+    the smallest window std over the whole log (the numpy reshape's oracle)."""
+    from imulab.io import motion
+
+    rng = np.random.default_rng(3)
+    values = rng.normal(0.0, 1.0, (500_000, 3))
+    values[400_000:400_050] *= 1e-3  # one quiet window, in the second group of windows
+    w = int(round(motion.WINDOW_S * 100.0))
+    k = values.shape[0] // w
+    oracle = float(values[: k * w].reshape(k, w, 3).std(axis=1).max(axis=1).min())
+    assert motion.quietest_std(values, 100.0) == oracle
+    early = motion.quietest_std(values, 100.0, enough=10.0)
+    assert oracle < early <= 10.0  # the first group's smallest: already "quiet enough"

@@ -25,17 +25,23 @@ FACTOR = 3.0
 WINDOW_S = 0.5
 
 
-def quietest_std(values: np.ndarray, rate: float) -> float:
-    """Smallest per-window (max over axes) std of (n, 3) ``values`` over windows of WINDOW_S."""
+def quietest_std(values: np.ndarray, rate: float, enough: float = -math.inf) -> float:
+    """Smallest per-window (max over axes) std of (n, 3) ``values`` over windows of WINDOW_S;
+    windows are taken ``WINDOWS_AT_ONCE`` at a time, and the search stops at the first group
+    whose smallest is at most ``enough`` (that smallest is returned: the answer to "is any
+    window this quiet?" without reading a static log of millions of samples to its end)."""
     w = max(5, int(round(WINDOW_S * rate)))
     k = values.shape[0] // w
     if k < 2:
         return float("nan")
     blocks = values[: k * w].reshape(k, w, values.shape[1])
     step = max(1, WINDOWS_AT_ONCE)
-    return float(
-        min(np.min(blocks[i : i + step].std(axis=1).max(axis=1)) for i in range(0, k, step))
-    )
+    quietest = math.inf
+    for i in range(0, k, step):
+        quietest = min(quietest, float(np.min(blocks[i : i + step].std(axis=1).max(axis=1))))
+        if quietest <= enough:
+            break
+    return quietest
 
 
 #: Windows whose std is taken at once (bounds the temporaries on a log of millions of samples).
@@ -47,7 +53,7 @@ def never_rests(group: str, values: np.ndarray, rate: float) -> str | None:
     if group not in MAX_DENSITY:
         return None
     floor = MAX_DENSITY[group] * math.sqrt(rate / 2.0)
-    quiet = quietest_std(values, rate)
+    quiet = quietest_std(values, rate, enough=FACTOR * floor)
     if not math.isfinite(quiet) or quiet <= FACTOR * floor:
         return None
     unit = "m/s^2" if group == "acc" else "rad/s"
