@@ -47,12 +47,12 @@ from imulab.sim import simulate
 QUICK_ROWS = 200_000
 
 
-def rss_kb(field: str) -> int:
-    """A ``VmXXX:`` field of /proc/self/status in kB."""
-    for line in Path("/proc/self/status").read_text().splitlines():
+def rss_kb(field: str, pid: int | str = "self") -> int:
+    """A ``VmXXX:`` field of /proc/PID/status in kB (this process by default)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith(field + ":"):
             return int(line.split()[1])
-    raise RuntimeError(f"no {field} in /proc/self/status")
+    raise RuntimeError(f"no {field} in /proc/{pid}/status")
 
 
 def stage(name: str, fn: Callable[[], Any]) -> tuple[Any, dict[str, Any]]:
@@ -86,13 +86,6 @@ def measure(path: Path) -> dict[str, Any]:
     return {"file_bytes": path.stat().st_size, "rows": rows, "stages": [first, second]}
 
 
-def _pid_kb(pid: int, field: str) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1])
-    raise RuntimeError(f"no {field} for process {pid}")
-
-
 def _free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
@@ -120,10 +113,10 @@ def measure_server(path: Path, flow: str = "page") -> dict[str, Any]:
                             break
                     except httpx.TransportError:
                         time.sleep(0.1)
-                idle = _pid_kb(server.pid, "VmRSS") * 1024
+                idle = rss_kb("VmRSS", server.pid) * 1024
                 Path(f"/proc/{server.pid}/clear_refs").write_text("5")
                 steps = _page_upload(client, base, path, flow == "direct", server.pid)
-            peak = _pid_kb(server.pid, "VmHWM") * 1024
+            peak = rss_kb("VmHWM", server.pid) * 1024
         finally:
             server.terminate()
             server.wait(30)
@@ -157,7 +150,7 @@ def _page_upload(client: Any, base: str, path: Path, direct: bool, pid: int) -> 
         r.raise_for_status()
     dataset = r.json()["dataset"]
     steps["stored_s"] = time.perf_counter() - t0
-    steps["stored_peak_rss_bytes"] = _pid_kb(pid, "VmHWM") * 1024
+    steps["stored_peak_rss_bytes"] = rss_kb("VmHWM", pid) * 1024
     t1 = time.perf_counter()
     client.get(f"{base}/datasets/{dataset['id']}/allan").raise_for_status()
     channels = ",".join(answer["preview"]["channels"])

@@ -123,20 +123,25 @@ class ImuLog:
         """Names of the sensors present, in the order acc, gyr, mag."""
         return tuple(s for s in SENSORS if getattr(self, s) is not None)
 
-    def to_columns(self) -> dict[str, np.ndarray]:
-        """The log as flat columns: t, acc_x..mag_z, qw..qz, movement, each (n,) contiguous.
+    def to_columns(self, contiguous: bool = True) -> dict[str, np.ndarray]:
+        """The log as flat columns: t, acc_x..mag_z, qw..qz, movement, each (n,) contiguous
+        (``contiguous=False``: the columns of the triads are strided views, nothing copied).
 
         Sensor and quaternion columns are float64 (SI units, as held); ``movement`` is uint8
         (1 = moving). Absent channels have no column. :meth:`from_columns` is the inverse.
         """
-        cols: dict[str, np.ndarray] = {"t": np.ascontiguousarray(self.t, dtype=np.float64)}
+
+        def column(values: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(values, dtype=np.float64) if contiguous else values
+
+        cols: dict[str, np.ndarray] = {"t": column(self.t)}
         for sensor in self.sensors():
             arr = self.sensor(sensor)
             for i, axis in enumerate(AXES):
-                cols[f"{sensor}_{axis}"] = np.ascontiguousarray(arr[:, i], dtype=np.float64)  # type: ignore[index]
+                cols[f"{sensor}_{axis}"] = column(arr[:, i])  # type: ignore[index]
         if self.q_ref is not None:
             for i, name in enumerate(QUAT):
-                cols[name] = np.ascontiguousarray(self.q_ref[:, i], dtype=np.float64)
+                cols[name] = column(self.q_ref[:, i])
         if self.movement is not None:
             cols["movement"] = np.asarray(self.movement, dtype=np.uint8)
         return cols

@@ -41,6 +41,7 @@ from imulab.io.stream import (  # noqa: F401  (re-exported: the loader's limits 
     Budget,
     LineGuard,
     TextSource,
+    open_log_file,
     open_text,
 )
 
@@ -208,14 +209,8 @@ def _is_dataframe(obj: Any) -> bool:
 def _read_bytes(source: Source, filename: str | None) -> tuple[bytes, str]:
     if isinstance(source, (str, Path)):
         path = Path(source)
-        try:
-            return path.read_bytes(), filename or path.name
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such file", status_code=404) from None
-        except IsADirectoryError:
-            raise InputError(f"{path}: is a directory, not a log file") from None
-        except OSError as exc:
-            raise InputError(f"{path}: cannot be read ({exc.strerror})") from None
+        with open_log_file(path) as fh:
+            return fh.read(), filename or path.name
     if isinstance(source, (bytes, bytearray, memoryview)):
         return bytes(source), filename or "<bytes>"
     read = getattr(source, "read", None)

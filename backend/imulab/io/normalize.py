@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import re
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -49,16 +49,21 @@ def _float_column(table: pa.Table, name: str) -> np.ndarray:
 
 
 def _stack(table: pa.Table, names: list[str]) -> np.ndarray:
-    """The float columns ``names`` of ``table`` as one new (n, len(names)) float64 array,
-    filled chunk by chunk (no concatenated copy of a column on the way)."""
+    """The float columns ``names`` of ``table`` as one new (n, len(names)) float64 array."""
     out = np.empty((table.num_rows, len(names)), dtype=np.float64)
+    fill_columns(out, table, names, 0)
+    return out
+
+
+def fill_columns(out: np.ndarray, table: pa.Table, names: Sequence[str], row0: int) -> None:
+    """Write the float columns ``names`` of ``table`` into the columns of ``out`` (m, k) from
+    row ``row0`` on, chunk by chunk (no concatenated copy of a column on the way)."""
     for j, name in enumerate(names):
-        row = 0
+        row = row0
         for chunk in table.column(name).chunks:
             values = chunk.to_numpy(zero_copy_only=False)
             out[row : row + values.shape[0], j] = values
             row += values.shape[0]
-    return out
 
 
 class Parsed:

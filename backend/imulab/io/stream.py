@@ -77,7 +77,7 @@ class LineGuard:
 
     def feed(self, chunk: bytes | memoryview) -> None:
         chunk = bytes(chunk) if isinstance(chunk, memoryview) else chunk
-        mark = b"\n" if b"\n" in chunk else b"\r"  # LF, else CR-only line ends
+        mark = line_mark(chunk)
         first = chunk.find(mark)
         if first < 0:
             self.run += len(chunk)
@@ -195,15 +195,20 @@ def line_chunks(
         yield chunk, _breaks(chunk)
 
 
+def line_mark(data: bytes) -> bytes:
+    """The byte that ends ``data``'s lines: LF, or CR in data without LF (old Mac text)."""
+    return b"\n" if b"\n" in data else b"\r"
+
+
 def _breaks(chunk: bytes) -> int:
-    """Line breaks in ``chunk``: LF, or CR in a chunk without LF."""
-    return chunk.count(b"\n") or chunk.count(b"\r")
+    """Line breaks in ``chunk``."""
+    return chunk.count(line_mark(chunk))
 
 
 def _line_end(block: bytes, at: int) -> int:
     """Where to cut ``block``: just after its last line break before ``at`` (else the first
-    after it); -1 when it has none (LF; CR only in a text without LF)."""
-    mark = b"\n" if b"\n" in block else b"\r"
+    after it); -1 when it has none."""
+    mark = line_mark(block)
     cut = block.rfind(mark, 0, max(at, 0))
     if cut < 0:
         cut = block.find(mark, max(at, 0))
@@ -344,19 +349,24 @@ class TextSource:
         self.close()
 
 
+def open_log_file(path: Path) -> IO[bytes]:
+    """``path`` opened for reading bytes; InputError (404 when it does not exist) naming it."""
+    try:
+        return open(path, "rb")  # noqa: SIM115 - the caller closes it
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file", status_code=404) from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, not a log file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({exc.strerror})") from None
+
+
 def open_text(source: Any, filename: str | None, budget: Budget) -> TextSource:
     """A :class:`TextSource` over a path, bytes or a binary file object; ``filename`` names it
     in messages (default: the path's name, ``<bytes>`` or the file object's name)."""
     if isinstance(source, (str, Path)):
         path = Path(source)
-        try:
-            fh: IO[bytes] = open(path, "rb")  # noqa: SIM115 - closed by TextSource.close
-        except FileNotFoundError:
-            raise InputError(f"{path}: no such file", status_code=404) from None
-        except IsADirectoryError:
-            raise InputError(f"{path}: is a directory, not a log file") from None
-        except OSError as exc:
-            raise InputError(f"{path}: cannot be read ({exc.strerror})") from None
+        fh = open_log_file(path)
         return TextSource(fh.read, filename or path.name, budget, fh.close)
     if isinstance(source, (bytes, bytearray, memoryview)):
         view = memoryview(source)

@@ -25,7 +25,7 @@ import sqlite3
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,29 +147,24 @@ class RunArrays:
 
 @dataclass
 class DatasetArrays:
-    """The decoded samples of one dataset: ``columns`` maps a channel name to a (n,) array.
+    """The decoded samples of one dataset: its ``log`` and ``columns``, a channel name to a
+    (n,) array (views of the log's arrays, nothing copied). ``overviews`` caches the min/max
+    overviews of long channels."""
 
-    ``log`` (the ImuLog with its (n, 3) triads) is built on first use: the window endpoint
-    needs only the columns. ``overviews`` caches the min/max overviews of long channels.
-    """
-
-    columns: dict[str, np.ndarray]
+    log: ImuLog
     meta: dict[str, Any]
     overviews: dict[str, Any] = field(default_factory=dict)
-    _log: ImuLog | None = None
+    columns: dict[str, np.ndarray] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.columns = self.log.to_columns(contiguous=False)
 
     @property
     def t(self) -> np.ndarray:
         return self.columns["t"]
 
-    @property
-    def log(self) -> ImuLog:
-        if self._log is None:  # two threads may both build it: the same value, harmless
-            self._log = _log_from_columns(self.meta, self.columns)
-        return self._log
 
-
-def _log_from_columns(meta: dict[str, Any], cols: dict[str, np.ndarray]) -> ImuLog:
+def _log_from_columns(meta: dict[str, Any], cols: Mapping[str, np.ndarray]) -> ImuLog:
     """The ImuLog of a dataset from its stored columns and catalog metadata."""
     return ImuLog.from_columns(
         cols,
@@ -185,7 +180,7 @@ def _nbytes(value: Any) -> int:
     """Bytes held by the arrays of a cached DatasetArrays / RunArrays (a view of another
     array counts once, with the array it views)."""
     arrays = list(value.columns.values())
-    log = getattr(value, "_log", None)
+    log = getattr(value, "log", None)
     if log is not None:
         arrays += [a for a in (log.t, log.acc, log.gyr, log.mag, log.q_ref) if a is not None]
     roots = {id(root): root for root in map(_root, arrays)}
@@ -200,22 +195,6 @@ def _root(array: np.ndarray) -> np.ndarray:
     while isinstance(array.base, np.ndarray):
         array = array.base
     return array
-
-
-def log_columns(log: ImuLog) -> dict[str, np.ndarray]:
-    """The stored columns of ``log`` (t, acc_x..mag_z, qw..qz, movement) as views of its
-    arrays where it can (a column of an (n, 3) triad is a strided view: no copy)."""
-    cols: dict[str, np.ndarray] = {"t": log.t}
-    for sensor in log.sensors():
-        arr = log.sensor(sensor)
-        for i, axis in enumerate("xyz"):
-            cols[f"{sensor}_{axis}"] = arr[:, i]  # type: ignore[index]
-    if log.q_ref is not None:
-        for i, name in enumerate(("qw", "qx", "qy", "qz")):
-            cols[name] = log.q_ref[:, i]
-    if log.movement is not None:
-        cols["movement"] = np.asarray(log.movement, dtype=np.uint8)
-    return cols
 
 
 ROW_GROUP_ROWS = 1 << 18
@@ -270,44 +249,28 @@ def read_parquet_columns(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def read_dataset_log(path: Path, meta: dict[str, Any]) -> ImuLog:
-    """A stored dataset as an ImuLog, read a sensor at a time (its three columns, then the
-    (n, 3) triad), so the read holds the log plus one triad's columns."""
-    pfile = pq.ParquetFile(path, memory_map=True)
-    names = set(pfile.schema_arrow.names)
+class ParquetColumns(Mapping[str, np.ndarray]):
+    """The columns of a Parquet file as a mapping that reads a column when it is asked for:
+    :meth:`ImuLog.from_columns` over it stacks a sensor from its three columns, so reading a
+    dataset back holds the log plus one triad's columns, not every column at once."""
 
-    def read(columns: list[str]) -> dict[str, np.ndarray]:
-        table = pfile.read(columns=columns)
-        return {c: table.column(c).to_numpy() for c in columns}
+    def __init__(self, path: Path) -> None:
+        self._file = pq.ParquetFile(path, memory_map=True)
+        self._names = list(self._file.schema_arrow.names)
 
-    cols: dict[str, np.ndarray] = {"t": np.ascontiguousarray(read(["t"])["t"], dtype=np.float64)}
-    arrays: dict[str, np.ndarray | None] = {}
-    for sensor, axes in [
-        *[(s, [f"{s}_{a}" for a in "xyz"]) for s in SENSORS],
-        ("q_ref", ["qw", "qx", "qy", "qz"]),
-    ]:
-        if axes[0] not in names:
-            arrays[sensor] = None
-            continue
-        part = read(axes)
-        arrays[sensor] = np.ascontiguousarray(
-            np.column_stack([part[c] for c in axes]), dtype=np.float64
-        )
-        del part
-    movement = read(["movement"])["movement"].astype(bool) if "movement" in names else None
-    return ImuLog(
-        t=cols["t"],
-        acc=arrays["acc"],
-        gyr=arrays["gyr"],
-        mag=arrays["mag"],
-        q_ref=arrays["q_ref"],
-        rate=float(meta["rate"]),
-        movement=movement,
-        units=dict(meta["units"]),
-        mapping=dict(meta["mapping"]),
-        warnings=tuple(meta["warnings"]),
-        source=meta["name"],
-    )
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._names:
+            raise KeyError(name)
+        return np.asarray(self._file.read(columns=[name]).column(0).to_numpy())
+
+    def __contains__(self, name: object) -> bool:  # from the schema (Mapping's would read it)
+        return name in self._names
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
 
 
 class Store:
@@ -466,7 +429,7 @@ class Store:
         """Store ``log`` (Parquet, then the catalog row) and return its metadata."""
         dataset_id = check_id(dataset_id or new_id(), "dataset")
         rel = f"datasets/{dataset_id}.parquet"
-        write_parquet_atomic(log_columns(log), self.data_dir / rel, self.tmp_dir)
+        write_parquet_atomic(log.to_columns(contiguous=False), self.data_dir / rel, self.tmp_dir)
         channels = channel_names(log)
         try:
             with self._tx() as db:
@@ -589,14 +552,16 @@ class Store:
                 return hit  # type: ignore[no-any-return]
         meta = self.dataset(dataset_id)
         row = self._dataset_row(dataset_id)
-        value = self._decoded(meta, read_dataset_log(self.data_dir / row["file"], meta))
+        value = self._decoded(
+            meta, _log_from_columns(meta, ParquetColumns(self.data_dir / row["file"]))
+        )
         self._remember(key, value)
         return value
 
     @staticmethod
     def _decoded(meta: dict[str, Any], log: ImuLog) -> DatasetArrays:
         """A dataset's log and its columns (views of the log's arrays) for the LRU."""
-        return DatasetArrays(columns=log_columns(log), meta=meta, _log=log)
+        return DatasetArrays(log=log, meta=meta)
 
     def _remember(self, key: str, value: Any) -> None:
         """Keep ``value`` in the LRU; evict the oldest beyond ``cache_size`` datasets (and as

@@ -15,7 +15,7 @@ from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.channels import choose_columns
 from imulab.io.formats import LoadOptions, LogFormat, register
-from imulab.io.normalize import Parsed, build
+from imulab.io.normalize import Parsed, build, fill_columns
 from imulab.io.textread import (
     PARSE_POOL,
     RowLines,
@@ -122,12 +122,12 @@ class Stacks:
             if self.capacity is None:
                 block = np.empty((m, len(cols)))
                 self.blocks[cols].append(block)
-                _fill(block, table, cols, 0)
+                fill_columns(block, table, cols, 0)
             else:
                 arr = self.arrays.get(cols)
                 if arr is None:
                     arr = self.arrays[cols] = np.empty((self.capacity, len(cols)))
-                _fill(arr, table, cols, self.rows)
+                fill_columns(arr, table, cols, self.rows)
             table = table.drop_columns(list(cols))
         self.rows += m
         return table
@@ -147,16 +147,6 @@ class Stacks:
                 arr.resize((self.rows, len(cols)), refcheck=False)  # shrinks: no copy
                 out[cols] = arr
         return out
-
-
-def _fill(out: np.ndarray, table: pa.Table, cols: tuple[str, ...], row0: int) -> None:
-    """Write the float columns ``cols`` of ``table`` into ``out`` from row ``row0`` on."""
-    for j, name in enumerate(cols):
-        row = row0
-        for chunk in table.column(name).chunks:
-            values = chunk.to_numpy(zero_copy_only=False)
-            out[row : row + values.shape[0], j] = values
-            row += values.shape[0]
 
 
 def _parse_chunks(
