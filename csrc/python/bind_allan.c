@@ -608,6 +608,104 @@ out:
   return ret;
 }
 
+/* allan_phase(y, out_phase): the phase of every column of y (imu_allan_phase), GIL released. */
+static PyObject *py_allan_phase(PyObject *self, PyObject *args) {
+  PyObject *y_obj, *phase_obj;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OO:allan_phase", &y_obj, &phase_obj)) {
+    return NULL;
+  }
+  imu_py_array y, phase;
+  phase.held = 0;
+  PyObject *ret = NULL;
+  if (imu_py_get_array(y_obj, "y", 1, 2, 0, &y) != 0) {
+    return NULL;
+  }
+  size_t n = y.rows, k = y.cols;
+  if (imu_py_get_array(phase_obj, "out_phase", 2, 2, 1, &phase) != 0 ||
+      imu_py_check_shape(&phase, "out_phase", k, n + 1) != 0) {
+    goto out;
+  }
+  if (n < 3 || k < 1) {
+    PyErr_Format(PyExc_ValueError, "y: expected at least 3 samples and 1 column, got %zu x %zu", n,
+                 k);
+    goto out;
+  }
+  imu_status st = IMU_OK;
+  Py_BEGIN_ALLOW_THREADS;
+  for (size_t c = 0; c < k && st == IMU_OK; ++c) {
+    st = imu_allan_phase(y.data + c, n, k, phase.data + c * (n + 1));
+  }
+  Py_END_ALLOW_THREADS;
+  if (st == IMU_ERR_NONFINITE || st == IMU_ERR_VALUE) {
+    PyErr_SetString(PyExc_ValueError, "y: contains NaN, infinite or out-of-range samples");
+    goto out;
+  }
+  if (st != IMU_OK) {
+    imu_py_status_error(st, "imu_allan_phase");
+    goto out;
+  }
+  ret = Py_None;
+  Py_INCREF(ret);
+out:
+  imu_py_release(&phase);
+  imu_py_release(&y);
+  return ret;
+}
+
+/* allan_from_phase(x, m, out_avar, blocked=True): AVAR of the phase x (n + 1,) at the
+ * cluster sizes m (imu_allan_from_phase[_blocked]), GIL released. */
+static PyObject *py_allan_from_phase(PyObject *self, PyObject *args, PyObject *kwargs) {
+  static char *kwlist[] = {"x", "m", "out_avar", "blocked", NULL};
+  PyObject *x_obj, *m_obj, *avar_obj;
+  int blocked = 1;
+  (void)self;
+  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOO|p:allan_from_phase", kwlist, &x_obj, &m_obj,
+                                   &avar_obj, &blocked)) {
+    return NULL;
+  }
+  imu_py_array x, avar;
+  avar.held = 0;
+  size_t *m = NULL, n_m = 0;
+  PyObject *ret = NULL;
+  if (imu_py_get_array(x_obj, "x", 1, 1, 0, &x) != 0) {
+    return NULL;
+  }
+  if (get_cluster_sizes(m_obj, &m, &n_m) != 0 ||
+      imu_py_get_array(avar_obj, "out_avar", 1, 1, 1, &avar) != 0 ||
+      imu_py_check_shape(&avar, "out_avar", n_m, 0) != 0) {
+    goto out;
+  }
+  if (x.rows < 4) {
+    PyErr_Format(PyExc_ValueError, "x: expected at least 4 phase points, got %zu", x.rows);
+    goto out;
+  }
+  size_t n = x.rows - 1;
+  for (size_t j = 0; j < n_m; ++j) {
+    if (m[j] > imu_allan_max_m(n)) {
+      PyErr_Format(PyExc_ValueError, "m[%zu]: %zu exceeds (n - 1) / 2 = %zu for n = %zu", j, m[j],
+                   imu_allan_max_m(n), n);
+      goto out;
+    }
+  }
+  imu_status st;
+  Py_BEGIN_ALLOW_THREADS;
+  st = blocked ? imu_allan_from_phase_blocked(x.data, n, m, n_m, avar.data, NULL)
+               : imu_allan_from_phase(x.data, n, m, n_m, avar.data, NULL);
+  Py_END_ALLOW_THREADS;
+  if (st != IMU_OK) {
+    imu_py_status_error(st, "imu_allan_from_phase");
+    goto out;
+  }
+  ret = Py_None;
+  Py_INCREF(ret);
+out:
+  PyMem_RawFree(m);
+  imu_py_release(&avar);
+  imu_py_release(&x);
+  return ret;
+}
+
 static PyObject *py_allan_edf(PyObject *self, PyObject *args) {
   PyObject *alpha_obj, *m_obj, *out_obj;
   Py_ssize_t n_phase;
@@ -666,6 +764,15 @@ static PyMethodDef allan_methods[] = {
      "variant (same bits); out_phase: (k, n + 1) float64 or None, written with the phase\n"
      "X_k = sum_{i<k} (y_i - mean) of each column [unit of y times samples].\n"
      "The GIL is released while C runs."},
+    {"allan_phase", py_allan_phase, METH_VARARGS,
+     "allan_phase(y, out_phase): the phase X_k = sum_{i<k} (y_i - mean) of every column of y\n"
+     "(n,) or (n, k) float64 into out_phase (k, n + 1) float64 [unit of y times samples];\n"
+     "ValueError on a NaN, inf or out-of-range sample. The GIL is released while C runs."},
+    {"allan_from_phase", (PyCFunction)(void (*)(void))py_allan_from_phase,
+     METH_VARARGS | METH_KEYWORDS,
+     "allan_from_phase(x, m, out_avar, blocked=True): overlapping AVAR (n_m,) [unit of y\n"
+     "squared] of one phase x (n + 1,) from allan_phase at the cluster sizes m (as for\n"
+     "allan_overlapping; same bits for any subset of m). The GIL is released while C runs."},
     {"allan_stream_ring_len", py_allan_stream_ring_len, METH_VARARGS,
      "allan_stream_ring_len(n, m_max) -> int: doubles of ring a stream needs."},
     {"allan_stream_init", py_allan_stream_init, METH_VARARGS,

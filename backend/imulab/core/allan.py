@@ -16,8 +16,10 @@ in order (a log larger than memory), through the C core's out-of-core stream.
 from __future__ import annotations
 
 import math
+import os
 import threading
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Literal
@@ -581,6 +583,115 @@ def _c_avar(
     return out, terms.astype(np.int64), phase
 
 
+# --- two cores for one call: the sums of the short taus beside everything else ----------------
+
+#: Work of one axis (in second differences, KERNEL_COST each) from which a call uses a second
+#: core: about 1 ms of the kernel; below it the hand-off (~50 us) would not pay.
+PARALLEL_MIN_WORK = 4e6
+#: Cost of one decimated point of the noise identification and of one tau's edf, in second
+#: differences of the kernel (measured on 190,001 samples, dense grid: 0.2 ns a difference,
+#: 4 ns a point, 4 us an edf).
+NOISE_POINT_COST = 20.0
+EDF_TAU_COST = 20_000.0
+
+_helper: ThreadPoolExecutor | None = None
+_helper_free = threading.Lock()  # held while the helper thread runs a call's share
+
+
+def _cores() -> int:
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _split(n: int, m: np.ndarray) -> int:
+    """s such that the sums of m[:s] (this thread) take about as long as the noise
+    identification, the edf and the sums of m[s:] (the helper); 0 when one core is enough."""
+    sums = (n - 2 * m + 1).astype(np.float64)
+    points = np.minimum(-(-(n + 1) // m), NOISE_ID_MAX_POINTS).astype(np.float64)
+    other = NOISE_POINT_COST * float(points.sum()) + EDF_TAU_COST * m.size
+    if float(sums.sum()) + other < PARALLEL_MIN_WORK or _cores() < 2:
+        return 0
+    # this thread's share A(s) = cumsum(sums)[s - 1]; the helper's B(s) = other + the rest
+    mine = np.cumsum(sums)
+    theirs = other + (mine[-1] - mine)
+    return min(int(np.searchsorted(mine - theirs, 0.0)) + 1, m.size)
+
+
+def _axis_tail(
+    phase: np.ndarray, m: np.ndarray, s: int, n: int, out_avar: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The helper's share for one axis: AVAR of m[s:] into out_avar (n_tau - s,), then alpha,
+    edf (n_tau,) and the notes of every tau from the phase (n + 1,)."""
+    if s < m.size:
+        _core.allan_from_phase(phase, m[s:].astype(np.float64), out_avar)
+    alpha, notes = identify_noise_c(phase, m)
+    return alpha, edf_c(alpha, m, n + 1), notes
+
+
+def _avar_alpha_edf(
+    y: np.ndarray, m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """AVAR, alpha and edf (n_tau, k) and the terms (n_tau,) of rate samples y (n,) or (n, k),
+    and the notes. On two or more cores a long axis is shared with a helper thread: this one
+    sums the short taus while the helper sums the long ones, identifies the noise and computes
+    the edf (the same C code on disjoint taus: the same bits as one thread)."""
+    n = int(y.shape[0])
+    k = 1 if y.ndim == 1 else int(y.shape[1])
+    s = _split(n, m)
+    if s == 0 or not _helper_free.acquire(blocking=False):
+        return _avar_alpha_edf_serial(y, m)
+    try:
+        phase = _scratch_array("phase", k * (n + 1)).reshape(k, n + 1)
+        try:
+            _core.allan_phase(y, phase)
+        except ValueError:
+            raise _find_bad_sample(y) or InputError("samples: NaN or inf") from None
+        avar = np.empty((m.size, k))
+        alpha = np.empty((m.size, k), dtype=np.int64)
+        edf = np.empty((m.size, k))
+        notes: list[str] = []
+        helper = _helper_pool()
+        for c in range(k):
+            tail = np.empty(m.size - s)
+            future = helper.submit(_axis_tail, phase[c], m, s, n, tail)
+            head = np.empty(s)
+            _core.allan_from_phase(phase[c], m[:s].astype(np.float64), head)
+            alpha[:, c], edf[:, c], axis_notes = future.result()
+            avar[:s, c], avar[s:, c] = head, tail
+            _axis_notes(notes, axis_notes, c, k)
+    finally:
+        _helper_free.release()
+    return avar, (n - 2 * m + 1).astype(np.int64), alpha, edf, notes
+
+
+def _helper_pool() -> ThreadPoolExecutor:
+    global _helper
+    if _helper is None:
+        _helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix="imulab-allan")
+    return _helper
+
+
+def _avar_alpha_edf_serial(
+    y: np.ndarray, m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """:func:`_avar_alpha_edf` in this thread alone."""
+    n = int(y.shape[0])
+    avar, terms, phase = _c_avar(y, m)
+    avar2 = avar[:, None] if avar.ndim == 1 else avar
+    k = avar2.shape[1]
+    alpha = np.zeros((m.size, k), dtype=np.int64)
+    edf = np.empty((m.size, k))
+    notes: list[str] = []
+    for c in range(k):
+        alpha[:, c], axis_notes = identify_noise_c(phase[c], m)
+        edf[:, c] = edf_c(alpha[:, c], m, n + 1)
+        _axis_notes(notes, axis_notes, c, k)
+    return avar2, terms, alpha, edf, notes
+
+
 def _result(
     m: np.ndarray,
     fs: float,
@@ -590,11 +701,13 @@ def _result(
     alpha: np.ndarray,
     notes: list[str],
     squeeze: bool,
+    edf: np.ndarray | None = None,
 ) -> AllanResult:
-    """AllanResult from AVAR (n_tau, k) and alpha (n_tau, k): edf in C, chi-squared bounds."""
-    edf = np.empty(avar.shape)
-    for c in range(avar.shape[1]):
-        edf[:, c] = edf_c(alpha[:, c], m, n + 1)
+    """AllanResult from AVAR and alpha (n_tau, k): edf in C unless given, chi-squared bounds."""
+    if edf is None:
+        edf = np.empty(avar.shape)
+        for c in range(avar.shape[1]):
+            edf[:, c] = edf_c(alpha[:, c], m, n + 1)
     lo, hi = chi2_bounds(avar, edf)
 
     def shape(a: np.ndarray) -> np.ndarray:
@@ -676,15 +789,8 @@ def allan_deviation(
         raise InputError(f"data_type: expected 'rate' or 'phase', got {data_type!r}")
     n = int(y.shape[0])
     m = tau_grid(n, fs_f, taus)
-    avar, terms, phase = _c_avar(y, m)
-    avar2 = avar[:, None] if avar.ndim == 1 else avar
-    k = avar2.shape[1]
-    alpha = np.zeros((m.size, k), dtype=np.int64)
-    notes: list[str] = []
-    for c in range(k):
-        alpha[:, c], axis_notes = identify_noise_c(phase[c], m)
-        _axis_notes(notes, axis_notes, c, k)
-    return _result(m, fs_f, n, avar2, terms, alpha, notes, squeeze=y.ndim == 1)
+    avar, terms, alpha, edf, notes = _avar_alpha_edf(y, m)
+    return _result(m, fs_f, n, avar, terms, alpha, notes, squeeze=y.ndim == 1, edf=edf)
 
 
 # --- out of core ---------------------------------------------------------------------------
