@@ -148,6 +148,18 @@ def test_a_fault_late_in_the_file_gets_the_same_message(
         assert isinstance(chunked, str) and f"line {k + 1}" in chunked, chunked
 
 
+def test_the_first_of_two_faulty_chunks_is_the_one_named(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Chunks are parsed one ahead in a helper thread: a fault in a later chunk, parsed first,
+    must not hide the earlier one (taken in file order, as a sequential read)."""
+    lines, first = _lines(_csv(20.0))
+    early, late = first + 1500, first + 1900
+    for k in (early, late):
+        lines[k] = b",".join(lines[k].split(b",")[:-2])
+    whole, chunked = _both(monkeypatch, lambda: load(b"\n".join(lines), filename="two.csv"))
+    _assert_same(whole, chunked)
+    assert isinstance(chunked, str) and f"line {early + 1} " in chunked, chunked
+
+
 def test_percent_comments_everywhere_are_counted_once(monkeypatch: pytest.MonkeyPatch) -> None:
     lines, first = _lines(_csv(20.0))
     body = [ln for ln in lines[first:] if ln]

@@ -417,8 +417,12 @@ def parse(
     warnings: list[str],
     *,
     last: bool = True,
+    chunked: bool = False,
 ) -> pa.Table:
     """The channels' columns of ``text``'s data rows (sensor columns float64).
+
+    ``chunked``: ``text`` is one of many chunks of a long file; its columns go to
+    ``CHUNK_POOL``, which keeps freed pages for the next chunk's parse.
 
     ``last`` is False for a chunk of a long file that more chunks follow: its last row is then
     not the file's (an incomplete last row is dropped only at the end of the file), and a chunk
@@ -441,9 +445,11 @@ def parse(
         types[names[channels["movement"]]] = pa.string()
     bad_rows: list[str] = []
 
+    pool = CHUNK_POOL if chunked else PARSE_POOL
+
     def read(column_types: dict[str, pa.DataType]) -> pa.Table:
         bad_rows.clear()
-        return _read_csv(text, body, names, include, column_types, bad_rows)
+        return _read_csv(text, body, names, include, column_types, bad_rows, pool)
 
     try:
         table = read(types)
@@ -454,8 +460,8 @@ def parse(
             table = read({**types, names[channels["t"]]: pa.string()})
         except pa.ArrowInvalid:
             raise text_error(text, body, names, include) from None
-    # mimalloc keeps the parse blocks' pages for reuse; hand them back (about 3x the table).
-    PARSE_POOL.release_unused()
+    if not chunked:  # hand the parse blocks' pages back (about 3x the table)
+        PARSE_POOL.release_unused()
     if bad_rows:
         report_bad_rows(text, bad_rows, len(names), warnings, last)
     if table.num_rows == 0 and not text.line_offset:
@@ -475,6 +481,7 @@ def _read_csv(
     include: list[str],
     column_types: dict[str, pa.DataType],
     bad_rows: list[str],
+    pool: pa.MemoryPool,
 ) -> pa.Table:
     """pyarrow's parse of ``body``: the ``include`` columns with ``column_types``; rows with
     another field count are skipped and their text appended to ``bad_rows``."""
@@ -489,7 +496,7 @@ def _read_csv(
     delimiter = "," if text.delimiter == " " else text.delimiter
     return pacsv.read_csv(
         _reader(body),
-        memory_pool=PARSE_POOL,
+        memory_pool=pool,
         read_options=pacsv.ReadOptions(column_names=names, block_size=_BLOCK_BYTES),
         parse_options=pacsv.ParseOptions(
             delimiter=delimiter, quote_char=quote, invalid_row_handler=on_invalid
@@ -571,6 +578,11 @@ def _parse_pool() -> pa.MemoryPool:
 
 
 PARSE_POOL = _parse_pool()
+#: The pool of a long file's chunk parses: pyarrow's default (mimalloc), which keeps freed
+#: pages for reuse. A chunk's table is a few MB; with PARSE_POOL's immediate return every
+#: chunk faulted its pages in afresh (350k page faults for 5 M rows against 140k, ~1 s of
+#: system time on the 2-core VM). Released once at the end of the file.
+CHUNK_POOL = pa.default_memory_pool()
 
 
 def _first_long_line(text: Text, limit: int) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ from imulab.io.channels import choose_columns
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.normalize import Parsed, build, fill_columns
 from imulab.io.textread import (
+    CHUNK_POOL,
     PARSE_POOL,
     RowLines,
     Text,
@@ -159,33 +161,60 @@ def _parse_chunks(
 ) -> tuple[list[pa.Table], RowLines]:
     """Each chunk's parsed table (``first`` located, then ``rest`` as it comes; the columns
     of ``stacks``' groups go into it) and where their rows are in the file; InputError 413 as
-    soon as the rows pass ``max_rows``."""
+    soon as the rows pass ``max_rows``.
+
+    A pipeline one chunk deep: a helper thread parses the next chunk (pyarrow, without the
+    GIL) while this one copies the current chunk's columns into the stacks, and the text
+    thread decompresses the one after. Results are taken in file order, so warnings and the
+    first error are those of a sequential read.
+    """
     tables: list[pa.Table] = []
     lines = RowLines()
     rows = 0
-    text: Text | None = first
-    last = False
-    breaks = first.data.count(b"\n")
-    while text is not None:
-        table = parse(text, channels, None, warnings, last=last)
-        if table.num_columns:
-            lines.add(rows, text, table.num_rows, breaks)
-            rows += table.num_rows
-            tables.append(stacks.add(table))
-            del table
-            PARSE_POOL.release_unused()
-        if max_rows is not None and rows > max_rows:
-            raise InputError(
-                f"{first.name}: more than {max_rows} rows (the limit)", status_code=413
-            )
-        offset = text.line_offset + breaks
-        text = None  # this chunk's text goes before the next one comes
-        prepared = _next_text(first, rest, offset)
-        if prepared is not None:
-            text, breaks, last, notes = prepared
-            for note in notes:
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="imulab-parse") as pool:
+        pending: _Pending | None = _submit(pool, first, first.data.count(b"\n"), False, channels)
+        while pending is not None:
+            text, breaks, future = pending
+            try:
+                following = _next_text(first, rest, text.line_offset + breaks)
+            except Exception:
+                future.result()  # an error in this chunk comes first, as read in order
+                raise
+            pending = None if following is None else _submit(pool, *following[:3], channels)
+            table, parse_warnings = future.result()
+            warnings.extend(parse_warnings)
+            for note in following[3] if following is not None else ():
                 _merge_note(warnings, note)
+            if table.num_columns:
+                lines.add(rows, text, table.num_rows, breaks)
+                rows += table.num_rows
+                tables.append(stacks.add(table))
+                del table
+            if max_rows is not None and rows > max_rows:
+                if pending is not None:
+                    pending[2].cancel()
+                raise InputError(
+                    f"{first.name}: more than {max_rows} rows (the limit)", status_code=413
+                )
+            del text, future
+    CHUNK_POOL.release_unused()
     return tables, lines
+
+
+#: A chunk being parsed: its text, its line breaks and the parse's future (table, warnings).
+_Pending = tuple[Text, int, "Future[tuple[pa.Table, list[str]]]"]
+
+
+def _submit(
+    pool: ThreadPoolExecutor, text: Text, breaks: int, last: bool, channels: dict[str, int]
+) -> _Pending:
+    """Start parsing ``text`` in ``pool``; its warnings are kept apart until it is taken."""
+
+    def run() -> tuple[pa.Table, list[str]]:
+        own: list[str] = []
+        return parse(text, channels, None, own, last=last, chunked=True), own
+
+    return text, breaks, pool.submit(run)
 
 
 def _next_text(
