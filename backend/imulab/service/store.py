@@ -26,6 +26,7 @@ import threading
 import time
 from collections import OrderedDict
 from collections.abc import Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -226,17 +227,47 @@ def write_parquet_atomic(
 
 
 def _write_columns(columns: dict[str, np.ndarray], path: Path) -> None:
-    """Equal-length (n,) columns to a Parquet file, one row group at a time."""
+    """Equal-length (n,) columns to a Parquet file, one row group at a time.
+
+    Two stages overlap: a helper thread makes the next group's columns contiguous while this
+    one writes the current group, and each written group's pages are handed to the disk at
+    once (``_start_writeback``), so the caller's fsync waits for the last group only.
+    """
     schema = pa.table({k: v[:0] for k, v in columns.items()}).schema
     n = len(next(iter(columns.values()))) if columns else 0
-    with pq.ParquetWriter(
-        path, schema, compression="none", use_dictionary=False, write_statistics=["t"]
-    ) as writer:  # statistics of t only: a time range finds its row groups
-        for start in range(0, max(n, 1), ROW_GROUP_ROWS):
-            stop = start + ROW_GROUP_ROWS
-            writer.write_table(
-                pa.table({k: np.ascontiguousarray(v[start:stop]) for k, v in columns.items()})
-            )
+    starts = range(0, max(n, 1), ROW_GROUP_ROWS)
+    with (
+        pa.OSFile(str(path), "wb") as sink,
+        pq.ParquetWriter(
+            sink, schema, compression="none", use_dictionary=False, write_statistics=["t"]
+        ) as writer,  # statistics of t only: a time range finds its row groups
+        ThreadPoolExecutor(max_workers=1, thread_name_prefix="imulab-store") as pool,
+    ):
+        following = pool.submit(_row_group, columns, starts[0])
+        written = 0
+        for i in range(len(starts)):
+            group = following.result()
+            if i + 1 < len(starts):
+                following = pool.submit(_row_group, columns, starts[i + 1])
+            writer.write_table(group)
+            del group
+            written = _start_writeback(sink, written)
+
+
+def _row_group(columns: dict[str, np.ndarray], start: int) -> pa.Table:
+    """Rows [start, start + ROW_GROUP_ROWS) of the columns as a table of contiguous copies."""
+    stop = start + ROW_GROUP_ROWS
+    return pa.table({k: np.ascontiguousarray(v[start:stop]) for k, v in columns.items()})
+
+
+def _start_writeback(sink: pa.NativeFile, done: int) -> int:
+    """Start the disk write of the bytes written to ``sink`` since offset ``done`` (Linux:
+    fadvise DONTNEED begins the writeback of dirty pages without waiting for it); the new
+    offset."""
+    end = int(sink.tell())
+    if end > done and hasattr(os, "posix_fadvise"):
+        os.posix_fadvise(sink.fileno(), done, end - done, os.POSIX_FADV_DONTNEED)
+    return end
 
 
 def read_parquet_columns(path: Path) -> dict[str, np.ndarray]:
