@@ -14,10 +14,18 @@ resets the server process's high-water mark, then does what the page does: the d
 raw window of every channel). It prints each step's time and the server's peak RSS over all of
 them (``VmHWM`` of ``/proc/PID/status``).
 
+``--server --restart``: stores the file with one ``POST /datasets`` and stops the server. Then,
+on the same data folder (nothing decoded in memory after a start): a server whose first request
+is a window of every channel over the whole log; a second server whose first request is a window
+of every channel zoomed to ``ZOOM_S`` seconds in the log's middle, then the whole-log window.
+Before each request the server's high-water mark is reset, so each line is the peak RSS and the
+latency of that request alone.
+
 Usage::
 
     python scripts/upload_memory.py FILE.csv.gz [--json]
     python scripts/upload_memory.py --server FILE.csv.gz [--json]
+    python scripts/upload_memory.py --server --restart FILE.csv.gz [--json]
     python scripts/upload_memory.py --quick      # simulates a 200,000-row CSV.gz first (CI)
 
 Output: one line per stage ``load: peak RSS 812.3 MB, 3.21 s`` (with --json an object with
@@ -45,6 +53,8 @@ from imulab.service.store import Store
 from imulab.sim import simulate
 
 QUICK_ROWS = 200_000
+ZOOM_S = 60.0
+"""Seconds of the zoomed window of ``--restart``."""
 
 
 def rss_kb(field: str, pid: int | str = "self") -> int:
@@ -102,17 +112,10 @@ def measure_server(path: Path, flow: str = "page") -> dict[str, Any]:
     port = _free_port()
     base = f"http://127.0.0.1:{port}/api/v1"
     with tempfile.TemporaryDirectory() as data_dir:
-        cmd = [sys.executable, "-m", "imulab", "serve", "--port", str(port), "--no-demo"]
-        cmd += ["--data-dir", data_dir, "--log-level", "warning"]
-        server = subprocess.Popen(cmd, env=os.environ.copy())
+        server = _start_server(port, data_dir)
         try:
             with httpx.Client(timeout=600) as client:
-                for _ in range(600):
-                    try:
-                        if client.get(f"{base}/health").status_code == 200:
-                            break
-                    except httpx.TransportError:
-                        time.sleep(0.1)
+                _wait_healthy(client, base)
                 idle = rss_kb("VmRSS", server.pid) * 1024
                 Path(f"/proc/{server.pid}/clear_refs").write_text("5")
                 steps = _page_upload(client, base, path, flow == "direct", server.pid)
@@ -126,6 +129,106 @@ def measure_server(path: Path, flow: str = "page") -> dict[str, Any]:
         "idle_rss_bytes": idle,
         "peak_rss_bytes": peak,
         "steps": steps,
+    }
+
+
+def _start_server(port: int, data_dir: str) -> subprocess.Popen[bytes]:
+    """``imulab serve`` on 127.0.0.1:``port`` over ``data_dir`` (no demo, warnings only)."""
+    cmd = [sys.executable, "-m", "imulab", "serve", "--port", str(port), "--no-demo"]
+    cmd += ["--data-dir", data_dir, "--log-level", "warning"]
+    return subprocess.Popen(cmd, env=os.environ.copy())
+
+
+def _wait_healthy(client: Any, base: str) -> None:
+    """Wait (at most about a minute) until the server answers ``/health``."""
+    import httpx  # lazy: only the server modes need it
+
+    for _ in range(600):
+        try:
+            if client.get(f"{base}/health").status_code == 200:
+                return
+        except httpx.TransportError:
+            time.sleep(0.1)
+
+
+def measure_restart(path: Path) -> dict[str, Any]:
+    """Store ``path`` through a fresh ``imulab serve``, restart it on the same data folder, then
+    a full-range and a zoomed window of every channel: each request's seconds and the server's
+    peak RSS over it alone (high-water mark reset before each)."""
+    import httpx  # lazy: only the server modes need it
+
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}/api/v1"
+    with tempfile.TemporaryDirectory() as data_dir, httpx.Client(timeout=600) as client:
+        server = _start_server(port, data_dir)
+        try:
+            _wait_healthy(client, base)
+            with open(path, "rb") as fh:
+                r = client.post(
+                    f"{base}/datasets",
+                    params={"filename": path.name},
+                    content=fh,
+                    headers={"Content-Type": "application/octet-stream"},
+                )
+            r.raise_for_status()
+            dataset = r.json()["dataset"]
+        finally:
+            server.terminate()
+            server.wait(30)
+        middle = dataset["duration"] / 2
+        everything = {"channels": ",".join(dataset["channels"])}
+        zoomed = {**everything, "t0": middle - ZOOM_S / 2, "t1": middle + ZOOM_S / 2}
+        url = f"{base}/datasets/{dataset['id']}/window"
+        first = [("full window, first after a restart", everything)]
+        second = [
+            ("zoomed window, first after a restart", zoomed),
+            ("full window, second request", everything),
+        ]
+        steps = []
+        for requests in (first, second):
+            steps += _after_restart(client, port, base, data_dir, url, requests)
+    return {"file_bytes": path.stat().st_size, "rows": dataset["n"], "steps": steps}
+
+
+def _after_restart(
+    client: Any,
+    port: int,
+    base: str,
+    data_dir: str,
+    url: str,
+    requests: list[tuple[str, dict[str, Any]]],
+) -> list[dict[str, Any]]:
+    """Start ``imulab serve`` on ``data_dir``, send each (name, params) GET to ``url`` in turn,
+    stop it; each request's step (see :func:`_request_peak`) with the server's idle RSS."""
+    server = _start_server(port, data_dir)
+    try:
+        _wait_healthy(client, base)
+        idle = rss_kb("VmRSS", server.pid) * 1024
+        return [
+            {"idle_rss_bytes": idle, **_request_peak(client, url, params, name, server.pid)}
+            for name, params in requests
+        ]
+    finally:
+        server.terminate()
+        server.wait(30)
+
+
+def _request_peak(
+    client: Any, url: str, params: dict[str, Any], name: str, pid: int
+) -> dict[str, Any]:
+    """One GET with the server's high-water mark reset first: its seconds, the server's
+    ``server_ms`` and the server's peak RSS over it."""
+    Path(f"/proc/{pid}/clear_refs").write_text("5")
+    t0 = time.perf_counter()
+    r = client.get(url, params=params)
+    wall = time.perf_counter() - t0
+    r.raise_for_status()
+    return {
+        "name": name,
+        "wall_s": wall,
+        "server_ms": r.json()["server_ms"],
+        "samples": r.json()["samples"],
+        "peak_rss_bytes": rss_kb("VmHWM", pid) * 1024,
     }
 
 
@@ -170,6 +273,11 @@ def main(argv: list[str] | None = None) -> int:
         "--server", action="store_true", help="measure a real `imulab serve` over the request"
     )
     parser.add_argument(
+        "--restart",
+        action="store_true",
+        help="with --server: store, restart the server, then a full and a zoomed window",
+    )
+    parser.add_argument(
         "--flow",
         choices=("page", "direct"),
         default="page",
@@ -180,11 +288,22 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("give a FILE or --quick")
     with tempfile.TemporaryDirectory() as folder:
         path = quick_file(Path(folder), QUICK_ROWS) if args.quick else args.file
-        result = measure_server(path, args.flow) if args.server else measure(path)
+        if args.server and args.restart:
+            result = measure_restart(path)
+        else:
+            result = measure_server(path, args.flow) if args.server else measure(path)
     if args.json:
         print(json.dumps(result))
         return 0
     print(f"{result['rows']} rows, {result['file_bytes'] / 1e6:.1f} MB file")
+    if args.server and args.restart:
+        for s in result["steps"]:
+            print(
+                f"{s['name']} ({s['samples']} samples): peak RSS "
+                f"{s['peak_rss_bytes'] / 1e6:.1f} MB (idle {s['idle_rss_bytes'] / 1e6:.1f} MB), "
+                f"{s['wall_s']:.2f} s (server {s['server_ms'] / 1000:.2f} s)"
+            )
+        return 0
     if args.server:
         steps = result["steps"]
         print(
