@@ -38,6 +38,7 @@ import pyarrow.parquet as pq
 from imulab.core.log import SENSORS, ImuLog
 from imulab.core.log import channel_names as _column_names
 from imulab.errors import InputError
+from imulab.service.rowgroups import RowGroups
 
 ID_RE = re.compile(r"[0-9a-f]{16}|demo|demo-static")
 """Dataset, run, job and upload ids: 16 lowercase hex digits (``demo`` and ``demo-static`` for
@@ -278,6 +279,8 @@ class Store:
 
     Thread-safe: one SQLite connection behind a lock (the catalog is small; the heavy data lives in
     Parquet), and an LRU of decoded datasets and runs so window requests never touch the disk.
+    A dataset not in the LRU is read by row groups for windows and previews (:meth:`source`);
+    its reader (layout and streamed overviews, small) stays in a cache of its own.
     """
 
     def __init__(self, data_dir: Path, cache_size: int = 4, cache_bytes: int = 4 * 1024**3) -> None:
@@ -299,6 +302,7 @@ class Store:
         self._cache: OrderedDict[str, Any] = OrderedDict()
         self._cache_size = cache_size
         self._cache_bytes = cache_bytes
+        self._readers: OrderedDict[str, RowGroups] = OrderedDict()
         self._recover()
 
     # ------------------------------------------------------------------ lifecycle
@@ -306,6 +310,7 @@ class Store:
         with self._lock:
             self._db.close()
             self._cache.clear()
+            self._readers.clear()
 
     def _recover(self) -> None:
         """Empty tmp/, drop orphan files and expired uploads, fail interrupted jobs and runs."""
@@ -535,6 +540,7 @@ class Store:
             db.execute("DELETE FROM datasets WHERE id = ?", (dataset_id,))
         with self._lock:
             self._cache.pop(f"d:{dataset_id}", None)
+            self._readers.pop(dataset_id, None)
             for r in runs:
                 self._cache.pop(f"r:{r['id']}", None)
         (self.data_dir / row["file"]).unlink(missing_ok=True)
@@ -545,11 +551,9 @@ class Store:
     def arrays(self, dataset_id: str) -> DatasetArrays:
         """The dataset's samples, decoded once and kept in the LRU."""
         key = f"d:{dataset_id}"
-        with self._lock:
-            hit = self._cache.get(key)
-            if hit is not None:
-                self._cache.move_to_end(key)
-                return hit  # type: ignore[no-any-return]
+        hit = self._cached(key)
+        if hit is not None:
+            return hit  # type: ignore[no-any-return]
         meta = self.dataset(dataset_id)
         row = self._dataset_row(dataset_id)
         value = self._decoded(
@@ -557,6 +561,37 @@ class Store:
         )
         self._remember(key, value)
         return value
+
+    def source(self, dataset_id: str) -> DatasetArrays | RowGroups:
+        """Where a window or a preview reads a dataset from: its decoded arrays when the LRU
+        holds them (right after the upload, or after a whole-log request), else its row-group
+        reader, which decodes only the rows and columns a request asks for."""
+        hit = self._cached(f"d:{dataset_id}")
+        return hit if hit is not None else self.row_groups(dataset_id)
+
+    def row_groups(self, dataset_id: str) -> RowGroups:
+        """The dataset's row-group reader, kept (for ``cache_size`` datasets, beyond the LRU
+        of decoded logs) with the overviews streamed into it; dropped when it is deleted."""
+        row = self._dataset_row(dataset_id)
+        with self._lock:
+            hit = self._readers.get(dataset_id)
+            if hit is not None:
+                self._readers.move_to_end(dataset_id)
+                return hit
+        reader = RowGroups(self.data_dir / row["file"], self._dataset_meta(row))
+        with self._lock:
+            self._readers[dataset_id] = reader
+            while len(self._readers) > max(1, self._cache_size):
+                self._readers.popitem(last=False)
+        return reader
+
+    def _cached(self, key: str) -> Any:
+        """The LRU's entry under ``key`` (marked most recent), or None."""
+        with self._lock:
+            hit = self._cache.get(key)
+            if hit is not None:
+                self._cache.move_to_end(key)
+            return hit
 
     @staticmethod
     def _decoded(meta: dict[str, Any], log: ImuLog) -> DatasetArrays:
@@ -651,11 +686,9 @@ class Store:
     def run_columns(self, run_id: str) -> RunArrays:
         """The stored columns of a finished run (filtered channels, attitude), LRU-cached."""
         key = f"r:{run_id}"
-        with self._lock:
-            hit = self._cache.get(key)
-            if hit is not None:
-                self._cache.move_to_end(key)
-                return hit  # type: ignore[no-any-return]
+        hit = self._cached(key)
+        if hit is not None:
+            return hit  # type: ignore[no-any-return]
         info = self.run(run_id)
         if info["status"] != "done" or not info["file"]:
             raise InputError(f"run {run_id!r} is {info['status']}, not done", 400)
