@@ -7,13 +7,19 @@ keeps the spikes a plain stride would drop. For very long series, cached min/max
 are decimated instead of the raw samples whenever the window spans many buckets per output
 point: they hold the same extremes, so the picture is the same, and a zoomed-out request on a
 10,000,000-sample channel reads ~20,000 points instead of 10,000,000.
+
+A dataset whose decoded log is in the store's LRU is windowed from it. Otherwise (after a
+restart or an eviction) from its row groups (service/rowgroups.py): the index range from the
+``t`` of at most two groups, an overview streamed a group at a time (cached with the reader),
+and raw samples read only over the window when no overview level applies. The answer is the
+same either way.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +28,7 @@ from tsdownsample import MinMaxLTTBDownsampler
 
 from imulab.errors import InputError
 from imulab.service.channels import ATTITUDE_CHANNELS, SENSOR_CHANNELS
+from imulab.service.rowgroups import RowGroups, Span
 from imulab.service.store import DatasetArrays, RunArrays, Store
 
 OVERVIEW_BUCKETS = (1024, 64)
@@ -46,6 +53,66 @@ class Overview:
             idx = overview_indices(y, bucket)
             levels.append((bucket, idx, np.ascontiguousarray(t[idx]), np.ascontiguousarray(y[idx])))
         return cls(tuple(levels))
+
+    @classmethod
+    def stream(cls, chunks: Iterable[tuple[np.ndarray, np.ndarray]]) -> Overview | None:
+        """:meth:`build` of a series given as consecutive (t, y) chunks, (m,) each of any
+        length, holding one chunk at a time: the same indices, t and y. None when a value is
+        NaN (such a series gets no overview)."""
+        levels = [_LevelStream(bucket) for bucket in OVERVIEW_BUCKETS]
+        for t, y in chunks:
+            if np.isnan(y).any():
+                return None
+            for level in levels:
+                level.add(t, y)
+        return cls(tuple(level.finish() for level in levels))
+
+
+class _LevelStream:
+    """One overview level built chunk by chunk: :func:`overview_indices` of the whole series
+    (the min and the max of every ``bucket`` samples from the first, the last bucket's tail,
+    the first and the last sample) with their t and y. A bucket cut by a chunk's end is
+    completed by the next chunk."""
+
+    def __init__(self, bucket: int) -> None:
+        self.bucket = bucket
+        self.n = 0
+        self.rest_t = self.rest_y = np.empty(0)
+        self.last = (np.empty(0), np.empty(0))
+        self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def add(self, t: np.ndarray, y: np.ndarray) -> None:
+        if not y.shape[0]:
+            return
+        if self.n == 0:
+            self._keep(np.zeros(1, dtype=np.int64), t[:1], y[:1])
+        start = self.n - self.rest_y.shape[0]  # global index of the unfinished bucket
+        if self.rest_y.shape[0]:
+            t, y = np.concatenate([self.rest_t, t]), np.concatenate([self.rest_y, y])
+        self.n = start + y.shape[0]
+        full = (y.shape[0] // self.bucket) * self.bucket
+        blocks = y[:full].reshape(-1, self.bucket)
+        base = np.arange(blocks.shape[0], dtype=np.int64) * self.bucket
+        local = np.concatenate([base + blocks.argmin(axis=1), base + blocks.argmax(axis=1)])
+        self._keep(start + local, t[local], y[local])
+        self.rest_t, self.rest_y = t[full:].copy(), y[full:].copy()
+        self.last = (t[-1:].copy(), y[-1:].copy())
+
+    def _keep(self, idx: np.ndarray, t: np.ndarray, y: np.ndarray) -> None:
+        self.parts.append((idx, np.array(t, dtype=np.float64), np.array(y, dtype=np.float64)))
+
+    def finish(self) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """(bucket, indices, t, y), as :meth:`Overview.build` gives them."""
+        tail = self.rest_y.shape[0]
+        if tail:
+            local = np.array([int(self.rest_y.argmin()), int(self.rest_y.argmax())])
+            self._keep(self.n - tail + local, self.rest_t[local], self.rest_y[local])
+        if self.n:
+            self._keep(np.array([self.n - 1], dtype=np.int64), *self.last)
+        idx, first = np.unique(np.concatenate([p[0] for p in self.parts]), return_index=True)
+        t = np.concatenate([p[1] for p in self.parts])[first]
+        y = np.concatenate([p[2] for p in self.parts])[first]
+        return self.bucket, idx, t, y
 
 
 def overview_indices(y: np.ndarray, bucket: int) -> np.ndarray:
@@ -93,15 +160,9 @@ def decimate(
     if count <= points:
         idx = np.arange(i0, i1)
     else:
-        level = None
-        if overview is not None:
-            # a level whose buckets still give >= 8 candidates per output point
-            level = next((lv for lv in overview.levels if count > 4 * lv[0] * points), None)
+        level = overview_level(overview, count, points)
         if level is not None:
-            _, oidx, ot, oy = level
-            j0, j1 = (int(j) for j in np.searchsorted(oidx, [i0, i1]))
-            local = _DOWNSAMPLER.downsample(ot[j0:j1], oy[j0:j1], n_out=points)
-            return ot[j0:j1][local], oy[j0:j1][local]
+            return from_level(level, i0, i1, points)
         else:
             ts, ys = t[i0:i1], np.ascontiguousarray(y[i0:i1])  # a column may be a strided view
             if np.isnan(ys).any():
@@ -119,6 +180,31 @@ def decimate(
     yo = y[idx]
     good = ~np.isnan(yo)
     return t[idx][good], yo[good]
+
+
+def overview_level(
+    overview: Overview | None, count: int, points: int
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The coarsest level of ``overview`` whose buckets still give >= 8 candidates per output
+    point for a window of ``count`` samples, or None (then the raw samples are decimated)."""
+    if overview is None or count <= points:
+        return None
+    return next((lv for lv in overview.levels if count > 4 * lv[0] * points), None)
+
+
+def needs_overview(n: int, count: int, points: int) -> bool:
+    """Whether a window of ``count`` of a series' ``n`` samples would use an overview level."""
+    return n >= OVERVIEW_MIN_SAMPLES and any(count > 4 * b * points for b in OVERVIEW_BUCKETS)
+
+
+def from_level(
+    level: tuple[int, np.ndarray, np.ndarray, np.ndarray], i0: int, i1: int, points: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """About ``points`` (t, y) pairs of samples ``i0:i1`` decimated from an overview level."""
+    _, oidx, ot, oy = level
+    j0, j1 = (int(j) for j in np.searchsorted(oidx, [i0, i1]))
+    local = _DOWNSAMPLER.downsample(ot[j0:j1], oy[j0:j1], n_out=points)
+    return ot[j0:j1][local], oy[j0:j1][local]
 
 
 def time_range(t: np.ndarray, t0: float | None, t1: float | None) -> tuple[int, int]:
@@ -175,53 +261,151 @@ def window(
     """Decimated raw (and, with ``run_id``, filtered and attitude) series over [t0, t1].
 
     ``channels`` are sample channels (acc_x .. mag_z) and/or attitude angles (roll, pitch, yaw,
-    in degrees: raw and filtered estimates from the run, the reference from the log).
+    in degrees: raw and filtered estimates from the run, the reference from the log). From the
+    decoded log when the store's LRU holds it, else from the dataset's row groups
+    (:meth:`Store.source`); the answer is the same.
     """
     started = time.perf_counter()
-    data: DatasetArrays = store.arrays(dataset_id)
-    t = data.t
+    source = store.source(dataset_id)
     run: RunArrays | None = None
     if run_id is not None:
         info = store.run(run_id)
         if info["dataset_id"] != dataset_id:
             raise InputError(f"run {run_id!r} belongs to another dataset", 400)
         run = store.run_columns(run_id)
-    run_cols = run.columns if run is not None else None
     unknown = [c for c in channels if c not in SENSOR_CHANNELS and c not in ATTITUDE_CHANNELS]
     if unknown:
         raise InputError(
             f"unknown channel {unknown[0]!r}; expected acc_x..mag_z or roll, pitch, yaw", 400
         )
+    if isinstance(source, DatasetArrays):
+        out = _decoded_window(source, run, channels, t0, t1, points)
+    else:
+        out = _row_group_window(source, run, channels, t0, t1, points)
+    out["server_ms"] = round((time.perf_counter() - started) * 1000.0, 2)
+    return out
+
+
+def _series_of(name: str, run: RunArrays | None) -> list[tuple[str, str | None]]:
+    """The series a channel shows: (label, the run's column, or None for the dataset's own)."""
+    if name in SENSOR_CHANNELS:
+        return [("raw", None)] + ([("filtered", name)] if run is not None else [])
+    if run is None:
+        return []
+    return [(label, f"{name}_{label}") for label in ("raw", "filtered", "reference")]
+
+
+def _answer(bounds: tuple[float | None, float | None], count: int, points: int) -> dict[str, Any]:
+    """The answer's head: the first and last time of the window (None when empty), s."""
+    return {"t0": bounds[0], "t1": bounds[1], "samples": count, "points": points, "channels": {}}
+
+
+def _decoded_window(
+    data: DatasetArrays,
+    run: RunArrays | None,
+    channels: Sequence[str],
+    t0: float | None,
+    t1: float | None,
+    points: int,
+) -> dict[str, Any]:
+    """The window from a decoded log (and run): the fast path right after an upload."""
+    t = data.t
     i0, i1 = time_range(t, t0, t1)
     td = time_decimals(data.log.rate)
-    out: dict[str, Any] = {
-        "t0": float(t[i0]) if i1 > i0 else None,
-        "t1": float(t[i1 - 1]) if i1 > i0 else None,
-        "samples": i1 - i0,
-        "points": points,
-        "channels": {},
-    }
-    ov_raw = data.overviews
-    ov_run = run.overviews if run is not None else {}
+    bounds = (float(t[i0]), float(t[i1 - 1])) if i1 > i0 else (None, None)
+    out = _answer(bounds, i1 - i0, points)
     for name in channels:
         series: dict[str, Any] = {}
-        sources: list[tuple[str, np.ndarray | None, dict[str, Any]]] = []
-        if name in SENSOR_CHANNELS:
-            sources.append(("raw", data.columns.get(name), ov_raw))
-            if run_cols is not None:
-                sources.append(("filtered", run_cols.get(name), ov_run))
-        else:
-            if run_cols is not None:
-                sources.append(("raw", run_cols.get(f"{name}_raw"), ov_run))
-                sources.append(("filtered", run_cols.get(f"{name}_filtered"), ov_run))
-                sources.append(("reference", run_cols.get(f"{name}_reference"), ov_run))
-        for label, y, cache in sources:
+        for label, run_column in _series_of(name, run):
+            if run_column is None:
+                y, cache = data.columns.get(name), data.overviews
+            else:
+                assert run is not None
+                y, cache = run.columns.get(run_column), run.overviews
             if y is None:
                 continue
             ov = _overview(cache, f"{label}:{name}", t, y)
-            ts, ys = decimate(t, y, i0, i1, points, ov)
+            series[label] = compact(*decimate(t, y, i0, i1, points, ov), td)
+        if series:
+            out["channels"][name] = series
+    return out
+
+
+def _row_group_window(
+    groups: RowGroups,
+    run: RunArrays | None,
+    channels: Sequence[str],
+    t0: float | None,
+    t1: float | None,
+    points: int,
+) -> dict[str, Any]:
+    """The window from the dataset's row groups: the index range from the ``t`` of two groups,
+    each series from its overview (streamed once, cached) when a level applies, else from its
+    samples over the window only. Holds at most a window's (or a group's) samples per series."""
+    i0, i1 = groups.time_range(t0, t1)
+    td = time_decimals(float(groups.meta["rate"]))
+    bounds = (groups.t_at(i0), groups.t_at(i1 - 1)) if i1 > i0 else (None, None)
+    out = _answer(bounds, i1 - i0, points)
+
+    for name in channels:
+        series: dict[str, Any] = {}
+        for label, run_column in _series_of(name, run):
+            if run_column is None and name not in groups.names:
+                continue
+            if run_column is not None and (run is None or run_column not in run.columns):
+                continue
+            ts, ys = _series_window(groups, run, name, label, run_column, i0, i1, points)
             series[label] = compact(ts, ys, td)
         if series:
             out["channels"][name] = series
-    out["server_ms"] = round((time.perf_counter() - started) * 1000.0, 2)
     return out
+
+
+def _series_window(
+    groups: RowGroups,
+    run: RunArrays | None,
+    name: str,
+    label: str,
+    run_column: str | None,
+    i0: int,
+    i1: int,
+    points: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One series decimated over samples i0:i1 of a dataset read by row groups: the dataset's
+    column ``name`` (``run_column`` None) or the run's (n,) column ``run_column``."""
+    if run_column is None:
+        cache, columns = groups.overviews, [name]
+
+        def y_of(span: Span) -> np.ndarray:
+            return span.columns[name]
+    else:
+        assert run is not None
+        cache, columns, values = run.overviews, [], run.columns[run_column]
+
+        def y_of(span: Span) -> np.ndarray:
+            return values[span.start : span.stop]
+
+    count = i1 - i0
+    if needs_overview(groups.n, count, points):
+        ov = _streamed_overview(groups, cache, f"{label}:{name}", columns, y_of)
+        level = overview_level(ov, count, points)
+        if level is not None:
+            return from_level(level, i0, i1, points)
+    span = groups.read(i0, i1, columns)  # t and the series over the window only
+    return decimate(span.t, y_of(span), 0, count, points, None)
+
+
+def _streamed_overview(
+    groups: RowGroups,
+    cache: dict[str, Any],
+    key: str,
+    columns: list[str],
+    y_of: Callable[[Span], np.ndarray],
+) -> Overview | None:
+    """The overview cached under ``key``, else built by streaming the dataset's row groups
+    (``columns`` of one group held at a time, the series' values ``y_of`` each); equal to
+    :meth:`Overview.build` on the whole series (None for a NaN one)."""
+    with groups.lock:
+        if key not in cache:
+            cache[key] = Overview.stream((s.t, y_of(s)) for s in groups.chunks(columns))
+        return cache[key]  # type: ignore[no-any-return]
