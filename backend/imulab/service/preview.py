@@ -4,6 +4,11 @@ The tuning comes from :func:`imulab.core.kalman.resolve_tuning`, the same resolu
 run's ``filter_log`` uses, with the presets' own (q, r, p0) cached per dataset
 (:class:`TuningCache`); a settle margin before the window makes its samples equal those of the
 full run (tests/api/test_preview.py).
+
+A dataset whose decoded log is not in the store's LRU is previewed from its row groups: the
+window's rows plus ``MAX_MARGIN`` on each side, of the sensors shown only. The presets' own
+tuning is a characterization of the whole log: when the cache lacks it for the request's
+(dataset, preset, sensor), computing it decodes the whole log once (which the LRU then keeps).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -25,11 +31,12 @@ from imulab.core.kalman import (
     resolve_tuning,
     rts_smooth,
 )
-from imulab.core.log import AXES, ImuLog
+from imulab.core.log import AXES, ImuLog, channel_names
 from imulab.service import window as win
 from imulab.service.channels import SENSOR_CHANNELS
+from imulab.service.rowgroups import RowGroups
 from imulab.service.runs import request_overrides
-from imulab.service.store import Store
+from imulab.service.store import DatasetArrays, Store
 
 
 class TuningCache:
@@ -43,8 +50,9 @@ class TuningCache:
         self._lock = threading.Lock()
         self._cache: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
-    def base(self, key: str, log: ImuLog) -> BaseTuning:
-        """``base(sensor, preset) -> (q, r, p0)`` for :func:`resolve_tuning`, cached under key."""
+    def base(self, key: str, whole_log: Callable[[], ImuLog]) -> BaseTuning:
+        """``base(sensor, preset) -> (q, r, p0)`` for :func:`resolve_tuning`, cached under key;
+        ``whole_log()`` (the dataset's whole log) is called only for an entry not cached."""
 
         def lookup(sensor: str, preset: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             ck = (key, preset, sensor)
@@ -52,7 +60,7 @@ class TuningCache:
                 hit = self._cache.get(ck)
             if hit is not None:
                 return hit
-            value = log_preset_base(log, sensor, preset)
+            value = log_preset_base(whole_log(), sensor, preset)
             with self._lock:
                 self._cache[ck] = value
             return value
@@ -126,17 +134,52 @@ def preview(
     The filter starts ``m`` samples before t0 from x0 = that sample and P0 = K_ss r (the
     steady-state posterior variance), so the start-up error has shrunk by (1 - K_ss)^m <= SETTLE
     at t0; the smoother gets the same margin after t1. Within that residue the visible samples
-    equal those of the full run with the same tuning.
+    equal those of the full run with the same tuning. The samples come from the decoded log
+    when the store's LRU holds it, else from the dataset's row groups (:meth:`Store.source`):
+    the same filtered values either way.
     """
 
     started = time.perf_counter()
-    data = store.arrays(dataset_id)
-    log = data.log
-    t = data.t
-    i0, i1 = win.time_range(t, request.get("t0"), request.get("t1"))
+    source = store.source(dataset_id)
+    channels = [c for c in (request.get("channels") or []) if c in SENSOR_CHANNELS]
+    if isinstance(source, DatasetArrays):
+        log = source.log
+        i0, i1 = win.time_range(source.t, request.get("t0"), request.get("t1"))
+    else:
+        log, i0, i1 = _rows_around(source, request, channels)
+    base = tunings.base(dataset_id, lambda: store.arrays(dataset_id).log)
+    out = _filtered_window(log, i0, i1, request, channels, base)
+    out["server_ms"] = round((time.perf_counter() - started) * 1000.0, 2)
+    return out
+
+
+def _rows_around(
+    groups: RowGroups, request: dict[str, Any], channels: list[str]
+) -> tuple[ImuLog, int, int]:
+    """The rows of the visible window [t0, t1] and ``MAX_MARGIN`` (the most a settle margin
+    takes) on each side, of the sensors whose channels are asked for, as a log; and the
+    window's half-open row range in it."""
+    sensors = [s for s in groups.meta["sensors"] if any(c.startswith(f"{s}_") for c in channels)]
+    i0, i1, span = groups.read_time(
+        request.get("t0"), request.get("t1"), channel_names(tuple(sensors)), margin=MAX_MARGIN
+    )
+    log = ImuLog.from_columns({"t": span.t, **span.columns}, float(groups.meta["rate"]))
+    return log, i0 - span.start, i1 - span.start
+
+
+def _filtered_window(
+    log: ImuLog,
+    i0: int,
+    i1: int,
+    request: dict[str, Any],
+    channels: list[str],
+    base: BaseTuning,
+) -> dict[str, Any]:
+    """The preview's answer over rows i0:i1 of ``log`` (the whole log, or the rows read around
+    the window: rows before i0 and after i1 serve as the filter's settle margin)."""
+    t = log.t
     points = int(request.get("points") or 2000)
     preset = request.get("preset") or DEFAULT_PRESET
-    channels = [c for c in (request.get("channels") or []) if c in SENSOR_CHANNELS]
     wanted = [s for s in log.sensors() if any(c.startswith(f"{s}_") for c in channels)]
     smooth = bool(request.get("smooth"))
     out: dict[str, Any] = {
@@ -153,7 +196,7 @@ def preview(
         request_overrides(request),
         request.get("cutoff_hz"),
         sensors=tuple(wanted),
-        base=tunings.base(dataset_id, log),
+        base=base,
     )
     for sensor in wanted:
         samples = log.sensor(sensor)
@@ -169,5 +212,4 @@ def preview(
             yy = np.ascontiguousarray(seg[:, i])
             ts, ys = win.decimate(tt, yy, i0 - s0, i1 - s0, points, None)
             out["channels"][name] = {"filtered": win.compact(ts, ys, td)}
-    out["server_ms"] = round((time.perf_counter() - started) * 1000.0, 2)
     return out
