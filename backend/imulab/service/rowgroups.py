@@ -56,9 +56,10 @@ class RowGroups:
         self.meta = meta
         self.overviews: dict[str, Any] = {}
         self.lock = threading.Lock()
+        self._metadata: pq.FileMetaData | None = None
         pf = self._open()
         self.names: tuple[str, ...] = tuple(pf.schema_arrow.names)
-        md = pf.metadata
+        self._metadata = md = pf.metadata
         self._ids = [k for k in range(md.num_row_groups) if md.row_group(k).num_rows > 0]
         rows = [md.row_group(k).num_rows for k in self._ids]
         self.starts = np.concatenate([[0], np.cumsum(rows, dtype=np.int64)]).astype(np.int64)
@@ -73,8 +74,9 @@ class RowGroups:
 
     # ------------------------------------------------------------------ layout
     def _open(self) -> pq.ParquetFile:
+        """The file, memory-mapped (its footer parsed once, at the first open)."""
         try:
-            return pq.ParquetFile(self.path, memory_map=True)
+            return pq.ParquetFile(self.path, memory_map=True, metadata=self._metadata)
         except FileNotFoundError:
             raise InputError(f"dataset {self.meta['id']!r} was deleted", 410) from None
 
@@ -87,16 +89,16 @@ class RowGroups:
         for k in self._ids:
             stats = pf.metadata.row_group(k).column(column).statistics
             if stats is None or not stats.has_min_max:
-                return self._t_last_read(pf)
+                return self._t_last_read()
             lows.append(float(stats.min))
             highs.append(float(stats.max))
         lo, hi = np.asarray(lows), np.asarray(highs)
         if not (np.all(lo <= hi) and np.all(hi[:-1] <= lo[1:])):
-            return self._t_last_read(pf)
+            return self._t_last_read()
         return hi
 
-    def _t_last_read(self, pf: pq.ParquetFile) -> np.ndarray:
-        last = [self._group_t(pf, j)[-1] for j in range(len(self._ids))]
+    def _t_last_read(self) -> np.ndarray:
+        last = [self._group_t(self._open(), j)[-1] for j in range(len(self._ids))]
         return np.asarray(last, dtype=np.float64)
 
     def _group_t(self, pf: pq.ParquetFile, j: int) -> np.ndarray:
@@ -152,11 +154,11 @@ class RowGroups:
 
     def chunks(self, columns: Sequence[str]) -> Iterator[Span]:
         """Every row of ``t`` and ``columns``, one row group per span, in order: a caller that
-        drops each span holds one group at a time."""
-        pf = self._open()
+        drops each span holds one group at a time (the file is mapped anew for each group, so
+        the pages of the groups already read are unmapped, not held)."""
         names = ["t", *(c for c in columns if c != "t")]
         for j, k in enumerate(self._ids):
-            table = pf.read_row_group(k, columns=names, use_threads=False)
+            table = self._open().read_row_group(k, columns=names, use_threads=False)
             cols = {c: _column(table, c) for c in names}
             yield Span(int(self.starts[j]), cols.pop("t"), cols)
 
