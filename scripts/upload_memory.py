@@ -17,7 +17,8 @@ them (``VmHWM`` of ``/proc/PID/status``).
 ``--server --restart``: stores the file with one ``POST /datasets`` and stops the server. Then,
 on the same data folder (nothing decoded in memory after a start): a server whose first request
 is a window of every channel over the whole log; a second server whose first request is a window
-of every channel zoomed to ``ZOOM_S`` seconds in the log's middle, then the whole-log window.
+of every channel zoomed to ``ZOOM_S`` seconds in the log's middle, then the whole-log window
+twice.
 Before each request the server's high-water mark is reset, so each line is the peak RSS and the
 latency of that request alone.
 
@@ -183,6 +184,7 @@ def measure_restart(path: Path) -> dict[str, Any]:
         second = [
             ("zoomed window, first after a restart", zoomed),
             ("full window, second request", everything),
+            ("full window, third request", everything),
         ]
         steps = []
         for requests in (first, second):
