@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import re
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -40,12 +40,15 @@ MAX_RATE_HZ = 1e6
 
 
 def _float_column(table: pa.Table, name: str) -> np.ndarray:
+    """The float column ``name`` as (n,) float64: a view of its one chunk, or a numpy copy
+    filled chunk by chunk (numpy's memory, which a free hands back to the system at once, not
+    an Arrow concatenation held by Arrow's pool)."""
     column = table.column(name)
     if column.num_chunks == 1:
-        out = column.chunk(0).to_numpy(zero_copy_only=False)
-    else:
-        out = column.to_numpy()
-    return np.asarray(out, dtype=np.float64)
+        return np.asarray(column.chunk(0).to_numpy(zero_copy_only=False), dtype=np.float64)
+    out = np.empty((table.num_rows, 1))
+    fill_columns(out, table, [name], 0)
+    return out[:, 0]
 
 
 def _stack(table: pa.Table, names: list[str]) -> np.ndarray:
@@ -122,12 +125,19 @@ class Parsed:
             PARSE_POOL.release_unused()
 
 
-def _time_column(text: Text, table: pa.Table, name: str) -> tuple[np.ndarray, bool, np.ndarray]:
-    """(values relative to the first, integer?, raw float values) from the string column."""
-    column = table.column(name)
+def _time_column(
+    text: Text, holder: Parsed, name: str
+) -> tuple[np.ndarray | None, bool, np.ndarray]:
+    """(values relative to the first, integer?, raw float values) from the parsed column,
+    which leaves ``holder``. Decimal times give None for the relative values: :func:`_time`
+    makes them from the raw values in place once it has checked those (one (n,) array)."""
+    column = holder.table.column(name)
+    holder.drop([name])
     if pa.types.is_floating(column.type):
-        floats = _float_column(table, name)
-        return floats - floats[0], False, floats
+        floats = _float_column(pa.table({name: column}), name)
+        del column  # the parsed column goes before anything else comes
+        PARSE_POOL.release_unused()
+        return None, False, floats
     try:
         ints = column.cast(pa.int64()).to_numpy()
         rel = (ints - ints[0]).astype(np.float64)
@@ -146,7 +156,7 @@ def _time_column(text: Text, table: pa.Table, name: str) -> tuple[np.ndarray, bo
                     f"{line_of(text, row)}"
                 ) from None
         raise  # pragma: no cover
-    return floats - floats[0], False, floats
+    return None, False, floats
 
 
 def build(
@@ -219,13 +229,12 @@ def build(
         movement = _movement(text, holder.table.column(name), text.names[channels["movement"]])
         holder.drop([name])
 
-    dt = np.diff(t)
-    median_dt = float(np.median(dt))
-    jitter = float(np.std(dt) / median_dt)
+    median_dt, std_dt, dt_min, dt_max = _step_stats(t)
+    jitter = std_dt / median_dt
     if jitter > JITTER_NOTE:
         warnings.append(
             f"timestamp jitter {100 * jitter:.2f} % (std of dt / median dt); "
-            f"dt from {dt.min() * 1e3:.4g} to {dt.max() * 1e3:.4g} ms"
+            f"dt from {dt_min * 1e3:.4g} to {dt_max * 1e3:.4g} ms"
         )
     log = ImuLog(
         t=t,
@@ -243,6 +252,58 @@ def build(
     return log, t0
 
 
+#: Steps a median's candidate is taken from (spread over the log).
+MEDIAN_SAMPLE_STEPS = 100_001
+
+
+def _first_not_increasing(values: np.ndarray, offset: float) -> int | None:
+    """The first row i >= 1 where values[i] - offset <= values[i - 1] - offset (the check of
+    the relative times, without making them), in blocks; None when they increase."""
+    for start in range(0, values.shape[0] - 1, _BLOCK_ROWS):
+        block = values[start : start + _BLOCK_ROWS + 1] - offset
+        bad = np.flatnonzero(block[1:] <= block[:-1])
+        if bad.size:
+            return start + int(bad[0]) + 1
+    return None
+
+
+def median_step_of(t: np.ndarray) -> float:
+    """``np.median(np.diff(t))`` of t (n,), n >= 2, exactly, without the (n - 1,) copy when it
+    can: most logs step evenly, so the median of a spread sample of steps is also the value of
+    the middle steps of the whole log; counting, in blocks, the steps below it and equal to it
+    proves that (or the full median is taken)."""
+    n = t.shape[0] - 1
+    every = max(1, n // MEDIAN_SAMPLE_STEPS)
+    picked = np.arange(0, n, every)
+    candidate = float(np.median(t[picked + 1] - t[picked]))
+    below = equal = 0
+    for start in range(0, n, _BLOCK_ROWS):
+        d = np.diff(t[start : min(start + _BLOCK_ROWS, n) + 1])
+        below += int(np.count_nonzero(d < candidate))
+        equal += int(np.count_nonzero(d == candidate))
+    middle = (n - 1) // 2, n // 2  # the one or two middle ranks numpy's median averages
+    if below <= middle[0] and middle[1] < below + equal:
+        return candidate  # (c + c) / 2 == c: the same bits as numpy's mean of the two
+    return float(np.median(np.diff(t), overwrite_input=True))
+
+
+def _step_stats(t: np.ndarray) -> tuple[float, float, float, float]:
+    """Median, standard deviation, min and max of the steps dt = diff(t) of t (n,) s, n >= 2,
+    a block of steps at a time (no (n - 1,) copy)."""
+    n = t.shape[0] - 1
+
+    def blocks() -> Iterator[np.ndarray]:
+        return (np.diff(t[i : i + _BLOCK_ROWS + 1]) for i in range(0, n, _BLOCK_ROWS))
+
+    total, low, high = 0.0, math.inf, -math.inf
+    for d in blocks():
+        total += float(d.sum())
+        low, high = min(low, float(d.min())), max(high, float(d.max()))
+    mean = total / n
+    std = math.sqrt(sum(float(np.square(d - mean).sum()) for d in blocks()) / n)
+    return median_step_of(t), std, low, high
+
+
 def _drop_repeats(
     text: Text, holder: Parsed, channels: dict[str, int], names: list[str], warnings: list[str]
 ) -> list[Any]:
@@ -251,10 +312,9 @@ def _drop_repeats(
     is left for :func:`_time` to refuse (with the options that fix it). Returns the time
     column (:func:`_time_column`, of the rows kept); the parsed time column leaves the table."""
     tname = names[channels["t"]]
-    rel, is_int, raw = _time_column(text, holder.table, tname)
+    rel, is_int, raw = _time_column(text, holder, tname)
     column: list[Any] = [rel, is_int, raw]
     del rel
-    holder.drop([tname])
     if raw.size < 2 or not np.all(np.isfinite(raw)):
         return column
     same = np.flatnonzero(raw[1:] == raw[:-1]) + 1  # (finite: == is diff == 0, no temporary)
@@ -275,7 +335,8 @@ def _drop_repeats(
     )
     holder.keep_rows(keep)
     # the first row is never a repeat: rel stays relative to it
-    return [column[0][keep], is_int, raw[keep]]
+    rel = column[0]
+    return [None if rel is None else rel[keep], is_int, raw[keep]]
 
 
 def _time(
@@ -306,7 +367,7 @@ def _time(
         warnings.append(f"no time column: t = i / {float(rate):g} Hz")
         return np.arange(n, dtype=np.float64) / float(rate), "none", float("nan")
     name = names[channels["t"]]
-    rel, _is_int, raw = column if column is not None else _time_column(text, holder.table, name)
+    rel, _is_int, raw = column if column is not None else _time_column(text, holder, name)
     if column is not None:
         column.clear()  # the caller's reference: raw goes once checked
     bad = ~np.isfinite(raw)
@@ -316,20 +377,22 @@ def _time(
             f"{text.name}: time column {name!r} has a missing or non-finite value at line "
             f"{line_of(text, row)}"
         )
-    nonpositive = np.flatnonzero(rel[1:] <= rel[:-1])  # diff <= 0, without the diff's copy
-    if nonpositive.size:
-        row = int(nonpositive[0]) + 1
-        kind = "repeats" if rel[row] == rel[row - 1] else "goes backwards"
+    raw0 = float(raw[0])
+    back = _first_not_increasing(raw, raw0) if rel is None else _first_not_increasing(rel, 0.0)
+    if back is not None:
+        pair = raw[back - 1 : back + 1] - raw0 if rel is None else rel[back - 1 : back + 1]
+        kind = "repeats" if pair[1] == pair[0] else "goes backwards"
         same = " with other values" if kind == "repeats" else ""
         raise InputError(
-            f"{text.name}: time {kind} at line {line_of(text, row)}{same} "
-            f"({name} = {raw[row]:.17g} after {raw[row - 1]:.17g}); if the samples are evenly "
+            f"{text.name}: time {kind} at line {line_of(text, back)}{same} "
+            f"({name} = {raw[back]:.17g} after {raw[back - 1]:.17g}); if the samples are evenly "
             "spaced, pass --rate HZ --map t= to ignore the time column (API: mapping fields "
             '"rate" and "t": null)'
         )
-    raw0 = float(raw[0])
-    del raw, nonpositive
-    steps = np.diff(rel)
+    if rel is None:  # decimal time: relative to the first in place (the bits of raw - raw0)
+        rel = raw if raw.flags.writeable else raw.copy()
+        rel -= raw0
+    del raw
     unit = units.get("t")
     if unit is not None and unit.startswith("?"):
         raise InputError(
@@ -340,7 +403,7 @@ def _time(
         imulab_layout = text.names[channels["t"]] == "t" and any(
             f"{g}_x" in text.names for g in _SENSORS
         )
-        median_step = float(np.median(steps))
+        median_step = median_step_of(rel)
         unit = _guess_time_unit(median_step, canonical=imulab_layout)
         if unit != "s":
             warnings.append(
@@ -352,10 +415,8 @@ def _time(
     del rel
     if unit != "s":
         warnings.append(f"time converted from {unit} to s")
-    if scale != 1.0:  # the steps of t itself (in s), not the scaled steps: the same rate bits
-        steps = np.diff(t)
-    with np.errstate(divide="ignore", over="ignore"):
-        rate = 1.0 / float(np.median(steps, overwrite_input=True))  # steps are not used again
+    with np.errstate(divide="ignore", over="ignore"):  # the steps of t itself, in s
+        rate = 1.0 / median_step_of(t)
     check_rate(rate, f"{text.name}: the sample rate (1 / median step of {name!r} in {unit})")
     return np.ascontiguousarray(t, dtype=np.float64), unit, raw0 * scale
 
@@ -383,11 +444,14 @@ def _guess_time_unit(step: float, canonical: bool) -> str:
 
 
 def _check_finite(text: Text, values: np.ndarray, cols: list[str]) -> None:
-    bad = ~np.isfinite(values)
-    if not bad.any():
+    """InputError naming the first NaN / inf cell of values (n, k); checked in blocks."""
+    starts = range(0, values.shape[0], _BLOCK_ROWS)
+    bad = [i for i in starts if not np.isfinite(values[i : i + _BLOCK_ROWS]).all()]
+    if not bad:
         return
-    rows, axes = np.nonzero(bad)
-    row, axis = int(rows[0]), int(axes[0])
+    start = bad[0]
+    rows, axes = np.nonzero(~np.isfinite(values[start : start + _BLOCK_ROWS]))
+    row, axis = start + int(rows[0]), int(axes[0])
     what = "NaN or empty" if np.isnan(values[row, axis]) else "infinite"
     raise InputError(
         f"{text.name}: column {cols[axis]!r} is {what} at line {line_of(text, row)} "
@@ -532,16 +596,15 @@ def _quaternion(
     if zero.any():
         q[zero] = np.nan
         warnings.append(f"{int(zero.sum())} all-zero quaternion rows treated as missing (NaN)")
-    norm = _row_norms(q)
-    worst, worst_dev = _farthest_from_one(norm)
+    worst, worst_dev, worst_norm = _farthest_from_one(q)
     if worst_dev > QUAT_NORM_TOL:
         raise InputError(
             f"{text.name}: quaternion columns {', '.join(cols)} are not unit norm "
-            f"(|q| = {norm[worst]:.6g} at line {line_of(text, worst)})"
+            f"(|q| = {worst_norm:.6g} at line {line_of(text, worst)})"
         )
     if worst_dev > 1e-6:
-        for start in range(0, q.shape[0], _BLOCK_ROWS):
-            q[start : start + _BLOCK_ROWS] /= norm[start : start + _BLOCK_ROWS, None]
+        for block in _blocks(q):
+            block /= np.linalg.norm(block, axis=1)[:, None]
         warnings.append(f"quaternions renormalized (largest | |q| - 1 | was {worst_dev:.2g})")
     n_missing = int(missing.sum())
     if n_missing:
@@ -557,26 +620,19 @@ def _blocks(values: np.ndarray) -> list[np.ndarray]:
     return [values[i : i + _BLOCK_ROWS] for i in range(0, max(values.shape[0], 1), _BLOCK_ROWS)]
 
 
-def _row_norms(values: np.ndarray) -> np.ndarray:
-    """|row| of an (n, k) array, computed in blocks of rows (no (n, k) temporary)."""
-    out = np.empty(values.shape[0])
-    for start in range(0, values.shape[0], _BLOCK_ROWS):
-        stop = start + _BLOCK_ROWS
-        out[start:stop] = np.linalg.norm(values[start:stop], axis=1)
-    return out
-
-
-def _farthest_from_one(norm: np.ndarray) -> tuple[int, float]:
-    """(first row, | |q| - 1 |) of the norm farthest from 1, NaN rows skipped (-1, -1: none)."""
-    worst, worst_dev = -1, -1.0
-    for start in range(0, norm.shape[0], _BLOCK_ROWS):
-        dev = np.abs(norm[start : start + _BLOCK_ROWS] - 1.0)
+def _farthest_from_one(q: np.ndarray) -> tuple[int, float, float]:
+    """(first row, | |q| - 1 |, |q|) of the row of q (n, 4) whose norm is farthest from 1, NaN
+    rows skipped ((-1, -1, NaN): none); norms computed a block of rows at a time."""
+    worst, worst_dev, worst_norm = -1, -1.0, math.nan
+    for start in range(0, q.shape[0], _BLOCK_ROWS):
+        norm = np.linalg.norm(q[start : start + _BLOCK_ROWS], axis=1)
+        dev = np.abs(norm - 1.0)
         if np.isnan(dev).all():
             continue
         j = int(np.nanargmax(dev))
         if dev[j] > worst_dev:
-            worst, worst_dev = start + j, float(dev[j])
-    return worst, worst_dev
+            worst, worst_dev, worst_norm = start + j, float(dev[j]), float(norm[j])
+    return worst, worst_dev, worst_norm
 
 
 #: Most still samples the quaternion-order check looks at (evenly spread over the log).
@@ -590,6 +646,17 @@ def _gravity_up(q: np.ndarray, acc: np.ndarray, still: np.ndarray) -> float:
     return float(np.median(qrotate(q[still], a)[:, 2]))
 
 
+def _still_rows(q: np.ndarray, acc: np.ndarray) -> np.ndarray:
+    """(n,) bool: rows with a finite quaternion q (n, 4) where |acc| (n, 3) m/s^2 is within
+    3 % of gravity; computed in blocks of rows (no (n,) float temporaries)."""
+    still = np.empty(q.shape[0], dtype=bool)
+    for start in range(0, q.shape[0], _BLOCK_ROWS):
+        rows = slice(start, start + _BLOCK_ROWS)
+        norm = np.linalg.norm(acc[rows], axis=1)
+        still[rows] = np.isfinite(q[rows]).all(axis=1) & (np.abs(norm - GRAVITY) < 0.03 * GRAVITY)
+    return still
+
+
 def _check_quaternion_order(
     q: np.ndarray, acc: np.ndarray, warnings: list[str], meta: dict[str, Any]
 ) -> np.ndarray:
@@ -600,8 +667,7 @@ def _check_quaternion_order(
     reordered with a warning; where it fails both ways, a warning says the reference does not
     line up with the accelerometer (another earth frame, or earth-to-sensor quaternions).
     """
-    norm = _row_norms(acc)
-    still = np.isfinite(q).all(axis=1) & (np.abs(norm - GRAVITY) < 0.03 * GRAVITY)
+    still = _still_rows(q, acc)
     count = int(still.sum())
     if count < 50:
         return q

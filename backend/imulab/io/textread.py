@@ -421,8 +421,8 @@ def parse(
 ) -> pa.Table:
     """The channels' columns of ``text``'s data rows (sensor columns float64).
 
-    ``chunked``: ``text`` is one of many chunks of a long file; its columns go to
-    ``CHUNK_POOL``, which keeps freed pages for the next chunk's parse.
+    ``chunked``: ``text`` is one of many chunks of a long file; the pool's freed pages are
+    left for the next chunk's parse (released once at the end of the file).
 
     ``last`` is False for a chunk of a long file that more chunks follow: its last row is then
     not the file's (an incomplete last row is dropped only at the end of the file), and a chunk
@@ -445,11 +445,9 @@ def parse(
         types[names[channels["movement"]]] = pa.string()
     bad_rows: list[str] = []
 
-    pool = CHUNK_POOL if chunked else PARSE_POOL
-
     def read(column_types: dict[str, pa.DataType]) -> pa.Table:
         bad_rows.clear()
-        return _read_csv(text, body, names, include, column_types, bad_rows, pool)
+        return _read_csv(text, body, names, include, column_types, bad_rows)
 
     try:
         table = read(types)
@@ -481,7 +479,6 @@ def _read_csv(
     include: list[str],
     column_types: dict[str, pa.DataType],
     bad_rows: list[str],
-    pool: pa.MemoryPool,
 ) -> pa.Table:
     """pyarrow's parse of ``body``: the ``include`` columns with ``column_types``; rows with
     another field count are skipped and their text appended to ``bad_rows``."""
@@ -496,7 +493,7 @@ def _read_csv(
     delimiter = "," if text.delimiter == " " else text.delimiter
     return pacsv.read_csv(
         _reader(body),
-        memory_pool=pool,
+        memory_pool=PARSE_POOL,
         read_options=pacsv.ReadOptions(column_names=names, block_size=_BLOCK_BYTES),
         parse_options=pacsv.ParseOptions(
             delimiter=delimiter, quote_char=quote, invalid_row_handler=on_invalid
@@ -565,24 +562,28 @@ def report_bad_rows(
 _BLOCK_BYTES = 1 << 22  # pyarrow's parse block: the longest line it can read
 
 
+#: jemalloc's delay before freed pages go back to the system (ms). Long enough that a long
+#: file's chunk parses (~30 ms each) reuse the pages the previous chunk freed (0 faulted every
+#: chunk's pages in afresh: 367k page faults for 5 M rows against 157k, 1.4 s more system
+#: time on the 2-core VM), short enough that a dropped column leaves the resident memory at
+#: once; the loader releases explicitly where a large column goes.
+PARSE_DECAY_MS = 100
+
+
 def _parse_pool() -> pa.MemoryPool:
-    """The pool parsed columns live in: jemalloc returning freed pages at once (decay 0),
+    """The pool parsed columns live in: jemalloc returning freed pages after PARSE_DECAY_MS,
     where pyarrow has it, so a column dropped once converted leaves the resident memory too
-    (mimalloc, pyarrow's default, keeps freed pages for reuse); else the default pool."""
+    (mimalloc, pyarrow's default, keeps freed pages in per-thread heaps that a release from
+    another thread does not reach); else the default pool."""
     try:
         pool = pa.jemalloc_memory_pool()
-        pa.jemalloc_set_decay_ms(0)
+        pa.jemalloc_set_decay_ms(PARSE_DECAY_MS)
     except (NotImplementedError, pa.ArrowNotImplementedError):
         return pa.default_memory_pool()
     return pool
 
 
 PARSE_POOL = _parse_pool()
-#: The pool of a long file's chunk parses: pyarrow's default (mimalloc), which keeps freed
-#: pages for reuse. A chunk's table is a few MB; with PARSE_POOL's immediate return every
-#: chunk faulted its pages in afresh (350k page faults for 5 M rows against 140k, ~1 s of
-#: system time on the 2-core VM). Released once at the end of the file.
-CHUNK_POOL = pa.default_memory_pool()
 
 
 def _first_long_line(text: Text, limit: int) -> int:

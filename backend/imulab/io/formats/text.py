@@ -18,7 +18,6 @@ from imulab.io.channels import choose_columns
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.normalize import Parsed, build, fill_columns
 from imulab.io.textread import (
-    CHUNK_POOL,
     PARSE_POOL,
     RowLines,
     Text,
@@ -197,7 +196,7 @@ def _parse_chunks(
                     f"{first.name}: more than {max_rows} rows (the limit)", status_code=413
                 )
             del text, future
-    CHUNK_POOL.release_unused()
+    PARSE_POOL.release_unused()
     return tables, lines
 
 
