@@ -22,10 +22,9 @@ import math
 import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -38,6 +37,9 @@ from imulab.core.spec import Limit, load_spec, parse_spec
 from imulab.errors import InputError
 from imulab.eval.metrics import attitude_errors
 from imulab.io.loader import load
+
+if TYPE_CHECKING:  # pandas (40 MB) is imported where a frame is made, not at start-up
+    import pandas as pd
 
 #: File endings a directory is searched for.
 LOG_SUFFIXES = (".csv", ".csv.gz", ".txt", ".tsv", ".zip", ".bag", ".mcap", ".ulg")

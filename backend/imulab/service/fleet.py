@@ -10,11 +10,11 @@ optional spec, and writes the table as Parquet beside the store's data. A result
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -22,6 +22,9 @@ from imulab.core.spec import Limit, parse_spec
 from imulab.errors import InputError
 from imulab.service.batch import SCHEMA, apply_spec, characterize, rows_table
 from imulab.service.store import Store
+
+if TYPE_CHECKING:  # pandas (40 MB) is imported where a frame is made, not at start-up
+    import pandas as pd
 
 #: Largest number of datasets in one fleet job.
 MAX_DATASETS = 500
@@ -87,7 +90,8 @@ def read_results(path: Path) -> pd.DataFrame:
 
 def _clean(value: Any) -> Any:
     """A cell as JSON: NaN and pandas' missing values -> None, numpy scalars -> Python."""
-    if value is None or value is pd.NA:
+    pandas = sys.modules.get("pandas")  # imported by whoever made the frame
+    if value is None or (pandas is not None and value is pandas.NA):
         return None
     if hasattr(value, "item"):
         value = value.item()

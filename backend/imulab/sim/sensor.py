@@ -64,7 +64,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import nnls
-from scipy.signal import lfilter
 
 from imulab.errors import InputError
 
@@ -252,6 +251,8 @@ def _gauss_markov(
     drive = rng.standard_normal((count, axes))
     drive[1:] *= float(np.sqrt(-np.expm1(-2.0 * step / corr_time))) * sigma
     drive[0] *= sigma
+    from scipy.signal import lfilter  # lazy: scipy.signal pulls in scipy.stats (20 MB)
+
     out: np.ndarray = lfilter([1.0], [1.0, -a], drive, axis=0)
     return out
 

@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 from scipy import fft as sp_fft
-from scipy import stats as sps
 
 from imulab.errors import InputError
 from imulab.eval.stats.cd import cd_diagram
@@ -229,6 +228,8 @@ def paired_block_test(
     block_length:
         Force the block length in samples.
     """
+    from scipy import stats as sps  # lazy: 20 MB the server need not hold at start-up
+
     ea, eb = np.abs(np.asarray(a, dtype=np.float64)), np.abs(np.asarray(b, dtype=np.float64))
     if ea.shape != eb.shape or ea.ndim != 1:
         raise InputError(f"paired series must be (n,) of one length, got {ea.shape}, {eb.shape}")

@@ -13,7 +13,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from scipy import stats as sps
 
 from imulab.errors import InputError
 from imulab.eval.stats.results import FriedmanResult, NemenyiResult, WilcoxonPair
@@ -50,6 +49,8 @@ def _as_table(table: Any, names: Sequence[str] | None = None) -> tuple[np.ndarra
 
 
 def _ranks(values: np.ndarray) -> np.ndarray:
+    from scipy import stats as sps  # lazy: 20 MB the server need not hold at start-up
+
     return np.asarray(sps.rankdata(values, axis=1), dtype=np.float64)
 
 
@@ -71,6 +72,8 @@ def friedman(table: Any, names: Sequence[str] | None = None) -> FriedmanResult:
     values, names = _as_table(table, names)
     n, k = values.shape
     ranks = _ranks(values)
+    from scipy import stats as sps  # lazy: 20 MB the server need not hold at start-up
+
     if k >= 3 and not _every_block_tied(values):
         statistic = float(sps.friedmanchisquare(*values.T).statistic)
     else:  # scipy needs k >= 3 and divides by a zero tie correction when every block is tied
@@ -114,6 +117,8 @@ def critical_difference(k: int, n_blocks: int, alpha: float = ALPHA) -> float:
     """
     if not 0.0 < alpha < 1.0:
         raise InputError(f"alpha must be between 0 and 1, not {alpha}")
+    from scipy import stats as sps  # lazy: 20 MB the server need not hold at start-up
+
     q_alpha = float(sps.studentized_range.ppf(1.0 - alpha, k, np.inf)) / math.sqrt(2.0)
     return q_alpha * math.sqrt(k * (k + 1) / (6.0 * n_blocks))
 
@@ -165,6 +170,8 @@ def wilcoxon_pairs(table: Any, names: Sequence[str] | None = None) -> tuple[Wilc
     values, names = _as_table(table, names)
     k = values.shape[1]
     pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
+    from scipy import stats as sps  # lazy: 20 MB the server need not hold at start-up
+
     raw: list[tuple[float, float]] = []
     for i, j in pairs:
         d = values[:, i] - values[:, j]
