@@ -608,11 +608,15 @@ out:
   return ret;
 }
 
-/* allan_phase(y, out_phase): the phase of every column of y (imu_allan_phase), GIL released. */
-static PyObject *py_allan_phase(PyObject *self, PyObject *args) {
+/* allan_phase(y, out_phase, column=-1): the phase of every column of y (imu_allan_phase), or
+ * of the one column given into out_phase (1, n + 1); GIL released. */
+static PyObject *py_allan_phase(PyObject *self, PyObject *args, PyObject *kwargs) {
+  static char *kwlist[] = {"y", "out_phase", "column", NULL};
   PyObject *y_obj, *phase_obj;
+  Py_ssize_t column = -1;
   (void)self;
-  if (!PyArg_ParseTuple(args, "OO:allan_phase", &y_obj, &phase_obj)) {
+  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OO|n:allan_phase", kwlist, &y_obj, &phase_obj,
+                                   &column)) {
     return NULL;
   }
   imu_py_array y, phase;
@@ -622,8 +626,13 @@ static PyObject *py_allan_phase(PyObject *self, PyObject *args) {
     return NULL;
   }
   size_t n = y.rows, k = y.cols;
+  if (column >= 0 && (size_t)column >= k) {
+    PyErr_Format(PyExc_ValueError, "column: %zd is not a column of y (%zu columns)", column, k);
+    goto out;
+  }
+  size_t c0 = column >= 0 ? (size_t)column : 0, c1 = column >= 0 ? c0 + 1 : k;
   if (imu_py_get_array(phase_obj, "out_phase", 2, 2, 1, &phase) != 0 ||
-      imu_py_check_shape(&phase, "out_phase", k, n + 1) != 0) {
+      imu_py_check_shape(&phase, "out_phase", c1 - c0, n + 1) != 0) {
     goto out;
   }
   if (n < 3 || k < 1) {
@@ -633,8 +642,8 @@ static PyObject *py_allan_phase(PyObject *self, PyObject *args) {
   }
   imu_status st = IMU_OK;
   Py_BEGIN_ALLOW_THREADS;
-  for (size_t c = 0; c < k && st == IMU_OK; ++c) {
-    st = imu_allan_phase(y.data + c, n, k, phase.data + c * (n + 1));
+  for (size_t c = c0; c < c1 && st == IMU_OK; ++c) {
+    st = imu_allan_phase(y.data + c, n, k, phase.data + (c - c0) * (n + 1));
   }
   Py_END_ALLOW_THREADS;
   if (st == IMU_ERR_NONFINITE || st == IMU_ERR_VALUE) {
@@ -764,10 +773,11 @@ static PyMethodDef allan_methods[] = {
      "variant (same bits); out_phase: (k, n + 1) float64 or None, written with the phase\n"
      "X_k = sum_{i<k} (y_i - mean) of each column [unit of y times samples].\n"
      "The GIL is released while C runs."},
-    {"allan_phase", py_allan_phase, METH_VARARGS,
-     "allan_phase(y, out_phase): the phase X_k = sum_{i<k} (y_i - mean) of every column of y\n"
-     "(n,) or (n, k) float64 into out_phase (k, n + 1) float64 [unit of y times samples];\n"
-     "ValueError on a NaN, inf or out-of-range sample. The GIL is released while C runs."},
+    {"allan_phase", (PyCFunction)(void (*)(void))py_allan_phase, METH_VARARGS | METH_KEYWORDS,
+     "allan_phase(y, out_phase, column=-1): the phase X_k = sum_{i<k} (y_i - mean) of every\n"
+     "column of y (n,) or (n, k) float64 into out_phase (k, n + 1) float64 [unit of y times\n"
+     "samples], or of column ``column`` only into out_phase (1, n + 1); ValueError on a NaN,\n"
+     "inf or out-of-range sample. The GIL is released while C runs."},
     {"allan_from_phase", (PyCFunction)(void (*)(void))py_allan_from_phase,
      METH_VARARGS | METH_KEYWORDS,
      "allan_from_phase(x, m, out_avar, blocked=True): overlapping AVAR (n_m,) [unit of y\n"

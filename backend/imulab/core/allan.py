@@ -561,28 +561,6 @@ def edf_c(alpha: np.ndarray, m: np.ndarray, n_phase: int) -> np.ndarray:
 # --- the public entry ------------------------------------------------------------------------
 
 
-def _c_avar(
-    y: np.ndarray, m: np.ndarray, blocked: bool = True
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """AVAR (n_m,) or (n_m, k), terms (n_m,) and the phase (k, n + 1) from the C core (the
-    phase may be this thread's scratch buffer: use it before the next call).
-
-    A NaN / inf or beyond-MAX_ABS_SAMPLE sample (found by the C phase build) raises the
-    InputError of :func:`_find_bad_sample`.
-    """
-    k = 1 if y.ndim == 1 else y.shape[1]
-    out = np.empty((m.size,) if y.ndim == 1 else (m.size, k))
-    terms = np.empty(m.size)
-    phase = _scratch_array("phase", k * (y.shape[0] + 1)).reshape(k, y.shape[0] + 1)
-    try:
-        _core.allan_overlapping(
-            y, m.astype(np.float64), out, terms, blocked=blocked, out_phase=phase
-        )
-    except ValueError as exc:
-        raise _find_bad_sample(y) or InputError(f"samples: {exc}") from None
-    return out, terms.astype(np.int64), phase
-
-
 # --- two cores for one call: the sums of the short taus beside everything else ----------------
 
 #: Work of one axis (in second differences, KERNEL_COST each) from which a call uses a second
@@ -635,36 +613,47 @@ def _avar_alpha_edf(
     y: np.ndarray, m: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """AVAR, alpha and edf (n_tau, k) and the terms (n_tau,) of rate samples y (n,) or (n, k),
-    and the notes. On two or more cores a long axis is shared with a helper thread: this one
-    sums the short taus while the helper sums the long ones, identifies the noise and computes
-    the edf (the same C code on disjoint taus: the same bits as one thread)."""
+    and the notes; an axis at a time (one (n + 1,) phase buffer, this thread's scratch).
+
+    On two or more cores a long axis is shared with a helper thread: this one sums the short
+    taus while the helper sums the long ones, identifies the noise and computes the edf (the
+    same C code on disjoint taus: the same bits as one thread doing all). A NaN / inf or
+    beyond-MAX_ABS_SAMPLE sample (found by the C phase build) raises the InputError of
+    :func:`_find_bad_sample`.
+    """
     n = int(y.shape[0])
     k = 1 if y.ndim == 1 else int(y.shape[1])
     s = _split(n, m)
-    if s == 0 or not _helper_free.acquire(blocking=False):
-        return _avar_alpha_edf_serial(y, m)
+    shared = s > 0 and _helper_free.acquire(blocking=False)
+    s = s if shared else m.size  # alone, this thread sums every tau
+    mf = m.astype(np.float64)
+    avar, edf = np.empty((m.size, k)), np.empty((m.size, k))
+    alpha = np.empty((m.size, k), dtype=np.int64)
+    notes: list[str] = []
     try:
-        phase = _scratch_array("phase", k * (n + 1)).reshape(k, n + 1)
-        try:
-            _core.allan_phase(y, phase)
-        except ValueError:
-            raise _find_bad_sample(y) or InputError("samples: NaN or inf") from None
-        avar = np.empty((m.size, k))
-        alpha = np.empty((m.size, k), dtype=np.int64)
-        edf = np.empty((m.size, k))
-        notes: list[str] = []
-        helper = _helper_pool()
+        phase = _scratch_array("phase", n + 1).reshape(1, n + 1)
         for c in range(k):
+            _axis_phase(y, c, phase)
             tail = np.empty(m.size - s)
-            future = helper.submit(_axis_tail, phase[c], m, s, n, tail)
+            future = _helper_pool().submit(_axis_tail, phase[0], m, s, n, tail) if shared else None
             head = np.empty(s)
-            _core.allan_from_phase(phase[c], m[:s].astype(np.float64), head)
-            alpha[:, c], edf[:, c], axis_notes = future.result()
+            _core.allan_from_phase(phase[0], mf[:s], head)
+            share = _axis_tail(phase[0], m, s, n, tail) if future is None else future.result()
+            alpha[:, c], edf[:, c], axis_notes = share
             avar[:s, c], avar[s:, c] = head, tail
             _axis_notes(notes, axis_notes, c, k)
     finally:
-        _helper_free.release()
+        if shared:
+            _helper_free.release()
     return avar, (n - 2 * m + 1).astype(np.int64), alpha, edf, notes
+
+
+def _axis_phase(y: np.ndarray, c: int, out: np.ndarray) -> None:
+    """The phase of column c of y into out (1, n + 1); InputError on a bad sample."""
+    try:
+        _core.allan_phase(y, out, column=c)
+    except ValueError as exc:
+        raise _find_bad_sample(y) or InputError(f"samples: {exc}") from None
 
 
 def _helper_pool() -> ThreadPoolExecutor:
@@ -672,24 +661,6 @@ def _helper_pool() -> ThreadPoolExecutor:
     if _helper is None:
         _helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix="imulab-allan")
     return _helper
-
-
-def _avar_alpha_edf_serial(
-    y: np.ndarray, m: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """:func:`_avar_alpha_edf` in this thread alone."""
-    n = int(y.shape[0])
-    avar, terms, phase = _c_avar(y, m)
-    avar2 = avar[:, None] if avar.ndim == 1 else avar
-    k = avar2.shape[1]
-    alpha = np.zeros((m.size, k), dtype=np.int64)
-    edf = np.empty((m.size, k))
-    notes: list[str] = []
-    for c in range(k):
-        alpha[:, c], axis_notes = identify_noise_c(phase[c], m)
-        edf[:, c] = edf_c(alpha[:, c], m, n + 1)
-        _axis_notes(notes, axis_notes, c, k)
-    return avar2, terms, alpha, edf, notes
 
 
 def _result(
