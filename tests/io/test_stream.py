@@ -20,6 +20,7 @@ from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import stream
 from imulab.io.export import write_csv
+from imulab.io.formats import text as text_format
 from imulab.io.loader import load
 from imulab.sim import simulate
 
@@ -89,6 +90,18 @@ def test_gzip_chunked_at_any_size_is_the_same(monkeypatch: pytest.MonkeyPatch, c
     data = gzip.compress(_csv(20.0))
     whole, chunked = _both(monkeypatch, lambda: load(data, filename="x.csv.gz"), chunk)
     _assert_same(whole, chunked)
+
+
+@pytest.mark.parametrize("ahead", [1, 2, 3])
+def test_any_parse_depth_gives_the_whole_text_log(
+    monkeypatch: pytest.MonkeyPatch, ahead: int
+) -> None:
+    """However many chunks are parsed side by side, every chunk is read once, in order."""
+    monkeypatch.setattr(text_format, "PARSE_AHEAD", ahead)
+    data = gzip.compress(_csv(20.0))
+    whole, chunked = _both(monkeypatch, lambda: load(data, filename="x.csv.gz"))
+    _assert_same(whole, chunked)
+    assert isinstance(chunked, ImuLog) and chunked.n == 2000
 
 
 def test_comments_blank_lines_and_integer_time(monkeypatch: pytest.MonkeyPatch) -> None:

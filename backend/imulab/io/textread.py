@@ -421,8 +421,9 @@ def parse(
 ) -> pa.Table:
     """The channels' columns of ``text``'s data rows (sensor columns float64).
 
-    ``chunked``: ``text`` is one of many chunks of a long file; the pool's freed pages are
-    left for the next chunk's parse (released once at the end of the file).
+    ``chunked``: ``text`` is one of many chunks of a long file, parsed beside others: pyarrow
+    parses it in this thread, and the pool's freed pages are left for the next chunk's parse
+    (released once at the end of the file).
 
     ``last`` is False for a chunk of a long file that more chunks follow: its last row is then
     not the file's (an incomplete last row is dropped only at the end of the file), and a chunk
@@ -447,7 +448,7 @@ def parse(
 
     def read(column_types: dict[str, pa.DataType]) -> pa.Table:
         bad_rows.clear()
-        return _read_csv(text, body, names, include, column_types, bad_rows)
+        return _read_csv(text, body, names, include, column_types, bad_rows, not chunked)
 
     try:
         table = read(types)
@@ -479,9 +480,11 @@ def _read_csv(
     include: list[str],
     column_types: dict[str, pa.DataType],
     bad_rows: list[str],
+    threads: bool = True,
 ) -> pa.Table:
     """pyarrow's parse of ``body``: the ``include`` columns with ``column_types``; rows with
-    another field count are skipped and their text appended to ``bad_rows``."""
+    another field count are skipped and their text appended to ``bad_rows``. ``threads``:
+    pyarrow's own threads (off for a chunk of a long file: chunks are parsed side by side)."""
 
     def on_invalid(row: Any) -> str:
         bad_rows.append(row.text)
@@ -494,7 +497,9 @@ def _read_csv(
     return pacsv.read_csv(
         _reader(body),
         memory_pool=PARSE_POOL,
-        read_options=pacsv.ReadOptions(column_names=names, block_size=_BLOCK_BYTES),
+        read_options=pacsv.ReadOptions(
+            column_names=names, block_size=_BLOCK_BYTES, use_threads=threads
+        ),
         parse_options=pacsv.ParseOptions(
             delimiter=delimiter, quote_char=quote, invalid_row_handler=on_invalid
         ),

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import replace
@@ -170,42 +170,59 @@ def _parse_chunks(
     tables: list[pa.Table] = []
     lines = RowLines()
     rows = 0
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="imulab-parse") as pool:
-        pending: _Pending | None = _submit(pool, first, first.data.count(b"\n"), False, channels)
-        while pending is not None:
-            text, breaks, future = pending
-            try:
-                following = _next_text(first, rest, text.line_offset + breaks)
-            except Exception:
-                future.result()  # an error in this chunk comes first, as read in order
-                raise
-            pending = None if following is None else _submit(pool, *following[:3], channels)
+    breaks0 = first.data.count(b"\n")
+    with ThreadPoolExecutor(max_workers=PARSE_AHEAD, thread_name_prefix="imulab-parse") as pool:
+        queue = deque([_submit(pool, first, breaks0, False, [], channels)])
+        offset, more, failed = first.line_offset + breaks0, True, None
+        while queue:
+            text, breaks, future, notes = queue.popleft()
+            while more and len(queue) < PARSE_AHEAD:  # the next chunks parse meanwhile
+                try:
+                    following = _next_text(first, rest, offset)
+                except Exception as exc:  # raised once the chunks before it are taken
+                    following, failed = None, exc
+                if following is None:
+                    more = False
+                    break
+                queue.append(_submit(pool, *following, channels))
+                offset = following[0].line_offset + following[1]
+            for note in notes:  # this chunk's layout notes, then its parse's warnings
+                _merge_note(warnings, note)
             table, parse_warnings = future.result()
             warnings.extend(parse_warnings)
-            for note in following[3] if following is not None else ():
-                _merge_note(warnings, note)
             if table.num_columns:
                 lines.add(rows, text, table.num_rows, breaks)
                 rows += table.num_rows
                 tables.append(stacks.add(table))
                 del table
             if max_rows is not None and rows > max_rows:
-                if pending is not None:
-                    pending[2].cancel()
+                for ahead in queue:
+                    ahead[2].cancel()
                 raise InputError(
                     f"{first.name}: more than {max_rows} rows (the limit)", status_code=413
                 )
             del text, future
+        if failed is not None:
+            raise failed
     PARSE_POOL.release_unused()
     return tables, lines
 
 
-#: A chunk being parsed: its text, its line breaks and the parse's future (table, warnings).
-_Pending = tuple[Text, int, "Future[tuple[pa.Table, list[str]]]"]
+#: Chunks parsed at once (each in its own helper thread, pyarrow single-threaded within it).
+PARSE_AHEAD = 2
+
+#: A chunk being parsed: its text, its line breaks, the parse's future (table, warnings) and
+#: the chunk's layout notes.
+_Pending = tuple[Text, int, "Future[tuple[pa.Table, list[str]]]", list[str]]
 
 
 def _submit(
-    pool: ThreadPoolExecutor, text: Text, breaks: int, last: bool, channels: dict[str, int]
+    pool: ThreadPoolExecutor,
+    text: Text,
+    breaks: int,
+    last: bool,
+    notes: list[str],
+    channels: dict[str, int],
 ) -> _Pending:
     """Start parsing ``text`` in ``pool``; its warnings are kept apart until it is taken."""
 
@@ -213,7 +230,7 @@ def _submit(
         own: list[str] = []
         return parse(text, channels, None, own, last=last, chunked=True), own
 
-    return text, breaks, pool.submit(run)
+    return text, breaks, pool.submit(run), notes
 
 
 def _next_text(
