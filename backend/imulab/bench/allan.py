@@ -119,8 +119,8 @@ def _speed_rows(
     anchor = f"allantools {allantools.__version__} oadev"
     label = f"{n:,} samples, {taus} taus ({m.size})"
     # quick runs (the CI's --check on a loaded machine) guard against regressions: >= 5x, and
-    # >= 2x for the dense grid on 190,001 samples, which misses the 10x target and measures 3 to
-    # 6x from run to run (docs/notes-allan.md)
+    # >= 2x for the dense grid on 190,001 samples, which misses the 10x target and measures 5 to
+    # 7x from run to run (docs/notes-allan.md, docs/notes-stream.md)
     goal = 10.0 if not quick else (2.0 if taus == "dense" and n < 1_000_000 else 5.0)
     rows = [
         BenchRow(
