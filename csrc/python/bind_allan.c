@@ -79,6 +79,19 @@ static int get_cluster_sizes(PyObject *obj, size_t **out_m, size_t *out_n) {
   return 0;
 }
 
+/* 0 when every cluster size m (n_m,) is at most (n - 1) / 2 for n samples; else -1 with a
+ * ValueError naming the first that is not. */
+static int check_cluster_range(const size_t *m, size_t n_m, size_t n) {
+  for (size_t j = 0; j < n_m; ++j) {
+    if (m[j] > imu_allan_max_m(n)) {
+      PyErr_Format(PyExc_ValueError, "m[%zu]: %zu exceeds (n - 1) / 2 = %zu for n = %zu", j, m[j],
+                   imu_allan_max_m(n), n);
+      return -1;
+    }
+  }
+  return 0;
+}
+
 /* The C work of one call, run without the GIL: every column of the row-major (n, k) array y,
  * its phase into phase + c (n + 1) (or into work when phase is NULL), AVAR into avar (n_m, k),
  * the term counts into terms (n_m,) when not NULL. a_col (n_m) and t_col (n_m) are scratch. */
@@ -150,12 +163,8 @@ static PyObject *py_allan_overlapping(PyObject *self, PyObject *args, PyObject *
     PyErr_Format(PyExc_ValueError, "y: expected at least 3 samples, got %zu", n);
     goto fail_terms;
   }
-  for (size_t j = 0; j < n_m; ++j) {
-    if (m[j] > imu_allan_max_m(n)) {
-      PyErr_Format(PyExc_ValueError, "m[%zu]: %zu exceeds (n - 1) / 2 = %zu for n = %zu", j, m[j],
-                   imu_allan_max_m(n), n);
-      goto fail_terms;
-    }
+  if (check_cluster_range(m, n_m, n) != 0) {
+    goto fail_terms;
   }
   if (k < 1) {
     PyErr_SetString(PyExc_ValueError, "y: expected at least one column, got 0");
@@ -690,12 +699,8 @@ static PyObject *py_allan_from_phase(PyObject *self, PyObject *args, PyObject *k
     goto out;
   }
   size_t n = x.rows - 1;
-  for (size_t j = 0; j < n_m; ++j) {
-    if (m[j] > imu_allan_max_m(n)) {
-      PyErr_Format(PyExc_ValueError, "m[%zu]: %zu exceeds (n - 1) / 2 = %zu for n = %zu", j, m[j],
-                   imu_allan_max_m(n), n);
-      goto out;
-    }
+  if (check_cluster_range(m, n_m, n) != 0) {
+    goto out;
   }
   imu_status st;
   Py_BEGIN_ALLOW_THREADS;

@@ -183,7 +183,9 @@ def build(
     if "t" in channels:
         column = _drop_repeats(text, holder, channels, names, warnings)
 
-    t, t_unit, t0 = _time(text, holder, channels, names, units, mapping, warnings, column)
+    t, t_unit, t0, median_dt = _time(
+        text, holder, channels, names, units, mapping, warnings, column
+    )
     del column
     out_units: dict[str, str] = {"t": t_unit}
     sensors: dict[str, np.ndarray | None] = {}
@@ -229,7 +231,7 @@ def build(
         movement = _movement(text, holder.table.column(name), text.names[channels["movement"]])
         holder.drop([name])
 
-    median_dt, std_dt, dt_min, dt_max = _step_stats(t)
+    _, std_dt, dt_min, dt_max = _step_stats(t, median_dt)
     jitter = std_dt / median_dt
     if jitter > JITTER_NOTE:
         warnings.append(
@@ -277,8 +279,7 @@ def median_step_of(t: np.ndarray) -> float:
     picked = np.arange(0, n, every)
     candidate = float(np.median(t[picked + 1] - t[picked]))
     below = equal = 0
-    for start in range(0, n, _BLOCK_ROWS):
-        d = np.diff(t[start : min(start + _BLOCK_ROWS, n) + 1])
+    for d in _step_blocks(t):
         below += int(np.count_nonzero(d < candidate))
         equal += int(np.count_nonzero(d == candidate))
     middle = (n - 1) // 2, n // 2  # the one or two middle ranks numpy's median averages
@@ -287,21 +288,23 @@ def median_step_of(t: np.ndarray) -> float:
     return float(np.median(np.diff(t), overwrite_input=True))
 
 
-def _step_stats(t: np.ndarray) -> tuple[float, float, float, float]:
-    """Median, standard deviation, min and max of the steps dt = diff(t) of t (n,) s, n >= 2,
-    a block of steps at a time (no (n - 1,) copy)."""
+def _step_blocks(t: np.ndarray) -> Iterator[np.ndarray]:
+    """The steps diff(t) of t (n,), n >= 2, as consecutive blocks of up to _BLOCK_ROWS."""
     n = t.shape[0] - 1
+    return (np.diff(t[i : min(i + _BLOCK_ROWS, n) + 1]) for i in range(0, n, _BLOCK_ROWS))
 
-    def blocks() -> Iterator[np.ndarray]:
-        return (np.diff(t[i : i + _BLOCK_ROWS + 1]) for i in range(0, n, _BLOCK_ROWS))
 
+def _step_stats(t: np.ndarray, median: float | None = None) -> tuple[float, float, float, float]:
+    """Median (``median`` when already known), standard deviation, min and max of the steps
+    dt = diff(t) of t (n,) s, n >= 2, a block of steps at a time (no (n - 1,) copy)."""
+    n = t.shape[0] - 1
     total, low, high = 0.0, math.inf, -math.inf
-    for d in blocks():
+    for d in _step_blocks(t):
         total += float(d.sum())
         low, high = min(low, float(d.min())), max(high, float(d.max()))
     mean = total / n
-    std = math.sqrt(sum(float(np.square(d - mean).sum()) for d in blocks()) / n)
-    return median_step_of(t), std, low, high
+    std = math.sqrt(sum(float(np.square(d - mean).sum()) for d in _step_blocks(t)) / n)
+    return median_step_of(t) if median is None else median, std, low, high
 
 
 def _drop_repeats(
@@ -348,8 +351,9 @@ def _time(
     mapping: Mapping[str, Any] | None,
     warnings: list[str],
     column: list[Any] | None = None,
-) -> tuple[np.ndarray, str, float]:
-    """(t (n,) s from 0, source unit, first timestamp in s as written); ``column`` is the time
+) -> tuple[np.ndarray, str, float, float]:
+    """(t (n,) s from 0, source unit, first timestamp in s as written, median step of t in s,
+    the rate's); ``column`` is the time
     column already read, [rel, is_int, raw] (:func:`_time_column`): emptied here, so the raw
     values are freed as soon as they are checked."""
     n = holder.num_rows
@@ -365,7 +369,8 @@ def _time(
             raise InputError(f"--rate / mapping rate must be a positive number of Hz, not {rate!r}")
         check_rate(float(rate), "--rate / mapping rate")
         warnings.append(f"no time column: t = i / {float(rate):g} Hz")
-        return np.arange(n, dtype=np.float64) / float(rate), "none", float("nan")
+        t = np.arange(n, dtype=np.float64) / float(rate)
+        return t, "none", float("nan"), median_step_of(t)
     name = names[channels["t"]]
     rel, _is_int, raw = column if column is not None else _time_column(text, holder, name)
     if column is not None:
@@ -399,6 +404,7 @@ def _time(
             f"{text.name}: time unit {unit[1:]!r} of column {name!r} is not s, ms, us or ns; "
             "set it with " + units_hint("t")
         )
+    median_step = None
     if unit is None:
         imulab_layout = text.names[channels["t"]] == "t" and any(
             f"{g}_x" in text.names for g in _SENSORS
@@ -415,10 +421,12 @@ def _time(
     del rel
     if unit != "s":
         warnings.append(f"time converted from {unit} to s")
-    with np.errstate(divide="ignore", over="ignore"):  # the steps of t itself, in s
-        rate = 1.0 / median_step_of(t)
+    if median_step is None or scale != 1.0:  # the steps of t itself, in s
+        median_step = median_step_of(t)
+    with np.errstate(divide="ignore", over="ignore"):
+        rate = 1.0 / median_step
     check_rate(rate, f"{text.name}: the sample rate (1 / median step of {name!r} in {unit})")
-    return np.ascontiguousarray(t, dtype=np.float64), unit, raw0 * scale
+    return np.ascontiguousarray(t, dtype=np.float64), unit, raw0 * scale, median_step
 
 
 def check_rate(rate: float, what: str) -> None:

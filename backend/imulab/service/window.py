@@ -295,9 +295,33 @@ def _series_of(name: str, run: RunArrays | None) -> list[tuple[str, str | None]]
     return [(label, f"{name}_{label}") for label in ("raw", "filtered", "reference")]
 
 
-def _answer(bounds: tuple[float | None, float | None], count: int, points: int) -> dict[str, Any]:
-    """The answer's head: the first and last time of the window (None when empty), s."""
-    return {"t0": bounds[0], "t1": bounds[1], "samples": count, "points": points, "channels": {}}
+#: A series decimated for the plot: (t, y), each (m,).
+Decimated = tuple[np.ndarray, np.ndarray]
+
+
+def _answer(
+    bounds: tuple[float | None, float | None],
+    count: int,
+    points: int,
+    channels: Sequence[str],
+    run: RunArrays | None,
+    series: Callable[[str, str, str | None], Decimated | None],
+    t_decimals: int,
+) -> dict[str, Any]:
+    """The answer: the first and last time of the window (None when empty), s, and every
+    series of ``channels`` that ``series(name, label, run column or None)`` finds."""
+    out: dict[str, Any] = {
+        "t0": bounds[0], "t1": bounds[1], "samples": count, "points": points, "channels": {}
+    }  # fmt: skip
+    for name in channels:
+        found = {}
+        for label, run_column in _series_of(name, run):
+            pair = series(name, label, run_column)
+            if pair is not None:
+                found[label] = compact(*pair, t_decimals)
+        if found:
+            out["channels"][name] = found
+    return out
 
 
 def _decoded_window(
@@ -313,22 +337,18 @@ def _decoded_window(
     i0, i1 = time_range(t, t0, t1)
     td = time_decimals(data.log.rate)
     bounds = (float(t[i0]), float(t[i1 - 1])) if i1 > i0 else (None, None)
-    out = _answer(bounds, i1 - i0, points)
-    for name in channels:
-        series: dict[str, Any] = {}
-        for label, run_column in _series_of(name, run):
-            if run_column is None:
-                y, cache = data.columns.get(name), data.overviews
-            else:
-                assert run is not None
-                y, cache = run.columns.get(run_column), run.overviews
-            if y is None:
-                continue
-            ov = _overview(cache, f"{label}:{name}", t, y)
-            series[label] = compact(*decimate(t, y, i0, i1, points, ov), td)
-        if series:
-            out["channels"][name] = series
-    return out
+
+    def series(name: str, label: str, run_column: str | None) -> Decimated | None:
+        if run_column is None:
+            y, cache = data.columns.get(name), data.overviews
+        else:
+            assert run is not None
+            y, cache = run.columns.get(run_column), run.overviews
+        if y is None:
+            return None
+        return decimate(t, y, i0, i1, points, _overview(cache, f"{label}:{name}", t, y))
+
+    return _answer(bounds, i1 - i0, points, channels, run, series, td)
 
 
 def _row_group_window(
@@ -345,20 +365,15 @@ def _row_group_window(
     i0, i1 = groups.time_range(t0, t1)
     td = time_decimals(float(groups.meta["rate"]))
     bounds = (groups.t_at(i0), groups.t_at(i1 - 1)) if i1 > i0 else (None, None)
-    out = _answer(bounds, i1 - i0, points)
 
-    for name in channels:
-        series: dict[str, Any] = {}
-        for label, run_column in _series_of(name, run):
-            if run_column is None and name not in groups.names:
-                continue
-            if run_column is not None and (run is None or run_column not in run.columns):
-                continue
-            ts, ys = _series_window(groups, run, name, label, run_column, i0, i1, points)
-            series[label] = compact(ts, ys, td)
-        if series:
-            out["channels"][name] = series
-    return out
+    def series(name: str, label: str, run_column: str | None) -> Decimated | None:
+        if run_column is None and name not in groups.names:
+            return None
+        if run_column is not None and (run is None or run_column not in run.columns):
+            return None
+        return _series_window(groups, run, name, label, run_column, i0, i1, points)
+
+    return _answer(bounds, i1 - i0, points, channels, run, series, td)
 
 
 def _series_window(
