@@ -92,10 +92,12 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
 
 /* Sum of (c[i] - 2 b[i] + a[i])^2 for i in [0, len): sixteen partial sums (term i goes to
  * partial i mod 16, the tail after the last full group of sixteen to partial 0), combined in a
- * fixed tree, so every code path gives the same bits. Three paths: AVX2 (four registers of four
- * lanes, chosen at run time on x86-64 CPUs that have it; no FMA, so the roundings are those of
- * the scalar code), SSE2 (eight registers of two lanes, the x86-64 baseline) and scalar (a
- * Cortex-M, say). 2 b is computed as b + b (exact, same bits as 2.0 * b). */
+ * fixed tree, so every code path gives the same bits. Three paths: AVX2 with FMA (four registers of
+ * four lanes, chosen at run time on x86-64 CPUs that have both), SSE2 (eight registers of two
+ * lanes, the x86-64 baseline) and scalar (a Cortex-M, say). c - 2 b is c - (b + b) (b + b is
+ * exact) or, on AVX2, one fused multiply-add (one rounding of the exact c - 2 b): the same bits,
+ * one add fewer. The square and its accumulation are never fused (the library is built with
+ * -ffp-contract=off), so the roundings are those of the scalar code. */
 static double combine16(const double s[16]) {
   double h[8];
   for (int i = 0; i < 8; ++i) {
@@ -116,8 +118,9 @@ static double tail_sum(const double *a, const double *b, const double *c, size_t
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
 #define IMU_ALLAN_HAVE_AVX2 1
-__attribute__((target("avx2"))) static double sum3_avx2(const double *a, const double *b,
-                                                        const double *c, size_t len) {
+__attribute__((target("avx2,fma"))) static double sum3_avx2(const double *a, const double *b,
+                                                            const double *c, size_t len) {
+  const __m256d two = _mm256_set1_pd(2.0);
   __m256d v[4];
   for (int r = 0; r < 4; ++r) {
     v[r] = _mm256_setzero_pd();
@@ -126,9 +129,8 @@ __attribute__((target("avx2"))) static double sum3_avx2(const double *a, const d
   for (; i + 16 <= len; i += 16) {
     for (int r = 0; r < 4; ++r) {
       size_t o = i + 4 * (size_t)r;
-      __m256d bb = _mm256_loadu_pd(b + o);
-      __m256d d = _mm256_add_pd(_mm256_sub_pd(_mm256_loadu_pd(c + o), _mm256_add_pd(bb, bb)),
-                                _mm256_loadu_pd(a + o));
+      __m256d cb = _mm256_fnmadd_pd(two, _mm256_loadu_pd(b + o), _mm256_loadu_pd(c + o));
+      __m256d d = _mm256_add_pd(cb, _mm256_loadu_pd(a + o));
       v[r] = _mm256_add_pd(v[r], _mm256_mul_pd(d, d));
     }
   }
@@ -142,10 +144,11 @@ __attribute__((target("avx2"))) static double sum3_avx2(const double *a, const d
 
 /* sum3_avx2 of two cluster sizes over the same k range, sharing the loads of a = x[k] (the same
  * partial sums per cluster size, so the same bits as two sum3_avx2 calls). */
-__attribute__((target("avx2"))) static void sum3x2_avx2(const double *a, const double *b1,
-                                                        const double *c1, const double *b2,
-                                                        const double *c2, size_t len,
-                                                        double out[2]) {
+__attribute__((target("avx2,fma"))) static void sum3x2_avx2(const double *a, const double *b1,
+                                                            const double *c1, const double *b2,
+                                                            const double *c2, size_t len,
+                                                            double out[2]) {
+  const __m256d two = _mm256_set1_pd(2.0);
   __m256d v[4], w[4];
   for (int r = 0; r < 4; ++r) {
     v[r] = _mm256_setzero_pd();
@@ -156,9 +159,10 @@ __attribute__((target("avx2"))) static void sum3x2_avx2(const double *a, const d
     for (int r = 0; r < 4; ++r) {
       size_t o = i + 4 * (size_t)r;
       __m256d aa = _mm256_loadu_pd(a + o);
-      __m256d p = _mm256_loadu_pd(b1 + o), q = _mm256_loadu_pd(b2 + o);
-      __m256d d = _mm256_add_pd(_mm256_sub_pd(_mm256_loadu_pd(c1 + o), _mm256_add_pd(p, p)), aa);
-      __m256d e = _mm256_add_pd(_mm256_sub_pd(_mm256_loadu_pd(c2 + o), _mm256_add_pd(q, q)), aa);
+      __m256d d = _mm256_add_pd(
+          _mm256_fnmadd_pd(two, _mm256_loadu_pd(b1 + o), _mm256_loadu_pd(c1 + o)), aa);
+      __m256d e = _mm256_add_pd(
+          _mm256_fnmadd_pd(two, _mm256_loadu_pd(b2 + o), _mm256_loadu_pd(c2 + o)), aa);
       v[r] = _mm256_add_pd(v[r], _mm256_mul_pd(d, d));
       w[r] = _mm256_add_pd(w[r], _mm256_mul_pd(e, e));
     }
@@ -210,9 +214,18 @@ static double sum3_portable(const double *a, const double *b, const double *c, s
   return combine16(s);
 }
 
+/* 1 when this CPU runs the AVX2 + FMA kernels. */
+static int simd_avx2(void) {
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#else
+  return 0;
+#endif
+}
+
 static double sum3(const double *a, const double *b, const double *c, size_t len) {
 #if defined(IMU_ALLAN_HAVE_AVX2)
-  if (__builtin_cpu_supports("avx2")) {
+  if (simd_avx2()) {
     return sum3_avx2(a, b, c, len);
   }
 #endif
@@ -223,7 +236,7 @@ static double sum3(const double *a, const double *b, const double *c, size_t len
 static void sum3_pair(const double *x, size_t k0, size_t len, size_t m1, size_t m2, double out[2]) {
   const double *a = x + k0;
 #if defined(IMU_ALLAN_HAVE_AVX2)
-  if (__builtin_cpu_supports("avx2")) {
+  if (simd_avx2()) {
     sum3x2_avx2(a, a + m1, a + 2 * m1, a + m2, a + 2 * m2, len, out);
     return;
   }
@@ -560,11 +573,39 @@ typedef struct {
 
 /* B0, B1, B2 = sum v, sum t v, sum t^2 v over the gathered points, SSE2 two points at a time
  * (two vectors of accumulators), the last point (t = 1) and any odd one in scalar code. */
-static void gather_moments(const double *x, size_t m, size_t n, double step, double *w,
-                           double b[3]) {
-  double b0 = 0.0, b1 = 0.0, b2 = 0.0;
+#if defined(IMU_ALLAN_HAVE_AVX2)
+/* B0, B1, B2 of the gathered points w (n,) before the last, four at a time; returns the first
+ * point not done (the caller adds the rest in scalar code). */
+__attribute__((target("avx2,fma"))) static size_t moments_avx2(const double *w, size_t n,
+                                                               double step, double b[3]) {
+  __m256d v0 = _mm256_setzero_pd(), v1 = v0, v2 = v0;
+  __m256d idx = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
+  const __m256d four = _mm256_set1_pd(4.0), st = _mm256_set1_pd(step), one = _mm256_set1_pd(1.0);
   size_t i = 0;
-  const int copy = x != w || m != 1; /* imu_allan_noise_id_all has gathered into w already */
+  for (; i + 5 <= n; i += 4) { /* i + 3 < n - 1: all four before the last */
+    __m256d v = _mm256_loadu_pd(w + i);
+    __m256d t = _mm256_sub_pd(_mm256_mul_pd(idx, st), one);
+    __m256d tv = _mm256_mul_pd(t, v);
+    v0 = _mm256_add_pd(v0, v);
+    v1 = _mm256_add_pd(v1, tv);
+    v2 = _mm256_fmadd_pd(t, tv, v2);
+    idx = _mm256_add_pd(idx, four);
+  }
+  double l[4];
+  __m256d acc[3] = {v0, v1, v2};
+  for (int k = 0; k < 3; ++k) {
+    _mm256_storeu_pd(l, acc[k]);
+    b[k] = (l[0] + l[1]) + (l[2] + l[3]);
+  }
+  return i;
+}
+#endif
+
+/* The same over the points x[0], x[m], ... (copied into w when copy is set), SSE2 two at a
+ * time; returns the first point not done. */
+static size_t moments_sse2(const double *x, size_t m, size_t n, double step, double *w, int copy,
+                           double b[3]) {
+  size_t i = 0;
 #if defined(__SSE2__)
   __m128d v0 = _mm_setzero_pd(), v1 = v0, v2 = v0;
   __m128d idx = _mm_set_pd(1.0, 0.0);
@@ -582,25 +623,47 @@ static void gather_moments(const double *x, size_t m, size_t n, double step, dou
     idx = _mm_add_pd(idx, two);
   }
   double lanes[2];
-  _mm_storeu_pd(lanes, v0);
-  b0 = lanes[0] + lanes[1];
-  _mm_storeu_pd(lanes, v1);
-  b1 = lanes[0] + lanes[1];
-  _mm_storeu_pd(lanes, v2);
-  b2 = lanes[0] + lanes[1];
+  __m128d acc[3] = {v0, v1, v2};
+  for (int k = 0; k < 3; ++k) {
+    _mm_storeu_pd(lanes, acc[k]);
+    b[k] = lanes[0] + lanes[1];
+  }
+#else
+  (void)x;
+  (void)m;
+  (void)n;
+  (void)step;
+  (void)w;
+  (void)copy;
+  b[0] = b[1] = b[2] = 0.0;
 #endif
+  return i;
+}
+
+/* B0, B1, B2 = sum v, sum t v, sum t^2 v over the points x[0], x[m], ... (gathered into w on
+ * the way unless imu_allan_noise_id_all has done so already: x == w, m == 1), vectorized, the
+ * last point (t = 1) and any left over in scalar code. */
+static void gather_moments(const double *x, size_t m, size_t n, double step, double *w,
+                           double b[3]) {
+  const int copy = x != w || m != 1;
+  size_t i;
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (!copy && simd_avx2()) {
+    i = moments_avx2(w, n, step, b);
+  } else
+#endif
+  {
+    i = moments_sse2(x, m, n, step, w, copy, b);
+  }
   for (; i < n; ++i) {
     double v = x[i * m], t = lin_t(i, n, step);
     if (copy) {
       w[i] = v;
     }
-    b0 += v;
-    b1 += t * v;
-    b2 += t * (t * v);
+    b[0] += v;
+    b[1] += t * v;
+    b[2] += t * (t * v);
   }
-  b[0] = b0;
-  b[1] = b1;
-  b[2] = b2;
 }
 
 static quad_fit gather_fit(const double *x, size_t m, size_t n, double *w) {
@@ -619,14 +682,33 @@ static quad_fit gather_fit(const double *x, size_t m, size_t n, double *w) {
   return q;
 }
 
-/* w (n,) replaced by its residuals about the fit (an element-wise loop the compiler
- * vectorizes; the last point, t = 1 exactly, apart). */
-static void to_residuals(const quad_fit *q, double *w, size_t n) {
-  const double c0 = q->c0, c1 = q->c1, c2 = q->c2, step = q->step;
+/* w (n,) replaced by its residuals about the fit, element by element (the same roundings on
+ * every path: no fused multiply-add here); the last point, t = 1 exactly, apart. */
+#if defined(IMU_ALLAN_HAVE_AVX2)
+__attribute__((target("avx2,fma"))) static size_t residuals_avx2(const quad_fit *q, double *w,
+                                                                 size_t n) {
+  const __m256d v0 = _mm256_set1_pd(q->c0), v1 = _mm256_set1_pd(q->c1);
+  const __m256d v2 = _mm256_set1_pd(q->c2), st = _mm256_set1_pd(q->step);
+  const __m256d one = _mm256_set1_pd(1.0), four = _mm256_set1_pd(4.0);
+  __m256d idx = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
+  size_t i = 0;
+  for (; i + 5 <= n; i += 4) { /* all four points before the last */
+    __m256d t = _mm256_sub_pd(_mm256_mul_pd(idx, st), one);
+    __m256d r = _mm256_sub_pd(_mm256_loadu_pd(w + i), v0);
+    r = _mm256_sub_pd(r, _mm256_mul_pd(v1, t));
+    r = _mm256_sub_pd(r, _mm256_mul_pd(v2, _mm256_mul_pd(t, t)));
+    _mm256_storeu_pd(w + i, r);
+    idx = _mm256_add_pd(idx, four);
+  }
+  return i;
+}
+#endif
+
+static size_t residuals_sse2(const quad_fit *q, double *w, size_t n) {
   size_t i = 0;
 #if defined(__SSE2__)
-  const __m128d v0 = _mm_set1_pd(c0), v1 = _mm_set1_pd(c1), v2 = _mm_set1_pd(c2);
-  const __m128d st = _mm_set1_pd(step), one = _mm_set1_pd(1.0), two = _mm_set1_pd(2.0);
+  const __m128d v0 = _mm_set1_pd(q->c0), v1 = _mm_set1_pd(q->c1), v2 = _mm_set1_pd(q->c2);
+  const __m128d st = _mm_set1_pd(q->step), one = _mm_set1_pd(1.0), two = _mm_set1_pd(2.0);
   __m128d idx = _mm_set_pd(1.0, 0.0);
   for (; i + 3 <= n; i += 2) { /* both points before the last */
     __m128d t = _mm_sub_pd(_mm_mul_pd(idx, st), one);
@@ -635,7 +717,26 @@ static void to_residuals(const quad_fit *q, double *w, size_t n) {
     _mm_storeu_pd(w + i, r);
     idx = _mm_add_pd(idx, two);
   }
+#else
+  (void)q;
+  (void)w;
+  (void)n;
 #endif
+  return i;
+}
+
+static void to_residuals(int avx2, const quad_fit *q, double *w, size_t n) {
+  const double c0 = q->c0, c1 = q->c1, c2 = q->c2, step = q->step;
+  size_t i;
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (avx2) {
+    i = residuals_avx2(q, w, n);
+  } else
+#endif
+  {
+    (void)avx2;
+    i = residuals_sse2(q, w, n);
+  }
   for (; i + 1 < n; ++i) {
     double t = (double)(long long)i * step + -1.0;
     w[i] = ((w[i] - c0) - c1 * t) - c2 * (t * t);
@@ -643,98 +744,147 @@ static void to_residuals(const quad_fit *q, double *w, size_t n) {
   w[n - 1] = ((w[n - 1] - c0) - c1) - c2;
 }
 
-/* The six sums of lag1_all over the terms whose later index is i (i >= 3), for r (n,):
- * den0 (r_i - mu0)^2, num0 (r_{i-1} - mu0)(r_i - mu0), and the same for the first differences
- * e_i = r_i - r_{i-1} about mu1 and the second differences f_i = e_i - e_{i-1} about mu2. */
+/* The plain (uncentred) sums of the lag-1 autocorrelations of the residuals r (n,), of their
+ * first differences e_i = r_i - r_{i-1} and of their second differences f_i = e_i - e_{i-1}:
+ * zz[d] the sum of squares, z1[d] the sum of lag-1 products, every term at its later index i. */
 typedef struct {
-  double den[3], num[3];
+  double zz[3], z1[3];
 } acf_sums;
 
-static void stencil_scalar(const double *r, size_t i0, size_t n, const double mu[3],
-                           acf_sums *acc) {
+/* The terms of acf_sums at the later indices i in [i0, n) (i0 >= 3). */
+static void stencil_scalar(const double *r, size_t i0, size_t n, acf_sums *acc) {
   for (size_t i = i0; i < n; ++i) {
     double e = r[i] - r[i - 1], ep = r[i - 1] - r[i - 2], epp = r[i - 2] - r[i - 3];
-    double d0 = r[i] - mu[0], p0 = r[i - 1] - mu[0];
-    double d1 = e - mu[1], p1 = ep - mu[1];
-    double d2 = (e - ep) - mu[2], p2 = (ep - epp) - mu[2];
-    acc->den[0] += d0 * d0;
-    acc->num[0] += p0 * d0;
-    acc->den[1] += d1 * d1;
-    acc->num[1] += p1 * d1;
-    acc->den[2] += d2 * d2;
-    acc->num[2] += p2 * d2;
+    double f = e - ep, fp = ep - epp;
+    acc->zz[0] += r[i] * r[i];
+    acc->z1[0] += r[i] * r[i - 1];
+    acc->zz[1] += e * e;
+    acc->z1[1] += e * ep;
+    acc->zz[2] += f * f;
+    acc->z1[2] += f * fp;
   }
 }
 
+/* Add the lanes of six accumulators (zz0, z10, zz1, z11, zz2, z12) of `width` lanes each. */
+static void add_lanes(const double *lanes, int width, acf_sums *acc) {
+  for (int k = 0; k < 6; ++k) {
+    double sum = 0.0;
+    for (int l = 0; l < width; ++l) {
+      sum += lanes[k * width + l];
+    }
+    if (k % 2 == 0) {
+      acc->zz[k / 2] += sum;
+    } else {
+      acc->z1[k / 2] += sum;
+    }
+  }
+}
+
+#if defined(IMU_ALLAN_HAVE_AVX2)
+/* stencil_scalar over [3, n), four lanes at a time with fused multiply-adds. Returns the first
+ * i not done. */
+__attribute__((target("avx2,fma"))) static size_t stencil_avx2(const double *r, size_t n,
+                                                               acf_sums *acc) {
+  __m256d v[6];
+  for (int k = 0; k < 6; ++k) {
+    v[k] = _mm256_setzero_pd();
+  }
+  size_t i = 3;
+  for (; i + 4 <= n; i += 4) {
+    __m256d r0 = _mm256_loadu_pd(r + i), r1 = _mm256_loadu_pd(r + i - 1);
+    __m256d r2 = _mm256_loadu_pd(r + i - 2), r3 = _mm256_loadu_pd(r + i - 3);
+    __m256d e = _mm256_sub_pd(r0, r1), ep = _mm256_sub_pd(r1, r2), epp = _mm256_sub_pd(r2, r3);
+    __m256d f = _mm256_sub_pd(e, ep), fp = _mm256_sub_pd(ep, epp);
+    v[0] = _mm256_fmadd_pd(r0, r0, v[0]);
+    v[1] = _mm256_fmadd_pd(r0, r1, v[1]);
+    v[2] = _mm256_fmadd_pd(e, e, v[2]);
+    v[3] = _mm256_fmadd_pd(e, ep, v[3]);
+    v[4] = _mm256_fmadd_pd(f, f, v[4]);
+    v[5] = _mm256_fmadd_pd(f, fp, v[5]);
+  }
+  double lanes[24];
+  for (int k = 0; k < 6; ++k) {
+    _mm256_storeu_pd(lanes + 4 * k, v[k]);
+  }
+  add_lanes(lanes, 4, acc);
+  return i;
+}
+#endif
+
 /* stencil_scalar over [3, n), two lanes at a time on SSE2. Returns the first i not done. */
-static size_t stencil_sse2(const double *r, size_t n, const double mu[3], acf_sums *acc) {
+static size_t stencil_sse2(const double *r, size_t n, acf_sums *acc) {
   size_t i = 3;
 #if defined(__SSE2__)
-  const __m128d m0 = _mm_set1_pd(mu[0]), m1 = _mm_set1_pd(mu[1]), m2 = _mm_set1_pd(mu[2]);
-  __m128d den0 = _mm_setzero_pd(), num0 = den0, den1 = den0, num1 = den0, den2 = den0, num2 = den0;
+  __m128d v[6];
+  for (int k = 0; k < 6; ++k) {
+    v[k] = _mm_setzero_pd();
+  }
   for (; i + 2 <= n; i += 2) {
     __m128d r0 = _mm_loadu_pd(r + i), r1 = _mm_loadu_pd(r + i - 1);
     __m128d r2 = _mm_loadu_pd(r + i - 2), r3 = _mm_loadu_pd(r + i - 3);
     __m128d e = _mm_sub_pd(r0, r1), ep = _mm_sub_pd(r1, r2), epp = _mm_sub_pd(r2, r3);
-    __m128d d0 = _mm_sub_pd(r0, m0), p0 = _mm_sub_pd(r1, m0);
-    __m128d d1 = _mm_sub_pd(e, m1), p1 = _mm_sub_pd(ep, m1);
-    __m128d d2 = _mm_sub_pd(_mm_sub_pd(e, ep), m2), p2 = _mm_sub_pd(_mm_sub_pd(ep, epp), m2);
-    den0 = _mm_add_pd(den0, _mm_mul_pd(d0, d0));
-    num0 = _mm_add_pd(num0, _mm_mul_pd(p0, d0));
-    den1 = _mm_add_pd(den1, _mm_mul_pd(d1, d1));
-    num1 = _mm_add_pd(num1, _mm_mul_pd(p1, d1));
-    den2 = _mm_add_pd(den2, _mm_mul_pd(d2, d2));
-    num2 = _mm_add_pd(num2, _mm_mul_pd(p2, d2));
+    __m128d f = _mm_sub_pd(e, ep), fp = _mm_sub_pd(ep, epp);
+    v[0] = _mm_add_pd(v[0], _mm_mul_pd(r0, r0));
+    v[1] = _mm_add_pd(v[1], _mm_mul_pd(r0, r1));
+    v[2] = _mm_add_pd(v[2], _mm_mul_pd(e, e));
+    v[3] = _mm_add_pd(v[3], _mm_mul_pd(e, ep));
+    v[4] = _mm_add_pd(v[4], _mm_mul_pd(f, f));
+    v[5] = _mm_add_pd(v[5], _mm_mul_pd(f, fp));
   }
-  double lanes[2];
-  __m128d v[6] = {den0, num0, den1, num1, den2, num2};
+  double lanes[12];
   for (int k = 0; k < 6; ++k) {
-    _mm_storeu_pd(lanes, v[k]);
-    double sum = lanes[0] + lanes[1];
-    if (k % 2 == 0) {
-      acc->den[k / 2] += sum;
-    } else {
-      acc->num[k / 2] += sum;
-    }
+    _mm_storeu_pd(lanes + 2 * k, v[k]);
   }
+  add_lanes(lanes, 2, acc);
 #else
   (void)r;
   (void)n;
-  (void)mu;
   (void)acc;
 #endif
   return i;
 }
 
+/* Lag-1 autocorrelation of a sequence z_0..z_{L-1} about its mean mu = total / L, from its
+ * plain sums zz = sum z^2 and z1 = sum_{i>=1} z_i z_{i-1} and its ends:
+ *   sum (z_i - mu)^2 = zz - L mu^2,
+ *   sum (z_i - mu)(z_{i-1} - mu) = z1 - (L + 1) mu^2 + mu (z_0 + z_{L-1}).
+ * The mean of a detrended residual or of its differences is tiny beside its spread (the
+ * quadratic fit removed the offset and the drift), so the corrections cost no accuracy. */
+static double lag1_about_mean(double zz, double z1, double total, double first, double last,
+                              size_t len) {
+  double L = (double)len, mu = total / L;
+  double den = zz - L * mu * mu;
+  double num = (z1 - (L + 1.0) * mu * mu) + mu * (first + last);
+  return den > 0.0 ? num / den : 0.0;
+}
+
 /* Lag-1 autocorrelations r1[d] of the residuals r (n,) (d = 0), their first (d = 1) and second
- * (d = 2) differences, in one pass: the means are known beforehand (the fit's residual sum, and
- * the telescoped sums of the differences), so every sum runs about its mean directly. n >= 4. */
-static void lag1_all(const quad_fit *q, const double *r, size_t n, double r1[3]) {
-  double mu[3];
-  mu[0] = q->sum_r / (double)n;
-  mu[1] = (r[n - 1] - r[0]) / (double)(n - 1);
-  mu[2] = ((r[n - 1] - r[n - 2]) - (r[1] - r[0])) / (double)(n - 2);
+ * (d = 2) differences, in one pass over r (plain sums, centred afterwards: the totals are the
+ * fit's residual sum and the telescoped sums of the differences). n >= 4. */
+static void lag1_all(int avx2, const quad_fit *q, const double *r, size_t n, double r1[3]) {
   acf_sums acc = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}};
   /* the terms with later index 0, 1, 2 */
-  for (size_t i = 0; i < 3 && i < n; ++i) {
-    double d0 = r[i] - mu[0];
-    acc.den[0] += d0 * d0;
-    if (i >= 1) {
-      double d1 = (r[i] - r[i - 1]) - mu[1];
-      acc.num[0] += (r[i - 1] - mu[0]) * d0;
-      acc.den[1] += d1 * d1;
-    }
-    if (i >= 2) {
-      double e = r[i] - r[i - 1], ep = r[i - 1] - r[i - 2];
-      double d2 = (e - ep) - mu[2];
-      acc.num[1] += (ep - mu[1]) * (e - mu[1]);
-      acc.den[2] += d2 * d2;
-    }
+  double e1 = r[1] - r[0], e2 = r[2] - r[1];
+  acc.zz[0] = (r[0] * r[0] + r[1] * r[1]) + r[2] * r[2];
+  acc.z1[0] = r[1] * r[0] + r[2] * r[1];
+  acc.zz[1] = e1 * e1 + e2 * e2;
+  acc.z1[1] = e2 * e1;
+  acc.zz[2] = (e2 - e1) * (e2 - e1);
+  size_t i;
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (avx2) {
+    i = stencil_avx2(r, n, &acc);
+  } else
+#endif
+  {
+    (void)avx2;
+    i = stencil_sse2(r, n, &acc);
   }
-  stencil_scalar(r, stencil_sse2(r, n, mu, &acc), n, mu, &acc);
-  for (int d = 0; d < 3; ++d) {
-    r1[d] = acc.den[d] == 0.0 ? 0.0 : acc.num[d] / acc.den[d];
-  }
+  stencil_scalar(r, i, n, &acc);
+  double e_first = r[1] - r[0], e_last = r[n - 1] - r[n - 2], e_prev = r[n - 2] - r[n - 3];
+  r1[0] = lag1_about_mean(acc.zz[0], acc.z1[0], q->sum_r, r[0], r[n - 1], n);
+  r1[1] = lag1_about_mean(acc.zz[1], acc.z1[1], r[n - 1] - r[0], e_first, e_last, n - 1);
+  r1[2] = lag1_about_mean(acc.zz[2], acc.z1[2], e_last - e_first, e2 - e1, e_last - e_prev, n - 2);
 }
 
 /* Points of the phase decimated by m that the identification uses: min(ceil(n_x / m), max). */
@@ -757,10 +907,11 @@ static double round_half_even(double v) {
  * autocorrelations of the detrended points and their differences, the first d with
  * rho = r1 / (1 + r1) < 0.25 (or d = dmax) deciding. */
 static int alpha_of(const double *x, size_t m, size_t n, double *w, int dmax) {
+  const int avx2 = simd_avx2();
   quad_fit q = gather_fit(x, m, n, w);
   double r1[3];
-  to_residuals(&q, w, n);
-  lag1_all(&q, w, n, r1);
+  to_residuals(avx2, &q, w, n);
+  lag1_all(avx2, &q, w, n, r1);
   int dlim = dmax < 2 ? dmax : 2;
   for (int d = 0;; ++d) {
     if (!(r1[d] > -1.0)) {
