@@ -472,16 +472,25 @@ def edf_greenhall(alpha: int, m: int, n_phase: int, overlapping: bool = True) ->
     return 1.0 / ((a0 - a1 / r) / big_m)
 
 
-def chi2_bounds(avar: np.ndarray, edf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """68.3 % bounds of the deviation: sqrt(edf AVAR / chi2.ppf(0.8415 | 0.1585, edf)).
+def chi2_factors(edf: np.ndarray) -> np.ndarray:
+    """(2, *edf.shape) variance factors of the 68.3 % bounds: edf / chi2.ppf(0.8415 | 0.1585, edf).
 
     chi2.ppf(p, edf) is 2 gammaincinv(edf / 2, p) (what scipy.stats.chi2 evaluates, bit for
-    bit), called directly to skip the distribution framework's per-call overhead.
+    bit), called directly to skip the distribution framework's per-call overhead. They depend on
+    the edf alone, so the helper thread of a two-core call computes them beside the sums.
     """
     half = edf / 2.0
-    lo = np.sqrt(edf * avar / (2.0 * gammaincinv(half, _P_LO)))
-    hi = np.sqrt(edf * avar / (2.0 * gammaincinv(half, _P_HI)))
-    return lo, hi
+    lo = edf / (2.0 * gammaincinv(half, _P_LO))
+    return np.stack([lo, edf / (2.0 * gammaincinv(half, _P_HI))])
+
+
+def chi2_bounds(
+    avar: np.ndarray, edf: np.ndarray, factors: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """68.3 % bounds of the deviation: sqrt(AVAR edf / chi2.ppf(0.8415 | 0.1585, edf)), from the
+    :func:`chi2_factors` of edf (computed here unless given)."""
+    f = chi2_factors(edf) if factors is None else factors
+    return np.sqrt(avar * f[0]), np.sqrt(avar * f[1])
 
 
 # --- the same in C, for every tau at once (the facade's path) ---------------------------------
@@ -567,9 +576,9 @@ def edf_c(alpha: np.ndarray, m: np.ndarray, n_phase: int) -> np.ndarray:
 #: core: about 1 ms of the kernel; below it the hand-off (~50 us) would not pay.
 PARALLEL_MIN_WORK = 4e6
 #: Cost of one decimated point of the noise identification and of one tau's edf, in second
-#: differences of the kernel (measured on 190,001 samples, dense grid: 0.2 ns a difference,
-#: 4 ns a point, 4 us an edf).
-NOISE_POINT_COST = 20.0
+#: differences of the kernel (measured on 190,001 and 1,000,001 samples, dense and octave grids:
+#: 0.24 to 0.32 ns a difference, 9 to 12 differences a point, 17,000 to 30,000 an edf).
+NOISE_POINT_COST = 10.0
 EDF_TAU_COST = 20_000.0
 
 _helper: ThreadPoolExecutor | None = None
@@ -600,20 +609,23 @@ def _split(n: int, m: np.ndarray) -> int:
 
 def _axis_tail(
     phase: np.ndarray, m: np.ndarray, s: int, n: int, out_avar: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, list[str]]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """The helper's share for one axis: AVAR of m[s:] into out_avar (n_tau - s,), then alpha,
-    edf (n_tau,) and the notes of every tau from the phase (n + 1,)."""
+    edf (n_tau,), the bounds' :func:`chi2_factors` (2, n_tau) and the notes of every tau, from
+    the phase (n + 1,)."""
     if s < m.size:
         _core.allan_from_phase(phase, m[s:].astype(np.float64), out_avar)
     alpha, notes = identify_noise_c(phase, m)
-    return alpha, edf_c(alpha, m, n + 1), notes
+    edf = edf_c(alpha, m, n + 1)
+    return alpha, edf, chi2_factors(edf), notes
 
 
 def _avar_alpha_edf(
     y: np.ndarray, m: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """AVAR, alpha and edf (n_tau, k) and the terms (n_tau,) of rate samples y (n,) or (n, k),
-    and the notes; an axis at a time (one (n + 1,) phase buffer, this thread's scratch).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """AVAR, alpha and edf (n_tau, k), the terms (n_tau,), the bounds' chi2 factors
+    (2, n_tau, k) of rate samples y (n,) or (n, k), and the notes; an axis at a time (one
+    (n + 1,) phase buffer, this thread's scratch).
 
     On two or more cores a long axis is shared with a helper thread: this one sums the short
     taus while the helper sums the long ones, identifies the noise and computes the edf (the
@@ -629,6 +641,7 @@ def _avar_alpha_edf(
     mf = m.astype(np.float64)
     avar, edf = np.empty((m.size, k)), np.empty((m.size, k))
     alpha = np.empty((m.size, k), dtype=np.int64)
+    factors = np.empty((2, m.size, k))
     notes: list[str] = []
     try:
         phase = _scratch_array("phase", n + 1).reshape(1, n + 1)
@@ -639,13 +652,13 @@ def _avar_alpha_edf(
             head = np.empty(s)
             _core.allan_from_phase(phase[0], mf[:s], head)
             share = _axis_tail(phase[0], m, s, n, tail) if future is None else future.result()
-            alpha[:, c], edf[:, c], axis_notes = share
+            alpha[:, c], edf[:, c], factors[:, :, c], axis_notes = share
             avar[:s, c], avar[s:, c] = head, tail
             _axis_notes(notes, axis_notes, c, k)
     finally:
         if shared:
             _helper_free.release()
-    return avar, (n - 2 * m + 1).astype(np.int64), alpha, edf, notes
+    return avar, (n - 2 * m + 1).astype(np.int64), alpha, edf, factors, notes
 
 
 def _axis_phase(y: np.ndarray, c: int, out: np.ndarray) -> None:
@@ -673,13 +686,15 @@ def _result(
     notes: list[str],
     squeeze: bool,
     edf: np.ndarray | None = None,
+    factors: np.ndarray | None = None,
 ) -> AllanResult:
-    """AllanResult from AVAR and alpha (n_tau, k): edf in C unless given, chi-squared bounds."""
+    """AllanResult from AVAR and alpha (n_tau, k): edf in C unless given, chi-squared bounds
+    (from their factors (2, n_tau, k) when given)."""
     if edf is None:
         edf = np.empty(avar.shape)
         for c in range(avar.shape[1]):
             edf[:, c] = edf_c(alpha[:, c], m, n + 1)
-    lo, hi = chi2_bounds(avar, edf)
+    lo, hi = chi2_bounds(avar, edf, factors)
 
     def shape(a: np.ndarray) -> np.ndarray:
         return a[:, 0] if squeeze else a
@@ -760,8 +775,10 @@ def allan_deviation(
         raise InputError(f"data_type: expected 'rate' or 'phase', got {data_type!r}")
     n = int(y.shape[0])
     m = tau_grid(n, fs_f, taus)
-    avar, terms, alpha, edf, notes = _avar_alpha_edf(y, m)
-    return _result(m, fs_f, n, avar, terms, alpha, notes, squeeze=y.ndim == 1, edf=edf)
+    avar, terms, alpha, edf, factors, notes = _avar_alpha_edf(y, m)
+    return _result(
+        m, fs_f, n, avar, terms, alpha, notes, squeeze=y.ndim == 1, edf=edf, factors=factors
+    )
 
 
 # --- out of core ---------------------------------------------------------------------------
