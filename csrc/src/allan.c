@@ -30,6 +30,33 @@ size_t imu_allan_terms(size_t n, size_t m) {
   return n - 2 * m + 1;
 }
 
+/* Pass 2 of imu_allan_phase over the whole groups of four blocks: out_x[i + 1] for i below the
+ * returned index, and the carried total (*sum, *comp) of those blocks. */
+static size_t phase_four_blocks(const double *y, size_t n, size_t stride, double c, double *out_x,
+                                double *sum, double *comp) {
+  const size_t B = IMU_ALLAN_PHASE_BLOCK;
+  size_t i0 = 0;
+  for (; i0 + 4 * B <= n; i0 += 4 * B) {
+    double *o = out_x + i0 + 1;
+    const double *y0 = y + i0 * stride;
+    double local[4] = {0.0, 0.0, 0.0, 0.0};
+    for (size_t i = 0; i < B; ++i) { /* o holds the locals for now */
+      for (size_t b = 0; b < 4; ++b) {
+        local[b] += y0[(b * B + i) * stride] - c;
+        o[b * B + i] = local[b];
+      }
+    }
+    for (size_t b = 0; b < 4; ++b) {
+      double base = *sum + *comp;
+      for (size_t i = 0; i < B; ++i) {
+        o[b * B + i] = base + o[b * B + i];
+      }
+      neumaier_add(sum, comp, local[b]);
+    }
+  }
+  return i0;
+}
+
 imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out_x) {
   if (y == NULL || out_x == NULL) {
     return IMU_ERR_NULL;
@@ -75,10 +102,14 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
   double c = total / (double)n;
   /* Pass 2: the running sum of y - c. Within a block of IMU_ALLAN_PHASE_BLOCK samples it is a
    * plain running sum from the block's start (short, so its rounding stays far below one ulp of
-   * X); the block totals are carried with Neumaier compensation, and X = carried + local. */
+   * X); the block totals are carried with Neumaier compensation, and X = carried + local. The
+   * running sums of different blocks are independent (each starts at 0), so four blocks are
+   * summed side by side (four dependency chains instead of one) and their locals finished in
+   * block order: the same operations on the same operands as one block at a time. */
   double sum = 0.0, comp = 0.0;
   out_x[0] = 0.0;
-  for (size_t i0 = 0; i0 < n; i0 += IMU_ALLAN_PHASE_BLOCK) {
+  size_t i0 = phase_four_blocks(y, n, stride, c, out_x, &sum, &comp);
+  for (; i0 < n; i0 += IMU_ALLAN_PHASE_BLOCK) {
     size_t i1 = i0 + IMU_ALLAN_PHASE_BLOCK < n ? i0 + IMU_ALLAN_PHASE_BLOCK : n;
     double base = sum + comp, local = 0.0;
     for (i = i0; i < i1; ++i) {
