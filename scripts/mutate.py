@@ -65,7 +65,7 @@ MUTATIONS = (
     Mutation(
         "edf-alpha2-coefficient",
         "edf_greenhall, alpha = +2 (K > d) branch: the a1 coefficient doubled",
-        "backend/imulab/core/allan.py",
+        "backend/imulab/core/allan_ci.py",
         "a1 = d / 2.0",
         "a1 = 2.0 * (d / 2.0)",
         (*PYTEST, "tests/core/test_edf_greenhall.py"),

@@ -3,8 +3,8 @@
 The rules (docs/design.md, "Rules and how they are measured"): no backend module over 500 lines,
 no Python function over 60 lines of code, no C function over 100 lines, no upward import, no
 import cycle. ALLOWED names every finding that stands today, with its reason: the test fails on
-any new violation, and on a checker that stops seeing violations at all (a synthetic tree with one
-of each).
+any new violation, on an entry whose finding is gone, and on a checker that stops seeing
+violations at all (a synthetic tree with one of each).
 """
 
 from __future__ import annotations
@@ -29,13 +29,12 @@ _CYCLE = (
     "of loader.py removes it"
 )
 _HARDEN = "api/ and app.py (harden branch, issue 15): route groups and the app factory"
-_ALLAN = "core/allan.py, core/noise.py, csrc/python/bind_allan.c: the allan branch (issue 13)"
+_ALLAN = "core/noise.py: the allan branch (issue 13)"
 _BENCH = "bench/ modules: benchmark tables, one row builder per area"
 _STORE = "service/store.py (harden branch): SQLite catalog + Parquet, one class"
 
 ALLOWED: dict[tuple[str, str], str] = {
     ("module-lines", "backend/imulab/api/datasets.py"): _HARDEN + " (the dataset routes)",
-    ("module-lines", "backend/imulab/core/allan.py"): _ALLAN,
     ("module-lines", "backend/imulab/core/noise.py"): _ALLAN,
     ("module-lines", "backend/imulab/io/formats/rosbag.py"): (
         "one format module (bag discovery, the fast decoder, topic choice, the log): the robotics "
@@ -70,7 +69,6 @@ ALLOWED: dict[tuple[str, str], str] = {
         "textread falls back to the headerless layouts, which split lines with textread "
         "(one function-level import)"
     ),
-    ("c-function-lines", "csrc/python/bind_allan.c:py_allan_overlapping"): _ALLAN,
     ("c-function-lines", "csrc/tests/test_quat.c:main"): "a C test's main (C test files)",
 }
 
@@ -80,6 +78,13 @@ def test_no_new_violation_on_this_tree() -> None:
     new = {k: v for k, v in found.items() if k not in ALLOWED}
     assert not new, f"new architecture violations (docs/design.md): {new}"
     assert not any(rule == "upward-import" for rule, _ in found)
+
+
+def test_every_allowed_finding_still_stands() -> None:
+    """A finding fixed leaves the list with it, so ALLOWED is what remains to do."""
+    found = {(f.rule, f.where) for f in arch.measure(ROOT)}
+    stale = sorted(k for k in ALLOWED if k not in found)
+    assert not stale, f"fixed, remove from ALLOWED: {stale}"
 
 
 def _write(path: Path, text: str) -> None:

@@ -11,13 +11,8 @@ from oracles import overlapping_avar_reference
 from scipy.stats import chi2
 
 from imulab import _core
-from imulab.core.allan import (
-    AllanResult,
-    allan_deviation,
-    edf_greenhall,
-    noise_id_lag1,
-    tau_grid,
-)
+from imulab.core.allan import AllanResult, allan_deviation, tau_grid
+from imulab.core.allan_ci import edf_greenhall, noise_id_lag1
 from imulab.errors import InputError
 
 # NIST SP 1065 (Riley 2008), section 12.3, Table 31: the 9-point NBS14 frequency set.

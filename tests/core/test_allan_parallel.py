@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from imulab import _core
-from imulab.core import allan
+from imulab.core import allan, allan_ci
 from imulab.core.allan import AllanResult, allan_deviation, tau_grid
 from imulab.errors import InputError
 
@@ -55,7 +55,7 @@ def test_the_split_balances_the_two_shares() -> None:
     m = tau_grid(n, 1.0, "dense")
     s = allan._split(n, m)
     sums = (n - 2 * m + 1).astype(float)
-    points = np.minimum(-(-(n + 1) // m), allan.NOISE_ID_MAX_POINTS)
+    points = np.minimum(-(-(n + 1) // m), allan_ci.NOISE_ID_MAX_POINTS)
     other = allan.NOISE_POINT_COST * points.sum() + allan.EDF_TAU_COST * m.size
     mine, theirs = sums[:s].sum(), other + sums[s:].sum()
     assert mine >= theirs > mine - sums[s - 1]  # the first s where this thread has no less

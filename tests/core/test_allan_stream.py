@@ -15,18 +15,9 @@ import pytest
 
 from imulab import _core
 from imulab.cli.allan import analyse_parquet, open_parquet
-from imulab.core.allan import (
-    ALL_TAUS_MAX_SAMPLES,
-    AllanResult,
-    ChunkSource,
-    allan_deviation,
-    allan_deviation_chunked,
-    edf_c,
-    edf_greenhall,
-    identify_noise,
-    identify_noise_c,
-    tau_grid,
-)
+from imulab.core.allan import ALL_TAUS_MAX_SAMPLES, AllanResult, allan_deviation, tau_grid
+from imulab.core.allan_ci import edf_c, edf_greenhall, identify_noise, identify_noise_c
+from imulab.core.allan_stream import ChunkSource, allan_deviation_chunked
 from imulab.errors import InputError
 
 FIELDS = ("m", "n_terms", "adev", "lo", "hi", "edf", "alpha")

@@ -19,7 +19,8 @@ import pytest
 from allantools import ci as allantools_ci
 from numpy.testing import assert_allclose
 
-from imulab.core.allan import CONFIDENCE, allan_deviation, edf_greenhall
+from imulab.core.allan import allan_deviation
+from imulab.core.allan_ci import CONFIDENCE, edf_greenhall
 
 ALPHAS = (2, 1, 0, -1, -2)
 N_PHASE = (101, 201, 1001, 10_001, 100_001)

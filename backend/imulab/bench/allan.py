@@ -39,7 +39,8 @@ import pyarrow.parquet as pq
 import imulab
 from imulab import _core
 from imulab.bench import BenchRow
-from imulab.core.allan import allan_deviation, stream_ring_bytes, tau_grid
+from imulab.core.allan import allan_deviation, tau_grid
+from imulab.core.allan_stream import stream_ring_bytes
 
 #: Indices per cache block of the blocked variant (IMU_ALLAN_SUM_BLOCK in csrc/allan.h).
 BLOCK = 2048

@@ -27,12 +27,8 @@ import pyarrow.parquet as pq
 
 from imulab.cli.loadopts import add_load_options, load_log
 from imulab.cli.progress import Phases, add_progress_option, wanted
-from imulab.core.allan import (
-    AllanResult,
-    ChunkSource,
-    allan_deviation,
-    allan_deviation_chunked,
-)
+from imulab.core.allan import AllanResult, allan_deviation
+from imulab.core.allan_stream import ChunkSource, allan_deviation_chunked
 from imulab.core.jsonable import finite_or_none
 from imulab.core.noise import (
     arw_deg_per_sqrt_h,
