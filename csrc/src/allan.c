@@ -173,6 +173,40 @@ __attribute__((target("avx2,fma"))) static double sum3_avx2(const double *a, con
   return combine16(s);
 }
 
+/* sum3_avx2 of four cluster sizes m[0..3] over the same k range of a = x + k, sharing the loads
+ * of a (the same partial sums per cluster size, so the same bits as four sum3_avx2 calls). */
+__attribute__((target("avx2,fma"))) static void sum3x4_avx2(const double *a, const size_t m[4],
+                                                            size_t len, double out[4]) {
+  const __m256d two = _mm256_set1_pd(2.0);
+  __m256d v[4][4];
+  for (int q = 0; q < 4; ++q) {
+    for (int r = 0; r < 4; ++r) {
+      v[q][r] = _mm256_setzero_pd();
+    }
+  }
+  size_t i = 0;
+  for (; i + 16 <= len; i += 16) {
+    for (int r = 0; r < 4; ++r) {
+      size_t o = i + 4 * (size_t)r;
+      __m256d aa = _mm256_loadu_pd(a + o);
+      for (int q = 0; q < 4; ++q) {
+        const double *b = a + m[q] + o, *c = a + 2 * m[q] + o;
+        __m256d d =
+            _mm256_add_pd(_mm256_fnmadd_pd(two, _mm256_loadu_pd(b), _mm256_loadu_pd(c)), aa);
+        v[q][r] = _mm256_add_pd(v[q][r], _mm256_mul_pd(d, d));
+      }
+    }
+  }
+  for (int q = 0; q < 4; ++q) {
+    double s[16];
+    for (int r = 0; r < 4; ++r) {
+      _mm256_storeu_pd(s + 4 * r, v[q][r]);
+    }
+    s[0] = tail_sum(a, a + m[q], a + 2 * m[q], i, len, s[0]);
+    out[q] = combine16(s);
+  }
+}
+
 /* sum3_avx2 of two cluster sizes over the same k range, sharing the loads of a = x[k] (the same
  * partial sums per cluster size, so the same bits as two sum3_avx2 calls). */
 __attribute__((target("avx2,fma"))) static void sum3x2_avx2(const double *a, const double *b1,
@@ -263,6 +297,20 @@ static double sum3(const double *a, const double *b, const double *c, size_t len
   return sum3_portable(a, b, c, len);
 }
 
+/* sum3 of the four cluster sizes m[0..3] over the same k range [k0, k0 + len) of x, into out. */
+static void sum3_quad(const double *x, size_t k0, size_t len, const size_t m[4], double out[4]) {
+  const double *a = x + k0;
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (simd_avx2()) {
+    sum3x4_avx2(a, m, len, out);
+    return;
+  }
+#endif
+  for (int q = 0; q < 4; ++q) {
+    out[q] = sum3(a, a + m[q], a + 2 * m[q], len);
+  }
+}
+
 /* sum3 of cluster sizes m1 and m2 over the same k range [k0, k0 + len) of x, into out[2]. */
 static void sum3_pair(const double *x, size_t k0, size_t len, size_t m1, size_t m2, double out[2]) {
   const double *a = x + k0;
@@ -330,6 +378,19 @@ imu_status imu_allan_from_phase(const double *x, size_t n, const size_t *m, size
   return IMU_OK;
 }
 
+/* 1 when the cluster sizes m[j + 1 .. j + count) have block [k0, k1) of m[j] too (k1 < their
+ * term counts, or the same end). */
+static int same_block(size_t n, const size_t *m, size_t j, size_t count, size_t k0, size_t k1) {
+  for (size_t q = 1; q < count; ++q) {
+    size_t terms = n - 2 * m[j + q] + 1;
+    size_t end = k0 + IMU_ALLAN_SUM_BLOCK < terms ? k0 + IMU_ALLAN_SUM_BLOCK : terms;
+    if (k0 >= terms || end != k1) {
+      return 0;
+    }
+  }
+  return 1;
+}
+
 imu_status imu_allan_from_phase_blocked(const double *x, size_t n, const size_t *m, size_t n_m,
                                         double *out_avar, size_t *out_terms) {
   imu_status st = check_args(x, n, m, n_m, out_avar);
@@ -356,17 +417,22 @@ imu_status imu_allan_from_phase_blocked(const double *x, size_t n, const size_t 
           continue;
         }
         size_t k1 = k0 + IMU_ALLAN_SUM_BLOCK < terms ? k0 + IMU_ALLAN_SUM_BLOCK : terms;
-        if (j + 1 < j1) { /* the next cluster size over the same k range: share x[k] */
-          size_t terms2 = n - 2 * m[j + 1] + 1;
-          size_t k2 = k0 + IMU_ALLAN_SUM_BLOCK < terms2 ? k0 + IMU_ALLAN_SUM_BLOCK : terms2;
-          if (k0 < terms2 && k2 == k1) {
-            double pair[2];
-            sum3_pair(x, k0, k1 - k0, m[j], m[j + 1], pair);
-            neumaier_add(&sum[j - j0], &comp[j - j0], pair[0]);
-            neumaier_add(&sum[j + 1 - j0], &comp[j + 1 - j0], pair[1]);
-            ++j;
-            continue;
+        if (j + 3 < j1 && same_block(n, m, j, 4, k0, k1)) { /* four sizes share x[k] */
+          double quad[4];
+          sum3_quad(x, k0, k1 - k0, m + j, quad);
+          for (size_t q = 0; q < 4; ++q) {
+            neumaier_add(&sum[j + q - j0], &comp[j + q - j0], quad[q]);
           }
+          j += 3;
+          continue;
+        }
+        if (j + 1 < j1 && same_block(n, m, j, 2, k0, k1)) { /* two sizes share x[k] */
+          double pair[2];
+          sum3_pair(x, k0, k1 - k0, m[j], m[j + 1], pair);
+          neumaier_add(&sum[j - j0], &comp[j - j0], pair[0]);
+          neumaier_add(&sum[j + 1 - j0], &comp[j + 1 - j0], pair[1]);
+          ++j;
+          continue;
         }
         neumaier_add(&sum[j - j0], &comp[j - j0], second_diff_sq_sum(x, k0, k1, m[j]));
       }
