@@ -242,11 +242,12 @@ def tau_grid(n: int, fs: float, taus: TauSpec = "octave") -> np.ndarray:
 #: Work of one axis (in second differences, KERNEL_COST each) from which a call uses a second
 #: core: about 1 ms of the kernel; below it the hand-off (~50 us) would not pay.
 PARALLEL_MIN_WORK = 4e6
-#: Cost of one decimated point of the noise identification and of one tau's edf, in second
-#: differences of the kernel (measured on 190,001 and 1,000,001 samples, dense and octave grids:
-#: 0.24 to 0.32 ns a difference, 9 to 12 differences a point, 17,000 to 30,000 an edf).
-NOISE_POINT_COST = 10.0
-EDF_TAU_COST = 20_000.0
+#: Cost of one decimated point of the noise identification and of one tau's edf and bounds
+#: factors, in second differences of the kernel, as they run beside the sums (the helper's work
+#: is slower then: timeline of both threads on 190,001 samples, dense grid, the call's total
+#: least at 14 and 27,000; alone each costs ~9 to 12 and 17,000 to 30,000).
+NOISE_POINT_COST = 14.0
+EDF_TAU_COST = 27_000.0
 
 _helper: ThreadPoolExecutor | None = None
 _helper_free = threading.Lock()  # held while the helper thread runs a call's share
