@@ -120,8 +120,8 @@ def _speed_rows(
     anchor = f"allantools {allantools.__version__} oadev"
     label = f"{n:,} samples, {taus} taus ({m.size})"
     # quick runs (the CI's --check on a loaded machine) guard against regressions: >= 5x, and
-    # >= 2x for the dense grid on 190,001 samples, which misses the 10x target and measures 5 to
-    # 7x from run to run (docs/notes-allan.md, docs/notes-stream.md)
+    # >= 2x for the dense grid on 190,001 samples, which misses the 10x target and measures 6.5
+    # to 8x from run to run (docs/notes-allan.md, docs/notes-stream.md)
     goal = 10.0 if not quick else (2.0 if taus == "dense" and n < 1_000_000 else 5.0)
     rows = [
         BenchRow(
@@ -244,13 +244,15 @@ def _rss_row(n: int, quick: bool) -> BenchRow:
 
 def run(quick: bool) -> list[BenchRow]:
     """Public call and kernel vs allantools on 190,001 and 10,000,000 samples (quick:
-    1,000,000), octave and dense; the kernel vs the memory floor (1e7 samples); the Parquet
-    peak RSS."""
+    1,000,000), octave and dense, and (not quick) on 100,001 samples with every tau; the kernel
+    vs the memory floor (1e7 samples); the Parquet peak RSS."""
     big = 1_000_000 if quick else 10_000_000
     rows: list[BenchRow] = []
     for taus in ("octave", "dense"):
         rows += _speed_rows(190_001, taus, repeats=11, anchor_repeats=5, quick=quick)
         rows += _speed_rows(big, taus, repeats=3 if quick else 5, anchor_repeats=1, quick=quick)
+    if not quick:  # every tau, as Stable32's all-tau plots (allantools takes ~10 s here)
+        rows += _speed_rows(100_001, "all", repeats=3, anchor_repeats=1, quick=quick)
     rows.append(_floor_row(10_000_000, repeats=7, quick=quick))
     rows.append(_rss_row(2_000_000 if quick else 100_000_000, quick))
     return rows
