@@ -862,6 +862,7 @@ static void stencil_scalar(const double *r, size_t i0, size_t n, acf_sums *acc) 
   }
 }
 
+#if defined(__SSE2__)
 /* Add the lanes of six accumulators (zz0, z10, zz1, z11, zz2, z12) of `width` lanes each. */
 static void add_lanes(const double *lanes, int width, acf_sums *acc) {
   for (int k = 0; k < 6; ++k) {
@@ -876,6 +877,7 @@ static void add_lanes(const double *lanes, int width, acf_sums *acc) {
     }
   }
 }
+#endif
 
 #if defined(IMU_ALLAN_HAVE_AVX2)
 /* stencil_scalar over [3, n), four lanes at a time with fused multiply-adds. Returns the first
