@@ -40,7 +40,6 @@ ALLOWED: dict[tuple[str, str], str] = {
         "one format module (bag discovery, the fast decoder, topic choice, the log): the robotics "
         "branch's; a rosbag/ package split is left"
     ),
-    ("module-lines", "backend/imulab/io/normalize.py"): _FORMATS,
     ("module-lines", "backend/imulab/io/textread.py"): _FORMATS
     + " (526 lines with the no-copy CSV body path of the streaming work, issue 13)",
     ("module-lines", "backend/imulab/service/store.py"): _STORE,
@@ -53,8 +52,6 @@ ALLOWED: dict[tuple[str, str], str] = {
     ("py-function-lines", "backend/imulab/io/channels.py:choose_columns"): _FORMATS,
     ("py-function-lines", "backend/imulab/io/formats/phyphox.py:read_zip"): _FORMATS,
     ("py-function-lines", "backend/imulab/io/formats/sensor_logger.py:read_zip"): _FORMATS,
-    ("py-function-lines", "backend/imulab/io/normalize.py:build"): _FORMATS,
-    ("py-function-lines", "backend/imulab/io/normalize.py:_time"): _FORMATS,
     ("py-function-lines", "backend/imulab/io/textread.py:locate"): _FORMATS,
     ("py-function-lines", "backend/imulab/sim/simulation.py:simulate"): (
         "the simulator's entry point, with the estimator branch's disturbance models (issue 14)"

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from imulab.io import normalize
-from imulab.io.normalize import _step_stats, median_step_of
+from imulab.io import parsed_columns
+from imulab.io.timebase import median_step_of, step_stats
 
 
 def logs() -> dict[str, np.ndarray]:
@@ -32,17 +32,17 @@ def logs() -> dict[str, np.ndarray]:
 
 @pytest.mark.parametrize("name", list(logs()))
 def test_median_step_is_numpys_exactly(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(normalize, "_BLOCK_ROWS", 1 << 16)  # many blocks
+    monkeypatch.setattr(parsed_columns, "BLOCK_ROWS", 1 << 16)  # many blocks
     t = logs()[name]
     assert median_step_of(t) == float(np.median(np.diff(t)))
 
 
 @pytest.mark.parametrize("name", ["even", "jitter", "two steps"])
 def test_step_stats_match_numpy(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(normalize, "_BLOCK_ROWS", 1 << 16)
+    monkeypatch.setattr(parsed_columns, "BLOCK_ROWS", 1 << 16)
     t = logs()[name]
     dt = np.diff(t)
-    median, std, low, high = _step_stats(t)
+    median, std, low, high = step_stats(t)
     assert median == float(np.median(dt))
     assert std == pytest.approx(float(np.std(dt)), rel=1e-9, abs=1e-15)
     assert (low, high) == (float(dt.min()), float(dt.max()))

@@ -30,7 +30,7 @@ from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sni
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.loader import load
-from imulab.io.normalize import MAX_RATE_HZ, MIN_RATE_HZ
+from imulab.io.timebase import MAX_RATE_HZ, MIN_RATE_HZ
 from imulab.io.unit_checks import check_unit_override
 from imulab.service.allan import allan_summary
 from imulab.service.jobs import JobContext

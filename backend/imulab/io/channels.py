@@ -7,6 +7,8 @@ from typing import Any
 
 from imulab.errors import InputError
 from imulab.io.columns import (
+    AXES,
+    SENSORS,
     UNIT_SCALE,
     detect_columns,
     fold_fullwidth,
@@ -15,12 +17,10 @@ from imulab.io.columns import (
 )
 from imulab.io.textread import Text
 
-_SENSORS = ("acc", "gyr", "mag")
-_AXES = ("x", "y", "z")
 _Q_KEYS = ("qw", "qx", "qy", "qz")
 _CHANNEL_KEYS = (
     "t",
-    *(f"{s}_{a}" for s in _SENSORS for a in _AXES),
+    *(f"{s}_{a}" for s in SENSORS for a in AXES),
     *_Q_KEYS,
     "movement",
 )
@@ -82,7 +82,7 @@ def choose_columns(
     if ignored and not mapping:
         warnings.append("ignored duplicate columns: " + ", ".join(ignored))
     _check_triads(channels, text)
-    if not any(f"{s}_x" in channels for s in _SENSORS):
+    if not any(f"{s}_x" in channels for s in SENSORS):
         found = ", ".join(repr(n[:40]) for n in text.names[:12])
         if len(text.names) > 12:
             found += f", ... ({len(text.names)} columns)"
@@ -93,8 +93,8 @@ def choose_columns(
             '"acc_x", ... or "columns")'
         )
     units: dict[str, str | None] = {}
-    for group in ("t", *_SENSORS):
-        keys = ["t"] if group == "t" else [f"{group}_{a}" for a in _AXES]
+    for group in ("t", *SENSORS):
+        keys = ["t"] if group == "t" else [f"{group}_{a}" for a in AXES]
         given = {u for k in keys if k in channels and (u := channel_units.get(k)) is not None}
         if len(given) > 1:
             raise InputError(
@@ -102,7 +102,7 @@ def choose_columns(
             )
         units[group] = given.pop() if given else None
     header_units = {g: u for g, u in units.items() if u is not None}  # what the header states
-    for group in ("t", *_SENSORS):  # "# units: mag=uT" as write_csv puts it
+    for group in ("t", *SENSORS):  # "# units: mag=uT" as write_csv puts it
         comment = text.unit_comments.get(group)
         if comment is not None and units[group] is None:
             canonical = normalize_unit(group, comment)
@@ -128,8 +128,8 @@ def choose_columns(
 
 def _drop_channel(channels: dict[str, int], key: str) -> None:
     group = key.split("_")[0] if "_" in key else ("q" if key in _Q_KEYS else key)
-    if group in _SENSORS:
-        for axis in _AXES:
+    if group in SENSORS:
+        for axis in AXES:
             channels.pop(f"{group}_{axis}", None)
     elif group == "q":
         for k in _Q_KEYS:
@@ -139,10 +139,10 @@ def _drop_channel(channels: dict[str, int], key: str) -> None:
 
 
 def _check_triads(channels: dict[str, int], text: Text) -> None:
-    for group in _SENSORS:
-        have = [a for a in _AXES if f"{group}_{a}" in channels]
+    for group in SENSORS:
+        have = [a for a in AXES if f"{group}_{a}" in channels]
         if have and len(have) < 3:
-            missing = [a for a in _AXES if a not in have]
+            missing = [a for a in AXES if a not in have]
             raise InputError(
                 f"{text.name}: {group} has axes {', '.join(have)} "
                 f"but no {', '.join(missing)} column"

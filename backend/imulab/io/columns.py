@@ -19,6 +19,10 @@ from dataclasses import dataclass
 
 from imulab.core.units import GRAVITY
 
+#: The sensor triads of a log and their axes.
+SENSORS = ("acc", "gyr", "mag")
+AXES = ("x", "y", "z")
+
 #: group -> canonical unit -> factor to the output unit (s, m/s^2, rad/s, uT).
 UNIT_SCALE: dict[str, dict[str, float]] = {
     "t": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9},

@@ -16,7 +16,8 @@ from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io.channels import choose_columns
 from imulab.io.formats import LoadOptions, LogFormat, register
-from imulab.io.normalize import Parsed, build, fill_columns
+from imulab.io.normalize import build
+from imulab.io.parsed_columns import Parsed, fill_columns
 from imulab.io.textread import (
     PARSE_POOL,
     RowLines,
