@@ -29,13 +29,11 @@ _CYCLE = (
     "of loader.py removes it"
 )
 _HARDEN = "api/ and app.py (harden branch, issue 15): route groups and the app factory"
-_ALLAN = "core/noise.py: the allan branch (issue 13)"
 _BENCH = "bench/ modules: benchmark tables, one row builder per area"
 _STORE = "service/store.py (harden branch): SQLite catalog + Parquet, one class"
 
 ALLOWED: dict[tuple[str, str], str] = {
     ("module-lines", "backend/imulab/api/datasets.py"): _HARDEN + " (the dataset routes)",
-    ("module-lines", "backend/imulab/core/noise.py"): _ALLAN,
     ("module-lines", "backend/imulab/io/formats/rosbag.py"): (
         "one format module (bag discovery, the fast decoder, topic choice, the log): the robotics "
         "branch's; a rosbag/ package split is left"

@@ -26,7 +26,7 @@ _EXPORTS = {
     "AllanResult": "imulab.core.allan",
     "fit_noise": "imulab.core.noise",
     "NoiseParameters": "imulab.core.noise",
-    "kalibr_yaml": "imulab.core.noise",
+    "kalibr_yaml": "imulab.core.kalibr",
     "thesis_tuning": "imulab.core.kalman",
     "noise_model_tuning": "imulab.core.kalman",
     "kalman_filter": "imulab.core.kalman",

@@ -19,7 +19,7 @@ from imulab import _core
 from imulab.core import kalman as kf
 from imulab.core import noise as noise_mod
 from imulab.core.log import ImuLog
-from imulab.core.noise import second_difference_noise
+from imulab.core.noise_floor import second_difference_noise
 from imulab.errors import InputError
 
 # Thesis (Watson 2013), section 2.5, Table 1: 10 accelerometer

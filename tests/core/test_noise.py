@@ -9,12 +9,12 @@ import pytest
 import yaml
 
 from imulab.core.allan import AllanResult, allan_deviation
+from imulab.core.kalibr import kalibr_yaml
 from imulab.core.noise import (
     NoiseParameters,
     arw_deg_per_sqrt_h,
     bias_deg_per_h,
     fit_noise,
-    kalibr_yaml,
 )
 from imulab.errors import InputError
 
@@ -194,7 +194,7 @@ def test_too_few_taus_is_an_input_error() -> None:
 def test_motion_index_separates_static_from_moving_logs():
     # Closed form: for white noise the spread equals the second-difference floor (index ~1); a
     # 1 rad/s rotation on top of 0.01 rad/s noise is ~70x the floor (std of a sine / 0.01).
-    from imulab.core.noise import MOTION_INDEX_LIMIT, motion_index, motion_note
+    from imulab.core.noise_floor import MOTION_INDEX_LIMIT, motion_index, motion_note
 
     rng = np.random.default_rng(2)
     fs, n = 100.0, 20_000

@@ -30,13 +30,9 @@ from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.allan import AllanResult, allan_deviation
 from imulab.core.allan_stream import ChunkSource, allan_deviation_chunked
 from imulab.core.jsonable import finite_or_none
-from imulab.core.noise import (
-    arw_deg_per_sqrt_h,
-    bias_deg_per_h,
-    fit_noise,
-    kalibr_yaml,
-    motion_note,
-)
+from imulab.core.kalibr import kalibr_yaml
+from imulab.core.noise import arw_deg_per_sqrt_h, bias_deg_per_h, fit_noise
+from imulab.core.noise_floor import motion_note
 from imulab.errors import InputError
 
 #: Sensors analysed, with the SI unit of their samples.

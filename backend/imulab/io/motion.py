@@ -1,7 +1,7 @@
 """Logs that never rest: vibration everywhere (a multirotor in flight, a running engine).
 
 The Allan deviation describes a sensor's noise only when the log is static. A log that moves
-slowly shows it in the spread (:func:`imulab.core.noise.motion_note`); a log that vibrates all
+slowly shows it in the spread (:func:`imulab.core.noise_floor.motion_note`); a log that vibrates all
 the time raises its own short-term noise floor too, so that check passes it. Here the quietest
 window is compared with what a MEMS sensor's noise can be at the log's rate: a consumer
 accelerometer's density stays below about 400 ug/sqrt(Hz) and a gyroscope's below about

@@ -14,6 +14,7 @@ import numpy as np
 
 from imulab.core.allan import allan_deviation
 from imulab.core.jsonable import float_list
+from imulab.core.kalibr import kalibr_yaml
 from imulab.core.log import ImuLog
 from imulab.core.noise import (
     TERMS,
@@ -21,10 +22,9 @@ from imulab.core.noise import (
     arw_deg_per_sqrt_h,
     bias_deg_per_h,
     fit_noise,
-    kalibr_yaml,
-    motion_note,
     rrw_deg_per_h_sqrt_h,
 )
+from imulab.core.noise_floor import motion_note
 from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 

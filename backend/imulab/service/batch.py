@@ -32,7 +32,8 @@ from imulab.core.allan import allan_deviation
 from imulab.core.attitude import estimate_attitude
 from imulab.core.jsonable import finite_or_none
 from imulab.core.log import ImuLog
-from imulab.core.noise import MOTION_INDEX_LIMIT, TERMS, fit_noise, motion_index
+from imulab.core.noise import TERMS, fit_noise
+from imulab.core.noise_floor import MOTION_INDEX_LIMIT, motion_index
 from imulab.core.spec import Limit, load_spec, parse_spec
 from imulab.errors import InputError
 from imulab.eval.metrics import attitude_errors

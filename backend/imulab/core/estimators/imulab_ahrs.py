@@ -15,7 +15,7 @@ from imulab.core.ahrs import AhrsParams, params_from_noise, run_ahrs
 from imulab.core.estimators._arrays import c64
 from imulab.core.estimators.registry import Estimator, Option
 from imulab.core.log import ImuLog
-from imulab.core.noise import second_difference_noise
+from imulab.core.noise_floor import second_difference_noise
 
 OPTIONS = (
     Option("params", None, "", "an AhrsParams (default: rest thresholds from the log's noise)"),

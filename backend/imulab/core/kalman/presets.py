@@ -20,7 +20,8 @@ from imulab.core.allan import allan_deviation
 from imulab.core.kalman.checks import _check_fs, _per_axis, _samples_2d
 from imulab.core.kalman.steady import lambda_for_cutoff, steady_state
 from imulab.core.log import SENSORS, ImuLog
-from imulab.core.noise import fit_noise, second_difference_noise
+from imulab.core.noise import fit_noise
+from imulab.core.noise_floor import second_difference_noise
 from imulab.errors import InputError
 
 #: The thesis's state standard deviations for P0 = diag(d^2) (thesis section 2.5, step 4).
