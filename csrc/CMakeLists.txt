@@ -5,6 +5,7 @@ project(imucore C)
 option(IMU_BUILD_PYTHON "Build the CPython extension imulab._core" OFF)
 option(IMU_BUILD_TESTS "Build the C unit tests (ctest)" ON)
 option(IMU_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(IMU_PORTABLE "Leave out the x86-64 AVX2 paths (to test the SSE2 / scalar ones)" OFF)
 
 set(CMAKE_C_STANDARD 99)
 set(CMAKE_C_STANDARD_REQUIRED ON)
@@ -17,6 +18,10 @@ set(IMU_WARNINGS -Wall -Wextra -Wpedantic -Wconversion -Wshadow -Werror)
 if(IMU_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
   add_link_options(-fsanitize=address,undefined)
+endif()
+
+if(IMU_PORTABLE)
+  add_compile_definitions(IMU_ALLAN_NO_AVX2)
 endif()
 
 file(GLOB IMU_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.c)

@@ -146,7 +146,9 @@ static double tail_sum(const double *a, const double *b, const double *c, size_t
   return s0;
 }
 
-#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+/* IMU_ALLAN_NO_AVX2 (the CMake option IMU_PORTABLE) leaves the AVX2 paths out, so the portable
+ * ones are tested on a machine that has AVX2. */
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(IMU_ALLAN_NO_AVX2)
 #include <immintrin.h>
 #define IMU_ALLAN_HAVE_AVX2 1
 __attribute__((target("avx2,fma"))) static double sum3_avx2(const double *a, const double *b,
@@ -668,11 +670,9 @@ typedef struct {
   double c0, c1, c2, step, sum_r;
 } quad_fit;
 
-/* B0, B1, B2 = sum v, sum t v, sum t^2 v over the gathered points, SSE2 two points at a time
- * (two vectors of accumulators), the last point (t = 1) and any odd one in scalar code. */
 #if defined(IMU_ALLAN_HAVE_AVX2)
-/* B0, B1, B2 of the gathered points w (n,) before the last, four at a time; returns the first
- * point not done (the caller adds the rest in scalar code). */
+/* B0, B1, B2 = sum v, sum t v, sum t^2 v of the gathered points w (n,) before the last, four at
+ * a time; returns the first point not done (the caller adds the rest in scalar code). */
 __attribute__((target("avx2,fma"))) static size_t moments_avx2(const double *w, size_t n,
                                                                double step, double b[3]) {
   __m256d v0 = _mm256_setzero_pd(), v1 = v0, v2 = v0;
@@ -698,20 +698,15 @@ __attribute__((target("avx2,fma"))) static size_t moments_avx2(const double *w, 
 }
 #endif
 
-/* The same over the points x[0], x[m], ... (copied into w when copy is set), SSE2 two at a
- * time; returns the first point not done. */
-static size_t moments_sse2(const double *x, size_t m, size_t n, double step, double *w, int copy,
-                           double b[3]) {
+/* moments_avx2 on SSE2, two points at a time. */
+static size_t moments_sse2(const double *w, size_t n, double step, double b[3]) {
   size_t i = 0;
 #if defined(__SSE2__)
   __m128d v0 = _mm_setzero_pd(), v1 = v0, v2 = v0;
   __m128d idx = _mm_set_pd(1.0, 0.0);
   const __m128d two = _mm_set1_pd(2.0), st = _mm_set1_pd(step), one = _mm_set1_pd(1.0);
   for (; i + 3 <= n; i += 2) { /* i + 1 < n - 1: both points before the last */
-    __m128d v = _mm_set_pd(x[(i + 1) * m], x[i * m]);
-    if (copy) {
-      _mm_storeu_pd(w + i, v);
-    }
+    __m128d v = _mm_loadu_pd(w + i);
     __m128d t = _mm_sub_pd(_mm_mul_pd(idx, st), one);
     __m128d tv = _mm_mul_pd(t, v);
     v0 = _mm_add_pd(v0, v);
@@ -726,37 +721,36 @@ static size_t moments_sse2(const double *x, size_t m, size_t n, double step, dou
     b[k] = lanes[0] + lanes[1];
   }
 #else
-  (void)x;
-  (void)m;
+  (void)w;
   (void)n;
   (void)step;
-  (void)w;
-  (void)copy;
   b[0] = b[1] = b[2] = 0.0;
 #endif
   return i;
 }
 
-/* B0, B1, B2 = sum v, sum t v, sum t^2 v over the points x[0], x[m], ... (gathered into w on
- * the way unless imu_allan_noise_id_all has done so already: x == w, m == 1), vectorized, the
- * last point (t = 1) and any left over in scalar code. */
+/* B0, B1, B2 = sum v, sum t v, sum t^2 v over the points x[0], x[m], ..., gathered into w
+ * first (unless imu_allan_noise_id_all has done so already: x == w, m == 1, so both entries
+ * sum the same array the same way), vectorized, the last point (t = 1) and any left over in
+ * scalar code. */
 static void gather_moments(const double *x, size_t m, size_t n, double step, double *w,
                            double b[3]) {
-  const int copy = x != w || m != 1;
+  if (x != w || m != 1) {
+    for (size_t i = 0; i < n; ++i) {
+      w[i] = x[i * m];
+    }
+  }
   size_t i;
 #if defined(IMU_ALLAN_HAVE_AVX2)
-  if (!copy && simd_avx2()) {
+  if (simd_avx2()) {
     i = moments_avx2(w, n, step, b);
   } else
 #endif
   {
-    i = moments_sse2(x, m, n, step, w, copy, b);
+    i = moments_sse2(w, n, step, b);
   }
   for (; i < n; ++i) {
-    double v = x[i * m], t = lin_t(i, n, step);
-    if (copy) {
-      w[i] = v;
-    }
+    double v = w[i], t = lin_t(i, n, step);
     b[0] += v;
     b[1] += t * v;
     b[2] += t * (t * v);

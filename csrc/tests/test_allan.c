@@ -1,6 +1,7 @@
 /* Tests of the overlapping Allan variance (include/imucore/allan.h): published values (NIST SP
- * 1065 NBS14 sets), a closed form (linear drift), invariants (offset, stride, blocked variant)
- * and the status codes. */
+ * 1065 NBS14 sets), a closed form (linear drift), invariants (offset, stride, blocked variant),
+ * the status codes, and the noise type of power laws made here. Built twice by scripts/test:
+ * with the AVX2 paths and (IMU_PORTABLE, under the sanitizers) without them. */
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -287,6 +288,53 @@ static void test_stream_and_twin(void) {
   check(isnan(imu_allan_edf(3, 1, 1001, 1)), "edf alpha out of range");
 }
 
+/* Noise identification of power laws made here (a 64-bit LCG and Box-Muller, fixed seed): white
+ * PM (y = first difference of white noise) alpha 2, white FM (y white) 0, random-walk FM (y = the
+ * running sum of white noise) -2, at cluster sizes 1, 4 and 16; imu_allan_noise_id_all gives
+ * imu_allan_noise_id's alpha for every size. */
+#define NNOISE 20000
+static double noise_y[NNOISE], noise_x[NNOISE + 1], noise_work[NNOISE + 1];
+static uint64_t lcg_state;
+
+static double uniform01(void) {
+  lcg_state = lcg_state * 6364136223846793005ULL + 1442695040888963407ULL;
+  return ((double)(lcg_state >> 11) + 0.5) / 9007199254740992.0;
+}
+
+static double gauss(void) {
+  double u = uniform01(), v = uniform01();
+  return sqrt(-2.0 * log(u)) * cos(6.283185307179586 * v);
+}
+
+static void test_noise_id(void) {
+  const int expect[3] = {2, 0, -2};
+  const size_t m[3] = {1, 4, 16};
+  for (int kind = 0; kind < 3; ++kind) {
+    lcg_state = 12345u;
+    double prev = gauss(), run = 0.0;
+    for (size_t i = 0; i < NNOISE; ++i) {
+      double w = gauss();
+      run += w;
+      noise_y[i] = kind == 0 ? w - prev : (kind == 1 ? w : run);
+      prev = w;
+    }
+    check(imu_allan_phase(noise_y, NNOISE, 1, noise_x) == IMU_OK, "noise id: phase");
+    int all[3];
+    size_t next[3];
+    check(imu_allan_noise_id_all(noise_x, NNOISE + 1, m, 3, NNOISE + 1, 30, 2, noise_work,
+                                 NNOISE + 1, next, all) == IMU_OK,
+          "noise id: every size at once");
+    for (int j = 0; j < 3; ++j) {
+      int one = -9;
+      check(imu_allan_noise_id(noise_x, NNOISE + 1, m[j], NNOISE + 1, 30, 2, noise_work, &one) ==
+                IMU_OK,
+            "noise id: one size");
+      check(one == expect[kind], "noise id: the power law's alpha");
+      check(all[j] == one, "noise id: every size at once equals one at a time");
+    }
+  }
+}
+
 int main(void) {
   test_nbs14_9();
   test_nbs14_1000();
@@ -294,6 +342,7 @@ int main(void) {
   test_drift_closed_form();
   test_status();
   test_stream_and_twin();
+  test_noise_id();
   printf("%d passed, %d failed\n", passed, failed);
   return failed != 0;
 }
