@@ -458,8 +458,13 @@ def _same_tracks(a: list[sc.AttitudeTrack], b: list[sc.AttitudeTrack]) -> bool:
 
 
 def _close_future(future: Future[AttitudeView]) -> None:
-    try:
-        view = future.result(timeout=30.0)
-    except BaseException:
-        return
-    view.close()
+    """Stop the view of ``future``: now when it is built, else as soon as its builder finishes
+    (a delete, a data change or an eviction never waits for a view still being built: the
+    delete of a dataset whose 3D view was starting took up to 30 s)."""
+
+    def close(done: Future[AttitudeView]) -> None:
+        if done.cancelled() or done.exception() is not None:
+            return
+        done.result().close()
+
+    future.add_done_callback(close)
