@@ -17,7 +17,7 @@ from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import motion, parsed_columns, units
 from imulab.io.columns import AXES, SENSORS, UNIT_SCALE
-from imulab.io.parsed_columns import Parsed
+from imulab.io.parsed_columns import BuildInput, Parsed
 from imulab.io.quaternion_checks import check_quaternion_order, read_quaternion
 from imulab.io.textread import Text, line_of, unique
 from imulab.io.timebase import drop_repeats, read_time, step_stats, units_hint
@@ -31,46 +31,43 @@ _Q_KEYS = ("qw", "qx", "qy", "qz")
 
 
 def _sensors(
-    text: Text,
-    holder: Parsed,
-    channels: dict[str, int],
-    names: list[str],
-    units: dict[str, str | None],
-    mapping: Mapping[str, Any] | None,
-    warnings: list[str],
-    src_mapping: dict[str, str],
-    t: np.ndarray,
+    src: BuildInput, src_mapping: dict[str, str], t: np.ndarray
 ) -> dict[str, tuple[np.ndarray | None, str | None]]:
     """Each triad -> (its (n, 3) float64 values in SI units, or None; their source unit): taken
-    from ``holder`` column by column, checked finite and converted. A linear acceleration
-    (gravity removed) is not used as the accelerometer (it leaves ``src_mapping``)."""
+    from the parsed columns one triad at a time, checked finite and converted. A linear
+    acceleration (gravity removed) is not used as the accelerometer (it leaves
+    ``src_mapping``)."""
     sensors: dict[str, tuple[np.ndarray | None, str | None]] = {}
     for group in SENSORS:
         sensors[group] = (None, None)
-        if f"{group}_x" not in channels:
+        if f"{group}_x" not in src.channels:
             continue
-        cols = [names[channels[f"{group}_{a}"]] for a in AXES]
-        if (
-            group == "acc"
-            and _gravity_free(src_mapping["acc_x"])
-            and "acc_x" not in (mapping or {})
-        ):
-            warnings.append(
-                f"{src_mapping['acc_x']!r}...: linear acceleration (gravity removed) is not a "
-                "specific force: not used as the accelerometer (no inclination from it); map "
-                "the acceleration with gravity with --map acc_x=COLUMN ..."
-            )
+        cols = [src.column(f"{group}_{a}") for a in AXES]
+        if group == "acc" and _linear_acceleration(src, src_mapping["acc_x"]):
             for a in AXES:
                 src_mapping.pop(f"acc_{a}", None)
-            holder.drop(cols)
+            src.holder.drop(cols)
             continue
-        values = holder.take(cols)
-        _check_finite(text, values, cols)
+        values = src.holder.take(cols)
+        _check_finite(src.text, values, cols)
         values, unit = _convert(
-            text, group, values, units.get(group), warnings, t, sensors["acc"][0]
+            src.text, group, values, src.units.get(group), src.warnings, t, sensors["acc"][0]
         )
         sensors[group] = (np.ascontiguousarray(values), unit)
     return sensors
+
+
+def _linear_acceleration(src: BuildInput, column: str) -> bool:
+    """True (with a warning) when the accelerometer column found is a linear acceleration
+    (gravity removed: no specific force, no inclination) and the user did not map it."""
+    if not _gravity_free(column) or "acc_x" in (src.mapping or {}):
+        return False
+    src.warnings.append(
+        f"{column!r}...: linear acceleration (gravity removed) is not a specific force: not "
+        "used as the accelerometer (no inclination from it); map the acceleration with "
+        "gravity with --map acc_x=COLUMN ..."
+    )
+    return True
 
 
 def _jitter_note(t: np.ndarray, median_dt: float, warnings: list[str]) -> None:
@@ -104,16 +101,15 @@ def build(
     if n < MIN_SAMPLES:
         raise InputError(f"{text.name}: {n} samples, at least {MIN_SAMPLES} are needed")
     src_mapping = {key: text.names[index] for key, index in channels.items()}
+    src = BuildInput(text, holder, channels, names, units, mapping, warnings)
     column = None
     if "t" in channels:
-        column = drop_repeats(text, holder, channels, names, warnings)
+        column = drop_repeats(src)
 
-    t, t_unit, t0, median_dt = read_time(
-        text, holder, channels, names, units, mapping, warnings, column
-    )
+    t, t_unit, t0, median_dt = read_time(src, column)
     del column
     out_units: dict[str, str] = {"t": t_unit}
-    sensors = _sensors(text, holder, channels, names, units, mapping, warnings, src_mapping, t)
+    sensors = _sensors(src, src_mapping, t)
     out_units.update({g: u for g, (_, u) in sensors.items() if u is not None})
 
     q_ref = None

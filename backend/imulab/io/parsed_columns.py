@@ -5,12 +5,14 @@ that drops each column once its converted copy exists, and the chunk-by-chunk co
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
-from imulab.io.textread import PARSE_POOL
+from imulab.io.textread import PARSE_POOL, Text
 
 #: Rows a whole-log check takes at a time (its temporaries stay small).
 BLOCK_ROWS = 1 << 20
@@ -100,3 +102,22 @@ class Parsed:
         if gone:
             self.table = self.table.drop_columns(gone)
             PARSE_POOL.release_unused()
+
+
+@dataclass
+class BuildInput:
+    """What a log is built from: the text (name, header, line numbers), its parsed columns,
+    the channel of each used column (``channels``: channel -> column index, ``names``: the
+    unique column names), the units and mapping given, and the warnings so far (appended to)."""
+
+    text: Text
+    holder: Parsed
+    channels: dict[str, int]
+    names: list[str]
+    units: dict[str, str | None]
+    mapping: Mapping[str, Any] | None
+    warnings: list[str]
+
+    def column(self, channel: str) -> str:
+        """The (unique) name of the column read as ``channel``."""
+        return self.names[self.channels[channel]]

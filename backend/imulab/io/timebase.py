@@ -15,7 +15,7 @@ import pyarrow as pa
 from imulab.errors import InputError
 from imulab.io import parsed_columns
 from imulab.io.columns import SENSORS, UNIT_SCALE
-from imulab.io.parsed_columns import Parsed
+from imulab.io.parsed_columns import BuildInput, Parsed
 from imulab.io.textread import PARSE_POOL, Text, line_of
 
 #: Sample rates accepted (Hz): an IMU log outside them has a broken time column.
@@ -113,15 +113,13 @@ def step_stats(t: np.ndarray, median: float | None = None) -> tuple[float, float
     return median_step_of(t) if median is None else median, std, low, high
 
 
-def drop_repeats(
-    text: Text, holder: Parsed, channels: dict[str, int], names: list[str], warnings: list[str]
-) -> list[Any]:
+def drop_repeats(src: BuildInput) -> list[Any]:
     """Drop rows that repeat the row before exactly (time and every channel read; x-IMU3 logs
     write some rows twice), with a warning and their count. A repeated time with other values
     is left for :func:`read_time` to refuse (with the options that fix it). Returns the time
     column (:func:`time_column`, of the rows kept); the parsed time column leaves the table."""
-    tname = names[channels["t"]]
-    rel, is_int, raw = time_column(text, holder, tname)
+    holder = src.holder
+    rel, is_int, raw = time_column(src.text, holder, src.column("t"))
     column: list[Any] = [rel, is_int, raw]
     del rel
     if raw.size < 2 or not np.all(np.isfinite(raw)):
@@ -129,7 +127,7 @@ def drop_repeats(
     same = np.flatnonzero(raw[1:] == raw[:-1]) + 1  # (finite: == is diff == 0, no temporary)
     if same.size == 0:
         return column
-    cols = [names[i] for k, i in channels.items() if k not in ("t", "movement")]
+    cols = [src.names[i] for k, i in src.channels.items() if k not in ("t", "movement")]
     if not cols:
         return column
     values = holder.gather(cols)
@@ -139,7 +137,7 @@ def drop_repeats(
         return column
     keep = np.ones(raw.size, bool)
     keep[same[equal]] = False
-    warnings.append(
+    src.warnings.append(
         f"dropped {int(equal.sum())} exact duplicate rows (same time and values as the row before)"
     )
     holder.keep_rows(keep)
@@ -149,29 +147,23 @@ def drop_repeats(
 
 
 def read_time(
-    text: Text,
-    holder: Parsed,
-    channels: dict[str, int],
-    names: list[str],
-    units: dict[str, str | None],
-    mapping: Mapping[str, Any] | None,
-    warnings: list[str],
-    column: list[Any] | None = None,
+    src: BuildInput, column: list[Any] | None = None
 ) -> tuple[np.ndarray, str, float, float]:
     """(t (n,) s from 0, source unit, first timestamp in s as written, median step of t in s,
     the rate's); ``column`` is the time column already read, [rel, is_int, raw]
     (:func:`time_column`): emptied here, so the raw values are freed as soon as they are
     checked."""
+    text, holder, channels, warnings = src.text, src.holder, src.channels, src.warnings
     if "t" not in channels:
-        return _time_from_rate(text, holder.num_rows, mapping, warnings)
-    name = names[channels["t"]]
+        return _time_from_rate(text, holder.num_rows, src.mapping, warnings)
+    name = src.column("t")
     rel, _is_int, raw = column if column is not None else time_column(text, holder, name)
     if column is not None:
         column.clear()  # the caller's reference: raw goes once checked
     raw0 = float(raw[0])
     rel = _checked_relative(text, name, rel, raw)
     del raw
-    unit, median_step = _time_unit(text, channels, name, rel, units.get("t"), warnings)
+    unit, median_step = _time_unit(text, channels, name, rel, src.units.get("t"), warnings)
     scale = UNIT_SCALE["t"][unit]
     t = rel * scale if scale != 1.0 else rel
     del rel
