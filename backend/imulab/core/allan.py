@@ -279,8 +279,8 @@ def _axis_tail(
     phase: np.ndarray, m: np.ndarray, s: int, n: int, out_avar: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """The helper's share for one axis: AVAR of m[s:] into out_avar (n_tau - s,), then alpha,
-    edf (n_tau,), the bounds' :func:`chi2_factors` (2, n_tau) and the notes of every tau, from
-    the phase (n + 1,)."""
+    edf (n_tau,), the bounds' :func:`~imulab.core.allan_ci.chi2_factors` (2, n_tau) and the
+    notes of every tau, from the phase (n + 1,)."""
     if s < m.size:
         _core.allan_from_phase(phase, m[s:].astype(np.float64), out_avar)
     alpha, notes = identify_noise_c(phase, m)
@@ -403,7 +403,8 @@ def allan_deviation(
     rate (NIST SP 1065 eq. 14; IEEE Std 952 annex C). The bounds use the chi-squared interval
     with Greenhall & Riley's edf for the noise type found by Riley's lag-1 ACF method. The
     variance, the noise identification and the edf run in C; the slow numpy twins
-    (:func:`identify_noise`, :func:`edf_greenhall`) are their test oracles.
+    (:func:`~imulab.core.allan_ci.identify_noise`, :func:`~imulab.core.allan_ci.edf_greenhall`)
+    are their test oracles.
 
     Parameters
     ----------

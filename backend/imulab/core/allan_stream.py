@@ -55,7 +55,8 @@ class _Decimator:
                 self.points[j][idx // mj] = x[idx - first]
 
     def alpha(self) -> tuple[np.ndarray, list[str]]:
-        """alpha (n_tau,) and notes, as :func:`identify_noise_c` on the whole phase."""
+        """alpha (n_tau,) and notes, as :func:`~imulab.core.allan_ci.identify_noise_c` on the
+        whole phase."""
         raw = np.empty(self.m.size)
         one = np.ones(1)
         for j, pts in enumerate(self.points):
