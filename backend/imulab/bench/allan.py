@@ -89,6 +89,21 @@ def _kernel_and_floor(
     return t_kernel, y.nbytes / t_sum
 
 
+def _timed_alternately(
+    ours: Callable[[], Any], theirs: Callable[[], Any], repeats: int, anchor_repeats: int
+) -> tuple[float, float]:
+    """Best times (s) of ``ours`` and ``theirs`` from ``anchor_repeats`` alternating rounds, each
+    of about repeats / anchor_repeats calls of ours and one of theirs: a change of the shared
+    machine's speed during the run hits both alike (one block of ours, then one of theirs, let
+    the ratio of the dense 190,001-sample row swing from 6.5x to 8x between runs)."""
+    per_round = max(1, -(-repeats // anchor_repeats))
+    t_ours = t_theirs = math.inf
+    for _ in range(anchor_repeats):
+        t_ours = min(t_ours, best_time(ours, per_round))
+        t_theirs = min(t_theirs, best_time(theirs, 1))
+    return t_ours, t_theirs
+
+
 def _speed_rows(
     n: int, taus: str, repeats: int, anchor_repeats: int, quick: bool
 ) -> list[BenchRow]:
@@ -112,15 +127,14 @@ def _speed_rows(
     kernel()
     t_kernel = best_time(kernel, repeats)
     res = public()
-    t_public = best_time(public, repeats)
     ref = theirs()
-    t_anchor = best_time(theirs, anchor_repeats)
+    t_public, t_anchor = _timed_alternately(public, theirs, repeats, anchor_repeats)
     k = min(len(ref[1]), m.size)
     rel = float(np.max(np.abs(res.adev[:k] / ref[1][:k] - 1.0)))
     anchor = f"allantools {allantools.__version__} oadev"
     label = f"{n:,} samples, {taus} taus ({m.size})"
     # quick runs (the CI's --check on a loaded machine) guard against regressions: >= 5x, and
-    # >= 2x for the dense grid on 190,001 samples, which misses the 10x target and measures 6.5
+    # >= 2x for the dense grid on 190,001 samples, which misses the 10x target and measures 6.4
     # to 8x from run to run (docs/notes-allan.md, docs/notes-stream.md)
     goal = 10.0 if not quick else (2.0 if taus == "dense" and n < 1_000_000 else 5.0)
     rows = [
