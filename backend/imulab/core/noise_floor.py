@@ -27,7 +27,12 @@ def second_difference_noise(samples: np.ndarray) -> np.ndarray:
     -------
     (k,) array: sigma^2 per axis, unit^2.
     """
-    d2 = np.diff(samples, n=2, axis=0)
+    return _white_variance(np.diff(samples, n=2, axis=0))
+
+
+def _white_variance(d2: np.ndarray) -> np.ndarray:
+    """(k,) white-noise variance per sample from second differences d2 (m, k): the robust
+    (1.4826 MAD)^2 of d2 over the 6 sigma^2 a second difference of white noise has."""
     mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
     return (1.4826 * mad) ** 2 / 6.0
 
@@ -79,8 +84,7 @@ def motion_index(samples: Any) -> float:
     y = y.reshape(y.shape[0], -1)
     long = y.shape[0] > MOTION_SAMPLES  # the noise floor from blocks spread over the log
     d2 = np.concatenate([np.diff(b, n=2, axis=0) for b in _spread_blocks(y)])
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
-    floor = np.sqrt((1.4826 * mad) ** 2 / 6.0)  # as second_difference_noise
+    floor = np.sqrt(_white_variance(d2))  # as second_difference_noise
     # a coarsely quantized axis can have a zero median second difference: use its RMS instead
     rms = np.sqrt(np.mean(d2**2, axis=0) / 6.0)
     floor = np.where(floor > 0, floor, rms)

@@ -8,6 +8,7 @@ from typing import Any
 from imulab.errors import InputError
 from imulab.io.columns import (
     AXES,
+    Q_KEYS,
     SENSORS,
     UNIT_SCALE,
     detect_columns,
@@ -17,11 +18,10 @@ from imulab.io.columns import (
 )
 from imulab.io.textread import Text
 
-_Q_KEYS = ("qw", "qx", "qy", "qz")
 _CHANNEL_KEYS = (
     "t",
     *(f"{s}_{a}" for s in SENSORS for a in AXES),
-    *_Q_KEYS,
+    *Q_KEYS,
     "movement",
 )
 
@@ -127,12 +127,12 @@ def choose_columns(
 
 
 def _drop_channel(channels: dict[str, int], key: str) -> None:
-    group = key.split("_")[0] if "_" in key else ("q" if key in _Q_KEYS else key)
+    group = key.split("_")[0] if "_" in key else ("q" if key in Q_KEYS else key)
     if group in SENSORS:
         for axis in AXES:
             channels.pop(f"{group}_{axis}", None)
     elif group == "q":
-        for k in _Q_KEYS:
+        for k in Q_KEYS:
             channels.pop(k, None)
     else:
         channels.pop(key, None)
@@ -147,9 +147,9 @@ def _check_triads(channels: dict[str, int], text: Text) -> None:
                 f"{text.name}: {group} has axes {', '.join(have)} "
                 f"but no {', '.join(missing)} column"
             )
-    have_q = [k for k in _Q_KEYS if k in channels]
+    have_q = [k for k in Q_KEYS if k in channels]
     if have_q and len(have_q) < 4:
-        missing = [k for k in _Q_KEYS if k not in have_q]
+        missing = [k for k in Q_KEYS if k not in have_q]
         raise InputError(
             f"{text.name}: quaternion columns {', '.join(have_q)} found but no {', '.join(missing)}"
         )

@@ -22,6 +22,8 @@ from imulab.core.units import GRAVITY
 #: The sensor triads of a log and their axes.
 SENSORS = ("acc", "gyr", "mag")
 AXES = ("x", "y", "z")
+#: The reference quaternion's channels, scalar first.
+Q_KEYS = ("qw", "qx", "qy", "qz")
 
 #: group -> canonical unit -> factor to the output unit (s, m/s^2, rad/s, uT).
 UNIT_SCALE: dict[str, dict[str, float]] = {

@@ -16,7 +16,7 @@ from imulab.core.frames import ned_log_to_enu
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import motion, parsed_columns, units
-from imulab.io.columns import AXES, SENSORS, UNIT_SCALE
+from imulab.io.columns import AXES, Q_KEYS, SENSORS, UNIT_SCALE
 from imulab.io.parsed_columns import BuildInput, Parsed
 from imulab.io.quaternion_checks import check_quaternion_order, read_quaternion
 from imulab.io.textread import Text, line_of, unique
@@ -26,8 +26,6 @@ from imulab.io.timebase import drop_repeats, read_time, step_stats, units_hint
 MIN_SAMPLES = 10
 #: Jitter (std of dt / median dt) above which the loader says so in the warnings.
 JITTER_NOTE = 1e-3
-
-_Q_KEYS = ("qw", "qx", "qy", "qz")
 
 
 def _sensors(
@@ -114,15 +112,15 @@ def build(
 
     q_ref = None
     if "qw" in channels:
-        cols = [names[channels[k]] for k in _Q_KEYS]
+        cols = [src.column(k) for k in Q_KEYS]
         q_ref = read_quaternion(text, holder.take(cols), cols, src_mapping, warnings)
         if q_ref is None:
-            for k in _Q_KEYS:
+            for k in Q_KEYS:
                 src_mapping.pop(k, None)
 
     movement = None
     if "movement" in channels:
-        name = names[channels["movement"]]
+        name = src.column("movement")
         movement = _movement(text, holder.table.column(name), text.names[channels["movement"]])
         holder.drop([name])
 
