@@ -663,35 +663,42 @@ static double lin_t(size_t i, size_t n, double step) {
 }
 
 /* Least-squares quadratic c0 + c1 t + c2 t^2 in t = linspace(-1, 1, n) of the n points
- * x[0], x[m], ... (gathered into w), and the sum of its residuals (analytic: B0 - n c0 - S2 c2,
- * as sum t = 0). The moments of t are closed forms: with u_i = 2 i - (n - 1),
- * sum u^2 = n (n^2 - 1) / 3 and sum u^4 = n (n^2 - 1) (3 n^2 - 7) / 15. */
+ * p[0..n), and the sum of its residuals (analytic: B0 - n c0 - S2 c2, as sum t = 0). The
+ * moments of t are closed forms: with u_i = 2 i - (n - 1), sum u^2 = n (n^2 - 1) / 3 and
+ * sum u^4 = n (n^2 - 1) (3 n^2 - 7) / 15. */
 typedef struct {
   double c0, c1, c2, step, sum_r;
 } quad_fit;
 
 #if defined(IMU_ALLAN_HAVE_AVX2)
-/* B0, B1, B2 = sum v, sum t v, sum t^2 v of the gathered points w (n,) before the last, four at
- * a time; returns the first point not done (the caller adds the rest in scalar code). */
+/* B0, B1, B2 = sum v, sum t v, sum t^2 v of the points w (n,) before the last, eight at a time
+ * (two sets of four lanes: two dependency chains per sum); returns the first point not done
+ * (the caller adds the rest in scalar code). */
 __attribute__((target("avx2,fma"))) static size_t moments_avx2(const double *w, size_t n,
                                                                double step, double b[3]) {
-  __m256d v0 = _mm256_setzero_pd(), v1 = v0, v2 = v0;
+  __m256d v[2][3];
+  for (int h = 0; h < 2; ++h) {
+    v[h][0] = v[h][1] = v[h][2] = _mm256_setzero_pd();
+  }
   __m256d idx = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
-  const __m256d four = _mm256_set1_pd(4.0), st = _mm256_set1_pd(step), one = _mm256_set1_pd(1.0);
+  const __m256d four = _mm256_set1_pd(4.0), eight = _mm256_set1_pd(8.0);
+  const __m256d st = _mm256_set1_pd(step), one = _mm256_set1_pd(1.0);
   size_t i = 0;
-  for (; i + 5 <= n; i += 4) { /* i + 3 < n - 1: all four before the last */
-    __m256d v = _mm256_loadu_pd(w + i);
-    __m256d t = _mm256_sub_pd(_mm256_mul_pd(idx, st), one);
-    __m256d tv = _mm256_mul_pd(t, v);
-    v0 = _mm256_add_pd(v0, v);
-    v1 = _mm256_add_pd(v1, tv);
-    v2 = _mm256_fmadd_pd(t, tv, v2);
-    idx = _mm256_add_pd(idx, four);
+  for (; i + 9 <= n; i += 8) { /* i + 7 < n - 1: all eight before the last */
+    __m256d at[2] = {idx, _mm256_add_pd(idx, four)};
+    for (int h = 0; h < 2; ++h) {
+      __m256d val = _mm256_loadu_pd(w + i + 4 * (size_t)h);
+      __m256d t = _mm256_sub_pd(_mm256_mul_pd(at[h], st), one);
+      __m256d tv = _mm256_mul_pd(t, val);
+      v[h][0] = _mm256_add_pd(v[h][0], val);
+      v[h][1] = _mm256_add_pd(v[h][1], tv);
+      v[h][2] = _mm256_fmadd_pd(t, tv, v[h][2]);
+    }
+    idx = _mm256_add_pd(idx, eight);
   }
   double l[4];
-  __m256d acc[3] = {v0, v1, v2};
   for (int k = 0; k < 3; ++k) {
-    _mm256_storeu_pd(l, acc[k]);
+    _mm256_storeu_pd(l, _mm256_add_pd(v[0][k], v[1][k]));
     b[k] = (l[0] + l[1]) + (l[2] + l[3]);
   }
   return i;
@@ -729,39 +736,32 @@ static size_t moments_sse2(const double *w, size_t n, double step, double b[3]) 
   return i;
 }
 
-/* B0, B1, B2 = sum v, sum t v, sum t^2 v over the points x[0], x[m], ..., gathered into w
- * first (unless imu_allan_noise_id_all has done so already: x == w, m == 1, so both entries
- * sum the same array the same way), vectorized, the last point (t = 1) and any left over in
- * scalar code. */
-static void gather_moments(const double *x, size_t m, size_t n, double step, double *w,
-                           double b[3]) {
-  if (x != w || m != 1) {
-    for (size_t i = 0; i < n; ++i) {
-      w[i] = x[i * m];
-    }
-  }
+/* B0, B1, B2 = sum v, sum t v, sum t^2 v over the points p (n,), vectorized, the last point
+ * (t = 1) and any left over in scalar code. */
+static void moments(int avx2, const double *p, size_t n, double step, double b[3]) {
   size_t i;
 #if defined(IMU_ALLAN_HAVE_AVX2)
-  if (simd_avx2()) {
-    i = moments_avx2(w, n, step, b);
+  if (avx2) {
+    i = moments_avx2(p, n, step, b);
   } else
 #endif
   {
-    i = moments_sse2(w, n, step, b);
+    (void)avx2;
+    i = moments_sse2(p, n, step, b);
   }
   for (; i < n; ++i) {
-    double v = w[i], t = lin_t(i, n, step);
+    double v = p[i], t = lin_t(i, n, step);
     b[0] += v;
     b[1] += t * v;
     b[2] += t * (t * v);
   }
 }
 
-static quad_fit gather_fit(const double *x, size_t m, size_t n, double *w) {
+static quad_fit fit_points(int avx2, const double *p, size_t n) {
   quad_fit q;
   q.step = 2.0 / (double)(n - 1);
   double b[3];
-  gather_moments(x, m, n, q.step, w, b);
+  moments(avx2, p, n, q.step, b);
   double nd = (double)n, h = nd - 1.0;
   double S2 = nd * (nd * nd - 1.0) / (3.0 * h * h);
   double S4 = nd * (nd * nd - 1.0) * (3.0 * nd * nd - 7.0) / (15.0 * h * h * h * h);
@@ -773,66 +773,82 @@ static quad_fit gather_fit(const double *x, size_t m, size_t n, double *w) {
   return q;
 }
 
-/* w (n,) replaced by its residuals about the fit, element by element (the same roundings on
- * every path: no fused multiply-add here); the last point, t = 1 exactly, apart. */
+/* The residual of point i of p (n,) about the fit: ((p - c0) - c1 t) - c2 t^2, t = 1 exactly at
+ * the last point. Element by element with the same roundings on every path (no fused
+ * multiply-add), so a residual computed twice (at a chunk's edge) is the same number. */
+static double residual_at(const quad_fit *q, const double *p, size_t i, size_t n) {
+  if (i + 1 == n) {
+    return ((p[i] - q->c0) - q->c1) - q->c2;
+  }
+  double t = (double)(long long)i * q->step + -1.0;
+  return ((p[i] - q->c0) - q->c1 * t) - q->c2 * (t * t);
+}
+
 #if defined(IMU_ALLAN_HAVE_AVX2)
-__attribute__((target("avx2,fma"))) static size_t residuals_avx2(const quad_fit *q, double *w,
-                                                                 size_t n) {
+/* residual_at of the points i in [i0, i1) (i1 < n: the last point apart) into out[i - i0], four
+ * at a time; returns the first i not done. */
+__attribute__((target("avx2,fma"))) static size_t
+residuals_avx2(const quad_fit *q, const double *p, size_t i0, size_t i1, double *out) {
   const __m256d v0 = _mm256_set1_pd(q->c0), v1 = _mm256_set1_pd(q->c1);
   const __m256d v2 = _mm256_set1_pd(q->c2), st = _mm256_set1_pd(q->step);
   const __m256d one = _mm256_set1_pd(1.0), four = _mm256_set1_pd(4.0);
-  __m256d idx = _mm256_set_pd(3.0, 2.0, 1.0, 0.0);
-  size_t i = 0;
-  for (; i + 5 <= n; i += 4) { /* all four points before the last */
+  double i0d = (double)(long long)i0;
+  __m256d idx = _mm256_set_pd(i0d + 3.0, i0d + 2.0, i0d + 1.0, i0d);
+  size_t i = i0;
+  for (; i + 4 <= i1; i += 4) {
     __m256d t = _mm256_sub_pd(_mm256_mul_pd(idx, st), one);
-    __m256d r = _mm256_sub_pd(_mm256_loadu_pd(w + i), v0);
+    __m256d r = _mm256_sub_pd(_mm256_loadu_pd(p + i), v0);
     r = _mm256_sub_pd(r, _mm256_mul_pd(v1, t));
     r = _mm256_sub_pd(r, _mm256_mul_pd(v2, _mm256_mul_pd(t, t)));
-    _mm256_storeu_pd(w + i, r);
+    _mm256_storeu_pd(out + (i - i0), r);
     idx = _mm256_add_pd(idx, four);
   }
   return i;
 }
 #endif
 
-static size_t residuals_sse2(const quad_fit *q, double *w, size_t n) {
-  size_t i = 0;
+/* residuals_avx2 on SSE2, two points at a time. */
+static size_t residuals_sse2(const quad_fit *q, const double *p, size_t i0, size_t i1,
+                             double *out) {
+  size_t i = i0;
 #if defined(__SSE2__)
   const __m128d v0 = _mm_set1_pd(q->c0), v1 = _mm_set1_pd(q->c1), v2 = _mm_set1_pd(q->c2);
   const __m128d st = _mm_set1_pd(q->step), one = _mm_set1_pd(1.0), two = _mm_set1_pd(2.0);
-  __m128d idx = _mm_set_pd(1.0, 0.0);
-  for (; i + 3 <= n; i += 2) { /* both points before the last */
+  double i0d = (double)(long long)i0;
+  __m128d idx = _mm_set_pd(i0d + 1.0, i0d);
+  for (; i + 2 <= i1; i += 2) {
     __m128d t = _mm_sub_pd(_mm_mul_pd(idx, st), one);
-    __m128d r = _mm_sub_pd(_mm_sub_pd(_mm_sub_pd(_mm_loadu_pd(w + i), v0), _mm_mul_pd(v1, t)),
+    __m128d r = _mm_sub_pd(_mm_sub_pd(_mm_sub_pd(_mm_loadu_pd(p + i), v0), _mm_mul_pd(v1, t)),
                            _mm_mul_pd(v2, _mm_mul_pd(t, t)));
-    _mm_storeu_pd(w + i, r);
+    _mm_storeu_pd(out + (i - i0), r);
     idx = _mm_add_pd(idx, two);
   }
 #else
   (void)q;
-  (void)w;
-  (void)n;
+  (void)p;
+  (void)i1;
+  (void)out;
 #endif
   return i;
 }
 
-static void to_residuals(int avx2, const quad_fit *q, double *w, size_t n) {
-  const double c0 = q->c0, c1 = q->c1, c2 = q->c2, step = q->step;
+/* The residuals of the points i in [i0, i1) of p (n,) into out[i - i0]. */
+static void residuals_into(int avx2, const quad_fit *q, const double *p, size_t i0, size_t i1,
+                           size_t n, double *out) {
+  size_t vec_end = i1 < n ? i1 : n - 1; /* the last point (t = 1 exactly) in scalar code */
   size_t i;
 #if defined(IMU_ALLAN_HAVE_AVX2)
   if (avx2) {
-    i = residuals_avx2(q, w, n);
+    i = residuals_avx2(q, p, i0, vec_end, out);
   } else
 #endif
   {
     (void)avx2;
-    i = residuals_sse2(q, w, n);
+    i = residuals_sse2(q, p, i0, vec_end, out);
   }
-  for (; i + 1 < n; ++i) {
-    double t = (double)(long long)i * step + -1.0;
-    w[i] = ((w[i] - c0) - c1 * t) - c2 * (t * t);
+  for (; i < i1; ++i) {
+    out[i - i0] = residual_at(q, p, i, n);
   }
-  w[n - 1] = ((w[n - 1] - c0) - c1) - c2;
 }
 
 /* The plain (uncentred) sums of the lag-1 autocorrelations of the residuals r (n,), of their
@@ -842,7 +858,7 @@ typedef struct {
   double zz[3], z1[3];
 } acf_sums;
 
-/* The terms of acf_sums at the later indices i in [i0, n) (i0 >= 3). */
+/* The terms of acf_sums at the later indices i in [i0, n) of r (i0 >= 3). */
 static void stencil_scalar(const double *r, size_t i0, size_t n, acf_sums *acc) {
   for (size_t i = i0; i < n; ++i) {
     double e = r[i] - r[i - 1], ep = r[i - 1] - r[i - 2], epp = r[i - 2] - r[i - 3];
@@ -874,16 +890,16 @@ static void add_lanes(const double *lanes, int width, acf_sums *acc) {
 #endif
 
 #if defined(IMU_ALLAN_HAVE_AVX2)
-/* stencil_scalar over [3, n), four lanes at a time with fused multiply-adds. Returns the first
- * i not done. */
-__attribute__((target("avx2,fma"))) static size_t stencil_avx2(const double *r, size_t n,
-                                                               acf_sums *acc) {
+/* The terms of stencil_scalar at the indices i = 3, 7, ... < len of r (len - 3 a multiple of
+ * four), four lanes at a time with fused multiply-adds, into the six accumulators of four lanes
+ * each held in lanes (24,) (carried from one chunk of residuals to the next). */
+__attribute__((target("avx2,fma"))) static void stencil_avx2(const double *r, size_t len,
+                                                             double lanes[24]) {
   __m256d v[6];
   for (int k = 0; k < 6; ++k) {
-    v[k] = _mm256_setzero_pd();
+    v[k] = _mm256_loadu_pd(lanes + 4 * k);
   }
-  size_t i = 3;
-  for (; i + 4 <= n; i += 4) {
+  for (size_t i = 3; i + 4 <= len; i += 4) {
     __m256d r0 = _mm256_loadu_pd(r + i), r1 = _mm256_loadu_pd(r + i - 1);
     __m256d r2 = _mm256_loadu_pd(r + i - 2), r3 = _mm256_loadu_pd(r + i - 3);
     __m256d e = _mm256_sub_pd(r0, r1), ep = _mm256_sub_pd(r1, r2), epp = _mm256_sub_pd(r2, r3);
@@ -895,24 +911,20 @@ __attribute__((target("avx2,fma"))) static size_t stencil_avx2(const double *r, 
     v[4] = _mm256_fmadd_pd(f, f, v[4]);
     v[5] = _mm256_fmadd_pd(f, fp, v[5]);
   }
-  double lanes[24];
   for (int k = 0; k < 6; ++k) {
     _mm256_storeu_pd(lanes + 4 * k, v[k]);
   }
-  add_lanes(lanes, 4, acc);
-  return i;
 }
 #endif
 
-/* stencil_scalar over [3, n), two lanes at a time on SSE2. Returns the first i not done. */
-static size_t stencil_sse2(const double *r, size_t n, acf_sums *acc) {
-  size_t i = 3;
+/* stencil_avx2 on SSE2: two lanes at a time (len - 3 a multiple of two), lanes (12,). */
+static void stencil_sse2(const double *r, size_t len, double lanes[12]) {
 #if defined(__SSE2__)
   __m128d v[6];
   for (int k = 0; k < 6; ++k) {
-    v[k] = _mm_setzero_pd();
+    v[k] = _mm_loadu_pd(lanes + 2 * k);
   }
-  for (; i + 2 <= n; i += 2) {
+  for (size_t i = 3; i + 2 <= len; i += 2) {
     __m128d r0 = _mm_loadu_pd(r + i), r1 = _mm_loadu_pd(r + i - 1);
     __m128d r2 = _mm_loadu_pd(r + i - 2), r3 = _mm_loadu_pd(r + i - 3);
     __m128d e = _mm_sub_pd(r0, r1), ep = _mm_sub_pd(r1, r2), epp = _mm_sub_pd(r2, r3);
@@ -924,17 +936,24 @@ static size_t stencil_sse2(const double *r, size_t n, acf_sums *acc) {
     v[4] = _mm_add_pd(v[4], _mm_mul_pd(f, f));
     v[5] = _mm_add_pd(v[5], _mm_mul_pd(f, fp));
   }
-  double lanes[12];
   for (int k = 0; k < 6; ++k) {
     _mm_storeu_pd(lanes + 2 * k, v[k]);
   }
-  add_lanes(lanes, 2, acc);
 #else
   (void)r;
-  (void)n;
-  (void)acc;
+  (void)len;
+  (void)lanes;
 #endif
-  return i;
+}
+
+/* Lanes of the stencil's vector path: 4 (AVX2), 2 (SSE2) or 1 (scalar: no lanes). */
+static int stencil_width(int avx2) {
+#if defined(__SSE2__)
+  return avx2 ? 4 : 2;
+#else
+  (void)avx2;
+  return 1;
+#endif
 }
 
 /* Lag-1 autocorrelation of a sequence z_0..z_{L-1} about its mean mu = total / L, from its
@@ -951,32 +970,64 @@ static double lag1_about_mean(double zz, double z1, double total, double first, 
   return den > 0.0 ? num / den : 0.0;
 }
 
-/* Lag-1 autocorrelations r1[d] of the residuals r (n,) (d = 0), their first (d = 1) and second
- * (d = 2) differences, in one pass over r (plain sums, centred afterwards: the totals are the
- * fit's residual sum and the telescoped sums of the differences). n >= 4. */
-static void lag1_all(int avx2, const quad_fit *q, const double *r, size_t n, double r1[3]) {
+/* Residuals per chunk of the stencil: computed into a stack buffer and summed while in L1, so
+ * the points are read twice in all (moments, residuals), never written (2 KiB of stack). */
+#define NOISE_CHUNK 256u
+
+/* The acf_sums terms at the later indices i in [3, n) of the residuals of p (n,), chunk by
+ * chunk: the vector path over [3, v_end) (its lanes carried across chunks, added at the end),
+ * the scalar code after it: the same terms in the same order as one pass over all residuals. */
+static void stencil_chunks(int avx2, const quad_fit *q, const double *p, size_t n, acf_sums *acc) {
+  double buf[NOISE_CHUNK + 3];
+  double lanes[24] = {0.0};
+  const int width = stencil_width(avx2);
+  const size_t v_end = 3 + (n - 3) / (size_t)width * (size_t)width;
+  for (size_t s = 3; s < v_end; s += NOISE_CHUNK) {
+    size_t e = s + NOISE_CHUNK < v_end ? s + NOISE_CHUNK : v_end;
+    residuals_into(avx2, q, p, s - 3, e, n, buf); /* r[s - 3 .. e) */
+    if (width == 1) {
+      stencil_scalar(buf, 3, e - s + 3, acc);
+    }
+#if defined(IMU_ALLAN_HAVE_AVX2)
+    else if (width == 4) {
+      stencil_avx2(buf, e - s + 3, lanes);
+    }
+#endif
+    else {
+      stencil_sse2(buf, e - s + 3, lanes);
+    }
+  }
+#if defined(__SSE2__)
+  if (width > 1) {
+    add_lanes(lanes, width, acc);
+  }
+#endif
+  if (v_end < n) {
+    residuals_into(avx2, q, p, v_end - 3, n, n, buf);
+    stencil_scalar(buf, 3, n - v_end + 3, acc);
+  }
+}
+
+/* Lag-1 autocorrelations r1[d] of the residuals r of p (n,) about the fit (d = 0), of their
+ * first (d = 1) and second (d = 2) differences (plain sums, centred afterwards: the totals are
+ * the fit's residual sum and the telescoped sums of the differences). n >= 4. */
+static void lag1_all(int avx2, const quad_fit *q, const double *p, size_t n, double r1[3]) {
+  double r0 = residual_at(q, p, 0, n), r1_ = residual_at(q, p, 1, n);
+  double r2 = residual_at(q, p, 2, n);
+  double last = residual_at(q, p, n - 1, n), prev = residual_at(q, p, n - 2, n);
+  double prev2 = residual_at(q, p, n - 3, n);
   acf_sums acc = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}};
   /* the terms with later index 0, 1, 2 */
-  double e1 = r[1] - r[0], e2 = r[2] - r[1];
-  acc.zz[0] = (r[0] * r[0] + r[1] * r[1]) + r[2] * r[2];
-  acc.z1[0] = r[1] * r[0] + r[2] * r[1];
+  double e1 = r1_ - r0, e2 = r2 - r1_;
+  acc.zz[0] = (r0 * r0 + r1_ * r1_) + r2 * r2;
+  acc.z1[0] = r1_ * r0 + r2 * r1_;
   acc.zz[1] = e1 * e1 + e2 * e2;
   acc.z1[1] = e2 * e1;
   acc.zz[2] = (e2 - e1) * (e2 - e1);
-  size_t i;
-#if defined(IMU_ALLAN_HAVE_AVX2)
-  if (avx2) {
-    i = stencil_avx2(r, n, &acc);
-  } else
-#endif
-  {
-    (void)avx2;
-    i = stencil_sse2(r, n, &acc);
-  }
-  stencil_scalar(r, i, n, &acc);
-  double e_first = r[1] - r[0], e_last = r[n - 1] - r[n - 2], e_prev = r[n - 2] - r[n - 3];
-  r1[0] = lag1_about_mean(acc.zz[0], acc.z1[0], q->sum_r, r[0], r[n - 1], n);
-  r1[1] = lag1_about_mean(acc.zz[1], acc.z1[1], r[n - 1] - r[0], e_first, e_last, n - 1);
+  stencil_chunks(avx2, q, p, n, &acc);
+  double e_first = e1, e_last = last - prev, e_prev = prev - prev2;
+  r1[0] = lag1_about_mean(acc.zz[0], acc.z1[0], q->sum_r, r0, last, n);
+  r1[1] = lag1_about_mean(acc.zz[1], acc.z1[1], last - r0, e_first, e_last, n - 1);
   r1[2] = lag1_about_mean(acc.zz[2], acc.z1[2], e_last - e_first, e2 - e1, e_last - e_prev, n - 2);
 }
 
@@ -996,15 +1047,21 @@ static double round_half_even(double v) {
   return f * 0.5 == floor(f * 0.5) ? f : f + 1.0;
 }
 
-/* alpha of the n points x[0], x[m], ... (w: (n,) scratch): Riley's rule on the lag-1
- * autocorrelations of the detrended points and their differences, the first d with
- * rho = r1 / (1 + r1) < 0.25 (or d = dmax) deciding. */
+/* alpha of the n points x[0], x[m], ... (gathered into w (n,) unless m == 1: then read in place):
+ * Riley's rule on the lag-1 autocorrelations of the detrended points and their differences, the
+ * first d with rho = r1 / (1 + r1) < 0.25 (or d = dmax) deciding. */
 static int alpha_of(const double *x, size_t m, size_t n, double *w, int dmax) {
   const int avx2 = simd_avx2();
-  quad_fit q = gather_fit(x, m, n, w);
+  const double *p = x;
+  if (m != 1) {
+    for (size_t i = 0; i < n; ++i) {
+      w[i] = x[i * m];
+    }
+    p = w;
+  }
+  quad_fit q = fit_points(avx2, p, n);
   double r1[3];
-  to_residuals(avx2, &q, w, n);
-  lag1_all(avx2, &q, w, n, r1);
+  lag1_all(avx2, &q, p, n, r1);
   int dlim = dmax < 2 ? dmax : 2;
   for (int d = 0;; ++d) {
     if (!(r1[d] > -1.0)) {
@@ -1039,6 +1096,35 @@ imu_status imu_allan_noise_id(const double *x, size_t n_x, size_t m, size_t max_
  * tau of a group takes its points from it. */
 #define NOISE_SWEEP 8192u
 
+/* Decimated points of cluster size m that imu_allan_noise_id_all keeps in work: none below
+ * min_points (not identified) or at m = 1 (the phase itself is the points, read in place). */
+static size_t stored_count(size_t n_x, size_t m, size_t max_points, size_t min_points) {
+  size_t c = decimated_count(n_x, m, max_points);
+  return c < min_points || m == 1 ? 0 : c;
+}
+
+/* One sweep over x in chunks of NOISE_SWEEP points: every tau j of [j0, j1) takes its points
+ * x[i m] (i from next[j], below stored_count) inside the chunk, into its place in work. */
+static void gather_sweep(const double *x, size_t n_x, const size_t *m, size_t j0, size_t j1,
+                         size_t max_points, size_t min_points, size_t hi, double *work,
+                         size_t *next) {
+  for (size_t p0 = 0; p0 <= hi; p0 += NOISE_SWEEP) {
+    size_t p1 = p0 + NOISE_SWEEP;
+    double *w = work;
+    for (size_t j = j0; j < j1; ++j) {
+      size_t c = stored_count(n_x, m[j], max_points, min_points);
+      size_t i = next[j], mj = m[j];
+      size_t end = p1 / mj + (p1 % mj != 0); /* points with i m < p1 */
+      end = end < c ? end : c;
+      for (; i < end; ++i) {
+        w[i] = x[i * mj];
+      }
+      next[j] = i;
+      w += c;
+    }
+  }
+}
+
 imu_status imu_allan_noise_id_all(const double *x, size_t n_x, const size_t *m, size_t n_m,
                                   size_t max_points, size_t min_points, int dmax, double *work,
                                   size_t work_len, size_t *next, int *out_alpha) {
@@ -1058,8 +1144,7 @@ imu_status imu_allan_noise_id_all(const double *x, size_t n_x, const size_t *m, 
     /* a group of taus whose points fit in work together */
     size_t j1 = j0, used = 0, hi = 0;
     while (j1 < n_m) {
-      size_t c = decimated_count(n_x, m[j1], max_points);
-      c = c < min_points ? 0 : c;
+      size_t c = stored_count(n_x, m[j1], max_points, min_points);
       if (used + c > work_len) {
         break;
       }
@@ -1068,38 +1153,18 @@ imu_status imu_allan_noise_id_all(const double *x, size_t n_x, const size_t *m, 
       hi = c > 0 && (c - 1) * m[j1] > hi ? (c - 1) * m[j1] : hi;
       ++j1;
     }
-    /* one sweep over x in chunks: every tau takes its points x[i m] inside the chunk */
-    for (size_t p0 = 0; p0 <= hi; p0 += NOISE_SWEEP) {
-      size_t p1 = p0 + NOISE_SWEEP;
-      double *w = work;
-      for (size_t j = j0; j < j1; ++j) {
-        size_t c = decimated_count(n_x, m[j], max_points);
-        c = c < min_points ? 0 : c;
-        size_t i = next[j], mj = m[j];
-        size_t end = p1 / mj + (p1 % mj != 0); /* points with i m < p1 */
-        end = end < c ? end : c;
-        if (mj == 1) {
-          if (end > i) {
-            memcpy(w + i, x + i, (end - i) * sizeof(double));
-          }
-          i = end > i ? end : i;
-        }
-        for (; i < end; ++i) {
-          w[i] = x[i * mj];
-        }
-        next[j] = i;
-        w += c;
-      }
-    }
+    gather_sweep(x, n_x, m, j0, j1, max_points, min_points, hi, work, next);
     double *w = work;
     for (size_t j = j0; j < j1; ++j) {
       size_t c = decimated_count(n_x, m[j], max_points);
       if (c < min_points) {
         out_alpha[j] = IMU_ALLAN_ALPHA_NONE;
-        continue;
+      } else if (m[j] == 1) {
+        out_alpha[j] = alpha_of(x, 1, c, work, dmax);
+      } else {
+        out_alpha[j] = alpha_of(w, 1, c, w, dmax);
+        w += c;
       }
-      out_alpha[j] = alpha_of(w, 1, c, w, dmax);
-      w += c;
     }
     j0 = j1;
   }
@@ -1110,23 +1175,25 @@ imu_status imu_allan_noise_id_all(const double *x, size_t n_x, const size_t *m, 
 
 #define EDF_J_MAX 100.0
 
+/* log |t|, and 0 at t = 0 (where t^k log |t| -> 0); only the odd alphas need it. */
+static double log_or_zero(double at) { return at > 0.0 ? log(at) : 0.0; }
+
 /* Eq. (7): the generalized autocovariance kernel of the phase for exponent alpha. */
 static double edf_sw(double t, int alpha) {
   double at = fabs(t);
-  double lg = at > 0.0 ? log(at) : 0.0;
   switch (alpha) {
   case 2:
     return -at;
   case 1:
-    return t * t * lg;
+    return t * t * log_or_zero(at);
   case 0:
     return pow(at, 3.0);
   case -1:
-    return pow(t, 4.0) * lg;
+    return pow(t, 4.0) * log_or_zero(at);
   case -2:
     return pow(at, 5.0);
   case -3:
-    return pow(t, 6.0) * lg;
+    return pow(t, 6.0) * log_or_zero(at);
   default: /* -4 */
     return pow(at, 7.0);
   }
