@@ -10,6 +10,7 @@ order (a log larger than memory).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import threading
@@ -168,6 +169,29 @@ def max_cluster_size(n: int) -> int:
     return max((n - 1) // 2, 0)
 
 
+NAMED_GRIDS = ("octave", "decade", "dense", "all")
+
+
+@functools.lru_cache(maxsize=64)
+def _named_grid(m_max: int, taus: str) -> np.ndarray:
+    """The cluster sizes (int64) of the octave, decade or dense grid up to m_max (see
+    :func:`tau_grid`), computed once per (m_max, name): a repeated call (the dashboard's, a
+    benchmark's) skips the ~50 us of the dense grid's rounding and de-duplication (at most a
+    few hundred sizes a grid). Read-only; callers get a copy."""
+    if taus == "octave":
+        m = 2 ** np.arange(int(math.floor(math.log2(m_max))) + 1, dtype=np.int64)
+    elif taus == "decade":
+        k = int(math.floor(math.log10(m_max))) + 1
+        m = (np.array([1, 2, 5], dtype=np.int64)[None, :] * 10 ** np.arange(k)[:, None]).ravel()
+    else:  # "dense"
+        top = math.log10(m_max)
+        exps = np.arange(0.0, top + 1e-12, 1.0 / DENSE_PER_DECADE)
+        m = np.unique(np.round(10.0**exps).astype(np.int64))
+    m = np.unique(m[(m >= 1) & (m <= m_max)])
+    m.setflags(write=False)
+    return m
+
+
 def tau_grid(n: int, fs: float, taus: TauSpec = "octave") -> np.ndarray:
     """Cluster sizes m (int64, increasing, unique) of a tau grid for n samples at fs Hz.
 
@@ -193,31 +217,21 @@ def tau_grid(n: int, fs: float, taus: TauSpec = "octave") -> np.ndarray:
     if m_max < 1:
         raise InputError(f"samples: too few samples for an Allan deviation: {n} (need at least 3)")
     if isinstance(taus, str):
-        if taus == "octave":
-            m = 2 ** np.arange(int(math.floor(math.log2(m_max))) + 1, dtype=np.int64)
-        elif taus == "decade":
-            k = int(math.floor(math.log10(m_max))) + 1
-            m = (np.array([1, 2, 5], dtype=np.int64)[None, :] * 10 ** np.arange(k)[:, None]).ravel()
-        elif taus == "dense":
-            top = math.log10(m_max)
-            exps = np.arange(0.0, top + 1e-12, 1.0 / DENSE_PER_DECADE)
-            m = np.unique(np.round(10.0**exps).astype(np.int64))
-        elif taus == "all":
-            if n > ALL_TAUS_MAX_SAMPLES:
-                raise InputError(
-                    f"taus: 'all' (every m = 1 .. (n - 1) / 2) is limited to "
-                    f"{ALL_TAUS_MAX_SAMPLES:,} samples (its cost grows as n^2 / 4 second "
-                    f"differences); this log has {n:,}: use taus='dense' (about "
-                    f"{DENSE_PER_DECADE} per decade) or an array of averaging times"
-                )
-            m = np.arange(1, m_max + 1, dtype=np.int64)
-        else:
+        if taus not in NAMED_GRIDS:
             raise InputError(
                 "taus: expected 'octave', 'decade', 'dense', 'all' or an array of seconds, "
                 f"got {taus!r}"
             )
-        m = m[(m >= 1) & (m <= m_max)]
-        return np.unique(m)
+        if taus == "all" and n > ALL_TAUS_MAX_SAMPLES:
+            raise InputError(
+                f"taus: 'all' (every m = 1 .. (n - 1) / 2) is limited to "
+                f"{ALL_TAUS_MAX_SAMPLES:,} samples (its cost grows as n^2 / 4 second "
+                f"differences); this log has {n:,}: use taus='dense' (about "
+                f"{DENSE_PER_DECADE} per decade) or an array of averaging times"
+            )
+        if taus == "all":  # not cached: up to 4 MB a grid
+            return np.arange(1, m_max + 1, dtype=np.int64)
+        return _named_grid(m_max, taus).copy()
     t = np.asarray(taus, dtype=np.float64).ravel()
     if t.size == 0:
         raise InputError("taus: expected at least one averaging time, got none")

@@ -288,14 +288,28 @@ def chi2_bounds(
 _scratch = threading.local()
 
 
+def aligned_empty(size: int) -> np.ndarray:
+    """An uninitialised float64 (size,) array starting on a 64-byte (cache-line) boundary.
+
+    numpy's buffers start 16 bytes into a line, so half the kernels' 32-byte loads of x[k]
+    would straddle two lines; aligned, only the loads at an odd offset m do (the dense call's
+    sums ~4 % faster, measured). The values do not depend on it (the loads are unaligned ones).
+    """
+    raw = np.empty(size + 8)
+    skip = (-raw.ctypes.data % 64) // 8
+    return raw[skip : skip + size]
+
+
 def _scratch_array(name: str, size: int) -> np.ndarray:
-    """A float64 (size,) scratch array of this thread, reused across calls while it is at most
-    SCRATCH_MAX_DOUBLES long (the caller must not keep it)."""
+    """A float64 (size,) scratch array of this thread, cache-line aligned (:func:`aligned_empty`),
+    reused across calls while it is at most SCRATCH_MAX_DOUBLES long (the caller must not keep
+    it)."""
     if size > SCRATCH_MAX_DOUBLES:
-        return np.empty(size)
+        return aligned_empty(size)
     buf = getattr(_scratch, name, None)
     if buf is None or buf.size < size:
-        buf = np.zeros(max(size, 1 << 12))
+        buf = aligned_empty(max(size, 1 << 12))
+        buf[:] = 0.0
         setattr(_scratch, name, buf)
     return np.asarray(buf[:size])
 

@@ -21,7 +21,12 @@ from imulab.core.allan import (
     _result,
     tau_grid,
 )
-from imulab.core.allan_ci import NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS, _carry_over
+from imulab.core.allan_ci import (
+    NOISE_ID_MAX_POINTS,
+    NOISE_ID_MIN_POINTS,
+    _carry_over,
+    aligned_empty,
+)
 from imulab.errors import InputError
 
 # --- out of core ---------------------------------------------------------------------------
@@ -78,7 +83,7 @@ def _stream_channel(
     state = np.zeros(int(_core.ALLAN_STREAM_WORDS))
     ring_len = int(_core.allan_stream_ring_len(n, int(m.max())))
     try:
-        ring = np.empty(ring_len)
+        ring = aligned_empty(ring_len)
     except MemoryError:
         raise InputError(
             f"taus: the longest tau ({int(m.max()):,} samples) needs a {8 * ring_len / 1e9:.1f} GB "
