@@ -21,6 +21,7 @@ only adds time, so the minimum is the stable estimate; white noise input):
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import os
@@ -256,10 +257,37 @@ def _rss_row(n: int, quick: bool) -> BenchRow:
     return BenchRow(name, mb, "", math.nan, math.nan, f"<= {limit_mb:g} MB", ok, note, unit="MB")
 
 
+#: glibc's mallopt parameters (malloc.h).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def keep_freed_memory() -> bool:
+    """Ask glibc's malloc to keep freed memory mapped (no trimming of the heap's top, blocks up
+    to 32 MB from the heap), so the anchor's per-tau temporaries reuse pages already faulted in.
+
+    allantools allocates a few n-sized arrays per tau and frees them; by default glibc returns
+    them to the kernel and every call faults them in again. On this VM a page fault costs from
+    ~0.2 us to several us as the host's state changes, which moved allantools' dense
+    190,001-sample call from 33 ms to 230-330 ms within minutes (ours reuses its scratch and
+    was unaffected), inflating the ratio up to 7x. With this the anchor runs at its best (the
+    33 ms), whatever the host does. Returns False where mallopt is missing (not glibc).
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (AttributeError, OSError):
+        return False
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    trim = mallopt(_M_TRIM_THRESHOLD, 1 << 30)
+    mmap = mallopt(_M_MMAP_THRESHOLD, 32 << 20)
+    return bool(trim and mmap)
+
+
 def run(quick: bool) -> list[BenchRow]:
     """Public call and kernel vs allantools on 190,001 and 10,000,000 samples (quick:
     1,000,000), octave and dense, and (not quick) on 100,001 samples with every tau; the kernel
-    vs the memory floor (1e7 samples); the Parquet peak RSS."""
+    vs the memory floor (1e7 samples); the Parquet peak RSS. Freed memory stays mapped for the
+    whole run (:func:`keep_freed_memory`), so page faults time neither side."""
+    keep_freed_memory()
     big = 1_000_000 if quick else 10_000_000
     rows: list[BenchRow] = []
     for taus in ("octave", "dense"):
