@@ -1230,6 +1230,62 @@ static double edf_basic_sum(double jj, double mm, double s, double f, int alpha)
   return z0 * z0 + (1.0 - jj / mm) * (zj * zj) + third;
 }
 
+/* sz(0)^2 at filter factor f. */
+static double edf_z0_sq(double f, int alpha) {
+  double z0 = edf_sz(0.0, f, alpha);
+  return z0 * z0;
+}
+
+/* Largest table of edf_table_sum: J + 4 S + 3 values of sw (J <= J_max = 100, S <= 33). */
+#define EDF_TABLE_MAX 256
+
+/* edf_basic_sum for f = s = S an integer (the overlapping variance with J <= J_max): every
+ * argument of sw in sz(j / S) (j / S + i and j / S + i +- 1 / f, i = -2..2) is k / S for an
+ * integer k, so sw is evaluated once per k into a table (J + 4 S + 3 values) instead of 15 times
+ * per term (the edf of the dense grid's short taus: 7x fewer sw calls). The arguments k / S are
+ * rounded once where the direct sum rounds j / S + i +- 1 / f two or three times: the edf moves by
+ * up to ~2e-13 of itself. Returns 0 (table too small: use edf_basic_sum) or 1, with the sum in
+ * *sum and sz(0) in *z0. */
+static int edf_table_sum(double jj, double mm, size_t S, int alpha, double *sum, double *z0) {
+  const long jn = (long)jj, lo = 2 * (long)S + 1, s = (long)S;
+  const long len = jn + 2 * lo + 1; /* k = -lo .. jn + lo */
+  if (len > EDF_TABLE_MAX) {
+    return 0;
+  }
+  double sw[EDF_TABLE_MAX], sx[EDF_TABLE_MAX];
+  for (long k = 0; k < len; ++k) {
+    sw[k] = edf_sw((double)(k - lo) / (double)S, alpha);
+  }
+  const double f2 = (double)S * (double)S;
+  for (long k = 1; k + 1 < len; ++k) { /* sx at (k - lo) / S */
+    sx[k] = f2 * (2.0 * sw[k] - sw[k - 1] - sw[k + 1]);
+  }
+  /* sz at j / S from sx at j / S + i, i = -2..2: table index j + lo + i s */
+#define EDF_SZ(j)                                                                                  \
+  (6.0 * sx[(j) + lo] - 4.0 * sx[(j) + lo - s] - 4.0 * sx[(j) + lo + s] + sx[(j) + lo - 2 * s] +   \
+   sx[(j) + lo + 2 * s])
+  double zero = EDF_SZ(0), zj = EDF_SZ(jn), third = 0.0;
+  for (long j = 1; j < jn; ++j) {
+    double z = EDF_SZ(j);
+    third += 2.0 * (1.0 - (double)j / mm) * (z * z);
+  }
+#undef EDF_SZ
+  *sum = zero * zero + (1.0 - jj / mm) * (zj * zj) + third;
+  *z0 = zero;
+  return 1;
+}
+
+/* edf_basic_sum / (sz(0)^2 M): by the table when f = s is a whole number, directly otherwise. */
+static double edf_basic_ratio(double jj, double mm, double s, double f, int alpha, double big_m) {
+  double sum, z0;
+  if (f == s && s >= 1.0 && s == floor(s) && jj == floor(jj) &&
+      edf_table_sum(jj, mm, (size_t)s, alpha, &sum, &z0)) {
+    return sum / (z0 * z0 * big_m);
+  }
+  z0 = edf_sz(0.0, f, alpha);
+  return edf_basic_sum(jj, mm, s, f, alpha) / (z0 * z0 * big_m);
+}
+
 double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping) {
   /* Table 2 of Greenhall & Riley (d = 2) for alpha = 2..-2, and table 3 (alpha = 1). */
   static const double a0_tab[5] = {35.0 / 18.0, 790.0, 2.0 / 3.0, 0.852, 1.079};
@@ -1247,8 +1303,7 @@ double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping) {
   if (alpha <= 0) {
     if (jj <= EDF_J_MAX) {
       double mp = md * (d + 1.0) <= EDF_J_MAX ? md : INFINITY;
-      double z0 = edf_sz(0.0, mp, alpha);
-      inv = edf_basic_sum(jj, big_m, s, mp, alpha) / (z0 * z0 * big_m);
+      inv = edf_basic_ratio(jj, big_m, s, mp, alpha, big_m);
     } else if (r > d + 1.0) {
       inv = (a0_tab[2 - alpha] - a1_tab[2 - alpha] / r) / r;
     } else {
@@ -1262,8 +1317,8 @@ double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping) {
     /* alpha = 2 with K = ceil(r) <= d: the direct sum whatever J (the J > J_max forms below hold
      * for alpha = 1 only), as core/allan.py's edf_greenhall */
     if (jj <= EDF_J_MAX || alpha == 2) {
-      double z0 = edf_sz(0.0, md, alpha);
-      inv = edf_basic_sum(jj, big_m, s, md, alpha) / (z0 * z0 * big_m);
+      inv = alpha == 2 ? edf_basic_sum(jj, big_m, s, md, alpha) / (edf_z0_sq(md, alpha) * big_m)
+                       : edf_basic_ratio(jj, big_m, s, md, alpha, big_m);
     } else if (alpha == 1 && r > d + 1.0) {
       double b = b0 + b1 * log(md);
       inv = (a0_tab[1] - a1_tab[1] / r) / (b * b * r);

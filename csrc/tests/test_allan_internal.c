@@ -65,7 +65,7 @@ static void oracle_r1(const quad_fit *q, const double *p, size_t n, double r1[3]
 }
 
 static void test_lag1_chunks(void) {
-  const size_t sizes[] = {30,  31,  32,  33,  34,  35,  36,  255, 256, 257, 258,  259,
+  const size_t sizes[] = {30,  31,  32,  33,  34,  35,  36,  255, 256, 257,  258,  259,
                           260, 261, 262, 263, 511, 512, 513, 514, 515, 1000, 4099, NMAX};
   const int avx2 = simd_avx2();
   for (size_t s = 0; s < sizeof sizes / sizeof sizes[0]; ++s) {

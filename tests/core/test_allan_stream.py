@@ -138,7 +138,14 @@ def test_c_noise_id_equals_the_numpy_twin(kind: str) -> None:
 def test_c_edf_equals_the_numpy_twin(n_phase: int, alpha: int) -> None:
     m = tau_grid(n_phase - 1, 1.0, "dense")
     ref = np.array([edf_greenhall(alpha, int(mj), n_phase) for mj in m])
-    np.testing.assert_allclose(edf_c(np.full(m.size, alpha), m, n_phase), ref, rtol=4e-15)
+    # 1e-12: for the short taus (J <= 100) the C code evaluates sw on the grid k / m once (a
+    # table), the twin at j / m + i +- 1 / m as the paper writes it; the arguments round
+    # differently and the sixth-order differences in sz magnify that to ~2e-13 of the edf
+    # (measured over m = 1..33 and alpha = -2..1). Elsewhere the two agree within 4e-15.
+    got = edf_c(np.full(m.size, alpha), m, n_phase)
+    short = 3 * m <= 100
+    np.testing.assert_allclose(got[short], ref[short], rtol=1e-12)
+    np.testing.assert_allclose(got[~short], ref[~short], rtol=4e-15)
 
 
 def test_all_taus_grid_and_its_limit() -> None:
