@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import math
+import sys
+
+import numpy as np
+import pytest
 
 from imulab.bench import BenchRow, failed_goals, quick_sane
+from imulab.bench.allan import freed_memory_kept
 from imulab.cli import main
 
 
@@ -35,3 +40,28 @@ def test_quick_run_judges_sanity_bounds_not_headline_targets() -> None:
 def test_check_exit_code_of_a_real_quick_run(capsys) -> None:
     assert main(["bench", "--quick", "--only", "sim", "--check"]) == 0
     assert "simulate static" in capsys.readouterr().out
+
+
+def _rss_kib() -> int:
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("VmRSS:"))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt, /proc")
+def test_freed_memory_is_kept_inside_the_allan_bench_block_only() -> None:
+    """Inside freed_memory_kept a freed 64 MB array stays resident (its pages are reused by the
+    next allocation, not faulted in again); after it, glibc returns such an array to the kernel."""
+
+    def resident_after_free() -> int:
+        before = _rss_kib()
+        block = np.ones(8 << 20)  # 64 MB, touched
+        del block
+        return _rss_kib() - before
+
+    with freed_memory_kept() as kept:
+        if not kept:
+            pytest.skip("not glibc")
+        inside = resident_after_free()
+    outside = resident_after_free()
+    assert inside > 60_000  # KiB: the whole array still mapped
+    assert outside < 8_000

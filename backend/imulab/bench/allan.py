@@ -5,8 +5,9 @@ only adds time, so the minimum is the stable estimate; white noise input):
 - the public ``allan_deviation`` (validation, C OADEV, lag-1 ACF noise identification, Greenhall
   edf and the 68.3 % chi-squared bounds) against ``allantools.oadev`` (``data_type="freq"``, the
   same cluster sizes, no confidence intervals) on 190,001 and 10,000,000 samples (quick:
-  1,000,000), octave and dense taus: target >= 10x (quick runs: >= 5x, and >= 2x for the dense
-  grid on 190,001 samples, as regression guards that hold on a loaded machine);
+  1,000,000), octave and dense taus: target >= 10x (quick runs: >= 5x, and >= 2x on 190,001
+  samples, as regression guards that hold on a loaded machine); timed with glibc keeping freed
+  memory (:func:`freed_memory_kept`: page faults would otherwise time the anchor's temporaries);
 - the C kernel alone (cache-blocked variant, caller-owned phase) against the same anchor, and
   against the memory-streaming floor: a numpy sum of the array, timed alternately with the
   kernel, gives the read bandwidth, the bytes the blocked algorithm must move over it is the
@@ -21,6 +22,7 @@ only adds time, so the minimum is the stable estimate; white noise input):
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import math
@@ -29,7 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -135,9 +137,10 @@ def _speed_rows(
     anchor = f"allantools {allantools.__version__} oadev"
     label = f"{n:,} samples, {taus} taus ({m.size})"
     # quick runs (the CI's --check on a loaded machine) guard against regressions: >= 5x, and
-    # >= 2x for the dense grid on 190,001 samples, which misses the 10x target and measures 6.4
-    # to 8x from run to run (docs/notes-allan.md, docs/notes-stream.md)
-    goal = 10.0 if not quick else (2.0 if taus == "dense" and n < 1_000_000 else 5.0)
+    # >= 2x on 190,001 samples, where both grids miss the 10x target against an anchor whose
+    # freed memory is kept (octave 4 to 6x, dense 7 to 11x from run to run;
+    # docs/notes-stream.md)
+    goal = 10.0 if not quick else (2.0 if n < 1_000_000 else 5.0)
     rows = [
         BenchRow(
             name=f"allan_deviation + CI, {label}",
@@ -258,43 +261,52 @@ def _rss_row(n: int, quick: bool) -> BenchRow:
 
 
 #: glibc's mallopt parameters (malloc.h).
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
+_DEFAULT_TRIM_THRESHOLD, _DEFAULT_MMAP_MAX = 128 * 1024, 65536
 
 
-def keep_freed_memory() -> bool:
-    """Ask glibc's malloc to keep freed memory mapped (no trimming of the heap's top, blocks up
-    to 32 MB from the heap), so the anchor's per-tau temporaries reuse pages already faulted in.
+@contextlib.contextmanager
+def freed_memory_kept() -> Iterator[bool]:
+    """Within the block, glibc's malloc keeps freed memory (every block from the heap, whose top
+    is never returned), so the anchor's per-tau temporaries reuse pages already faulted in;
+    glibc's default thresholds come back after it. Yields False where mallopt is missing (not
+    glibc: nothing changes).
 
-    allantools allocates a few n-sized arrays per tau and frees them; by default glibc returns
-    them to the kernel and every call faults them in again. On this VM a page fault costs from
-    ~0.2 us to several us as the host's state changes, which moved allantools' dense
-    190,001-sample call from 33 ms to 230-330 ms within minutes (ours reuses its scratch and
-    was unaffected), inflating the ratio up to 7x. With this the anchor runs at its best (the
-    33 ms), whatever the host does. Returns False where mallopt is missing (not glibc).
+    allantools allocates a few n-sized arrays per tau and frees them; by default glibc maps each
+    large one afresh and unmaps it when freed, so every call pays the kernel's page faults and
+    zeroing again. On this VM a 4 KiB fault costs from ~0.2 us to several us as the host's state
+    changes: allantools' dense call on 190,001 samples measured 33 ms, then 230 to 330 ms minutes
+    later, its octave call 7 to 9 ms against 53 to 58 ms, and on 1e7 samples 1.1 to 1.3 s
+    against 1.6 to 1.9 s (ours, which reuses its scratch, did not move). With this the anchor runs
+    at its best whatever the host does, so the ratios are the algorithms', not the page faults'.
     """
     try:
         mallopt = ctypes.CDLL(None).mallopt
     except (AttributeError, OSError):
-        return False
+        yield False
+        return
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
-    trim = mallopt(_M_TRIM_THRESHOLD, 1 << 30)
-    mmap = mallopt(_M_MMAP_THRESHOLD, 32 << 20)
-    return bool(trim and mmap)
+    kept = bool(mallopt(_M_TRIM_THRESHOLD, 1 << 30) and mallopt(_M_MMAP_MAX, 0))
+    try:
+        yield kept
+    finally:
+        mallopt(_M_MMAP_MAX, _DEFAULT_MMAP_MAX)
+        mallopt(_M_TRIM_THRESHOLD, _DEFAULT_TRIM_THRESHOLD)
 
 
 def run(quick: bool) -> list[BenchRow]:
     """Public call and kernel vs allantools on 190,001 and 10,000,000 samples (quick:
     1,000,000), octave and dense, and (not quick) on 100,001 samples with every tau; the kernel
-    vs the memory floor (1e7 samples); the Parquet peak RSS. Freed memory stays mapped for the
-    whole run (:func:`keep_freed_memory`), so page faults time neither side."""
-    keep_freed_memory()
+    vs the memory floor (1e7 samples); the Parquet peak RSS (a child process). The timed rows
+    run with freed memory kept (:func:`freed_memory_kept`), so page faults time neither side."""
     big = 1_000_000 if quick else 10_000_000
     rows: list[BenchRow] = []
-    for taus in ("octave", "dense"):
-        rows += _speed_rows(190_001, taus, repeats=11, anchor_repeats=5, quick=quick)
-        rows += _speed_rows(big, taus, repeats=3 if quick else 5, anchor_repeats=1, quick=quick)
-    if not quick:  # every tau, as Stable32's all-tau plots (allantools takes ~10 s here)
-        rows += _speed_rows(100_001, "all", repeats=3, anchor_repeats=1, quick=quick)
-    rows.append(_floor_row(10_000_000, repeats=7, quick=quick))
+    with freed_memory_kept():
+        for taus in ("octave", "dense"):
+            rows += _speed_rows(190_001, taus, repeats=11, anchor_repeats=5, quick=quick)
+            rows += _speed_rows(big, taus, repeats=3 if quick else 5, anchor_repeats=1, quick=quick)
+        if not quick:  # every tau, as Stable32's all-tau plots (allantools takes ~5 s here)
+            rows += _speed_rows(100_001, "all", repeats=3, anchor_repeats=1, quick=quick)
+        rows.append(_floor_row(10_000_000, repeats=7, quick=quick))
     rows.append(_rss_row(2_000_000 if quick else 100_000_000, quick))
     return rows
