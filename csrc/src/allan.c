@@ -971,8 +971,15 @@ static double lag1_about_mean(double zz, double z1, double total, double first, 
 }
 
 /* Residuals per chunk of the stencil: computed into a stack buffer and summed while in L1, so
- * the points are read twice in all (moments, residuals), never written (2 KiB of stack). */
-#define NOISE_CHUNK 256u
+ * the points are read twice in all (moments, residuals), never written. 8 (NOISE_CHUNK + 3)
+ * bytes of stack (see allan.h); any multiple of four gives the same bits. */
+#ifndef IMU_ALLAN_NOISE_CHUNK
+#define IMU_ALLAN_NOISE_CHUNK 256
+#endif
+#if IMU_ALLAN_NOISE_CHUNK < 4 || IMU_ALLAN_NOISE_CHUNK % 4 != 0
+#error "IMU_ALLAN_NOISE_CHUNK must be a positive multiple of 4"
+#endif
+#define NOISE_CHUNK ((size_t)IMU_ALLAN_NOISE_CHUNK)
 
 /* The acf_sums terms at the later indices i in [3, n) of the residuals of p (n,), chunk by
  * chunk: the vector path over [3, v_end) (its lanes carried across chunks, added at the end),
@@ -1236,8 +1243,13 @@ static double edf_z0_sq(double f, int alpha) {
   return z0 * z0;
 }
 
-/* Largest table of edf_table_sum: J + 4 S + 3 values of sw (J <= J_max = 100, S <= 33). */
-#define EDF_TABLE_MAX 256
+/* Largest table of edf_table_sum: J + 4 S + 3 values of sw (J <= J_max = 100, S <= 33: 234), 8
+ * bytes each on the stack (see allan.h); a smaller table leaves the longer of those taus to the
+ * direct sum. */
+#ifndef IMU_ALLAN_EDF_TABLE
+#define IMU_ALLAN_EDF_TABLE 256
+#endif
+#define EDF_TABLE_MAX IMU_ALLAN_EDF_TABLE
 
 /* edf_basic_sum for f = s = S an integer (the overlapping variance with J <= J_max): every
  * argument of sw in sz(j / S) (j / S + i and j / S + i +- 1 / f, i = -2..2) is k / S for an
@@ -1252,24 +1264,23 @@ static int edf_table_sum(double jj, double mm, size_t S, int alpha, double *sum,
   if (len > EDF_TABLE_MAX) {
     return 0;
   }
-  double sw[EDF_TABLE_MAX], sx[EDF_TABLE_MAX];
+  double sw[EDF_TABLE_MAX];
   for (long k = 0; k < len; ++k) {
     sw[k] = edf_sw((double)(k - lo) / (double)S, alpha);
   }
   const double f2 = (double)S * (double)S;
-  for (long k = 1; k + 1 < len; ++k) { /* sx at (k - lo) / S */
-    sx[k] = f2 * (2.0 * sw[k] - sw[k - 1] - sw[k + 1]);
-  }
-  /* sz at j / S from sx at j / S + i, i = -2..2: table index j + lo + i s */
+  /* sx at (k - lo) / S; sz at j / S from sx at j / S + i, i = -2..2: table index j + lo + i s */
+#define EDF_SX(k) (f2 * (2.0 * sw[k] - sw[(k)-1] - sw[(k) + 1]))
 #define EDF_SZ(j)                                                                                  \
-  (6.0 * sx[(j) + lo] - 4.0 * sx[(j) + lo - s] - 4.0 * sx[(j) + lo + s] + sx[(j) + lo - 2 * s] +   \
-   sx[(j) + lo + 2 * s])
+  (6.0 * EDF_SX((j) + lo) - 4.0 * EDF_SX((j) + lo - s) - 4.0 * EDF_SX((j) + lo + s) +              \
+   EDF_SX((j) + lo - 2 * s) + EDF_SX((j) + lo + 2 * s))
   double zero = EDF_SZ(0), zj = EDF_SZ(jn), third = 0.0;
   for (long j = 1; j < jn; ++j) {
     double z = EDF_SZ(j);
     third += 2.0 * (1.0 - (double)j / mm) * (z * z);
   }
 #undef EDF_SZ
+#undef EDF_SX
   *sum = zero * zero + (1.0 - jj / mm) * (zj * zj) + third;
   *z0 = zero;
   return 1;

@@ -153,6 +153,13 @@ imu_status imu_allan_stream_finish(imu_allan_stream *st, const size_t *m, const 
 
 /* --- noise identification and equivalent degrees of freedom ------------------------------- */
 
+/* Stack: the noise identification sums its residuals in chunks of IMU_ALLAN_NOISE_CHUNK (256)
+ * held on the stack, and the edf of the short taus uses a table of IMU_ALLAN_EDF_TABLE (256)
+ * doubles: about 2.4 KB and 2.2 KB on a Cortex-M4 (-Os, gcc -fstack-usage), the deepest frames
+ * of the library. For a small stack, build with e.g. -DIMU_ALLAN_NOISE_CHUNK=32
+ * -DIMU_ALLAN_EDF_TABLE=32: the noise type is the same bit for bit (any multiple of four), the
+ * edf moves by less than 2e-13 of itself (fewer taus use the table). */
+
 /* Returned in *out_alpha when fewer than min_points decimated phase points are left. */
 #define IMU_ALLAN_ALPHA_NONE 99
 
