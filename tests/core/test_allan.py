@@ -158,6 +158,16 @@ def test_tau_grids() -> None:
     np.testing.assert_array_equal(tau_grid(n, 100.0, np.array([0.01, 0.5, 0.5, 2.0])), [1, 50, 200])
 
 
+def test_named_grids_are_cached_but_each_call_owns_its_array() -> None:
+    first = tau_grid(100_001, 1.0, "dense")
+    first[:] = 7  # the caller's copy, not the cache
+    again = tau_grid(100_001, 1.0, "dense")
+    assert again[0] == 1 and np.all(np.diff(again) > 0)
+    np.testing.assert_array_equal(tau_grid(11, 1.0, "all"), [1, 2, 3, 4, 5])
+    with pytest.raises(InputError, match="'octave', 'decade', 'dense', 'all'"):
+        tau_grid(1001, 1.0, "hourly")
+
+
 def test_edf_greenhall_white_fm_stable32_figures() -> None:
     # docs/algorithms.md / Stable32 on PHASE.DAT (1001 phase points, alpha 0, OADEV).
     assert edf_greenhall(0, 1, 1001) == pytest.approx(782.03, abs=0.01)
