@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from imulab.bench import BenchRow, failed_goals, quick_sane
-from imulab.bench.allan import freed_memory_kept
 from imulab.cli import main
 
 
@@ -42,26 +42,40 @@ def test_check_exit_code_of_a_real_quick_run(capsys) -> None:
     assert "simulate static" in capsys.readouterr().out
 
 
-def _rss_kib() -> int:
+#: Run in a fresh interpreter, as `imulab bench` is: the RSS left after freeing a 64 MB array
+#: inside freed_memory_kept and after it (KiB). A long-lived process's heap (the test suite's)
+#: holds other blocks whose layout the measurement would depend on.
+_KEPT_PROBE = """
+import json
+import numpy as np
+from imulab.bench.allan import freed_memory_kept
+
+def rss_kib():
     with open("/proc/self/status") as fh:
         return next(int(line.split()[1]) for line in fh if line.startswith("VmRSS:"))
+
+def resident_after_free():
+    before = rss_kib()
+    block = np.ones(8 << 20)  # 64 MB, touched
+    del block
+    return rss_kib() - before
+
+with freed_memory_kept() as kept:
+    inside = resident_after_free()
+outside = resident_after_free()
+print(json.dumps({"kept": kept, "inside": inside, "outside": outside}))
+"""
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt, /proc")
 def test_freed_memory_is_kept_inside_the_allan_bench_block_only() -> None:
     """Inside freed_memory_kept a freed 64 MB array stays resident (its pages are reused by the
     next allocation, not faulted in again); after it, glibc returns such an array to the kernel."""
-
-    def resident_after_free() -> int:
-        before = _rss_kib()
-        block = np.ones(8 << 20)  # 64 MB, touched
-        del block
-        return _rss_kib() - before
-
-    with freed_memory_kept() as kept:
-        if not kept:
-            pytest.skip("not glibc")
-        inside = resident_after_free()
-    outside = resident_after_free()
-    assert inside > 60_000  # KiB: the whole array still mapped
-    assert outside < 8_000
+    out = subprocess.run(
+        [sys.executable, "-c", _KEPT_PROBE], capture_output=True, text=True, check=True, timeout=60
+    )
+    got = json.loads(out.stdout)
+    if not got["kept"]:
+        pytest.skip("not glibc")
+    assert got["inside"] > 60_000  # KiB: the whole array still mapped
+    assert got["outside"] < 8_000
