@@ -42,9 +42,9 @@ def test_check_exit_code_of_a_real_quick_run(capsys) -> None:
     assert "simulate static" in capsys.readouterr().out
 
 
-#: Run in a fresh interpreter, as `imulab bench` is: the RSS left after freeing a 64 MB array
-#: inside freed_memory_kept and after it (KiB). A long-lived process's heap (the test suite's)
-#: holds other blocks whose layout the measurement would depend on.
+#: Run in a fresh interpreter, as `imulab bench` is: how much of a freed 64 MB array goes back
+#: to the kernel inside freed_memory_kept and after it (KiB of RSS). A long-lived process's heap
+#: (the test suite's) holds other blocks whose layout the measurement would depend on.
 _KEPT_PROBE = """
 import json
 import numpy as np
@@ -54,28 +54,33 @@ def rss_kib():
     with open("/proc/self/status") as fh:
         return next(int(line.split()[1]) for line in fh if line.startswith("VmRSS:"))
 
-def resident_after_free():
-    before = rss_kib()
+def dropped_on_free():
     block = np.ones(8 << 20)  # 64 MB, touched
+    held = rss_kib()
     del block
-    return rss_kib() - before
+    return held - rss_kib()
 
 with freed_memory_kept() as kept:
-    inside = resident_after_free()
-outside = resident_after_free()
-print(json.dumps({"kept": kept, "inside": inside, "outside": outside}))
+    inside = dropped_on_free()
+outside = dropped_on_free()
+with freed_memory_kept() as kept_again:
+    again = dropped_on_free()
+print(json.dumps({"kept": kept, "kept_again": kept_again, "inside": inside, "outside": outside,
+                  "again": again}))
 """
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt, /proc")
 def test_freed_memory_is_kept_inside_the_allan_bench_block_only() -> None:
     """Inside freed_memory_kept a freed 64 MB array stays resident (its pages are reused by the
-    next allocation, not faulted in again); after it, glibc returns such an array to the kernel."""
+    next allocation, not faulted in again); after it, glibc returns such an array to the kernel;
+    the block reports that it took, a second time too."""
     out = subprocess.run(
         [sys.executable, "-c", _KEPT_PROBE], capture_output=True, text=True, check=True, timeout=60
     )
     got = json.loads(out.stdout)
     if not got["kept"]:
         pytest.skip("not glibc")
-    assert got["inside"] > 60_000  # KiB: the whole array still mapped
-    assert got["outside"] < 8_000
+    assert got["inside"] < 8_000  # KiB: the array stays mapped
+    assert got["outside"] > 60_000  # glibc's defaults again: returned
+    assert got["kept_again"] and got["again"] < 8_000  # a second block works as the first

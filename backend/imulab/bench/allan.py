@@ -108,7 +108,7 @@ def _timed_alternately(
 
 
 def _speed_rows(
-    n: int, taus: str, repeats: int, anchor_repeats: int, quick: bool
+    n: int, taus: str, repeats: int, anchor_repeats: int, quick: bool, kept: bool
 ) -> list[BenchRow]:
     import allantools
 
@@ -151,6 +151,7 @@ def _speed_rows(
             target=f">= {goal:g}x",
             ok=t_anchor / t_public >= goal,
             note=f"noise id, edf, bounds; kernel {t_kernel * 1e3:.2f} ms; "
+            f"anchor's freed memory {'kept' if kept else 'NOT kept (page faults time it)'}; "
             f"max |ours/allantools - 1| = {rel:.1e}",
         ),
         BenchRow(
@@ -265,12 +266,30 @@ _M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
 _DEFAULT_TRIM_THRESHOLD, _DEFAULT_MMAP_MAX = 128 * 1024, 65536
 
 
+def _rss_kib() -> int:
+    """Resident set of this process in KiB (/proc; 0 where there is none)."""
+    try:
+        with open("/proc/self/status") as fh:
+            return next(int(line.split()[1]) for line in fh if line.startswith("VmRSS:"))
+    except (OSError, StopIteration, ValueError):
+        return 0
+
+
+def _freed_block_stays() -> bool:
+    """True when freeing a 16 MB array leaves it resident (what freed_memory_kept asks of
+    glibc); False where it went back to the kernel or /proc cannot tell."""
+    block = np.ones(2 << 20)  # 16 MB, touched
+    held = _rss_kib()
+    del block
+    return held > 0 and held - _rss_kib() < 1_000
+
+
 @contextlib.contextmanager
 def freed_memory_kept() -> Iterator[bool]:
     """Within the block, glibc's malloc keeps freed memory (every block from the heap, whose top
     is never returned), so the anchor's per-tau temporaries reuse pages already faulted in;
-    glibc's default thresholds come back after it. Yields False where mallopt is missing (not
-    glibc: nothing changes).
+    glibc's default thresholds come back after it. Yields whether it took (a freed 16 MB array
+    checked to stay resident): False where mallopt is missing (not glibc) or had no effect.
 
     allantools allocates a few n-sized arrays per tau and frees them; by default glibc maps each
     large one afresh and unmaps it when freed, so every call pays the kernel's page faults and
@@ -288,7 +307,7 @@ def freed_memory_kept() -> Iterator[bool]:
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     kept = bool(mallopt(_M_TRIM_THRESHOLD, 1 << 30) and mallopt(_M_MMAP_MAX, 0))
     try:
-        yield kept
+        yield kept and _freed_block_stays()
     finally:
         mallopt(_M_MMAP_MAX, _DEFAULT_MMAP_MAX)
         mallopt(_M_TRIM_THRESHOLD, _DEFAULT_TRIM_THRESHOLD)
@@ -301,12 +320,13 @@ def run(quick: bool) -> list[BenchRow]:
     run with freed memory kept (:func:`freed_memory_kept`), so page faults time neither side."""
     big = 1_000_000 if quick else 10_000_000
     rows: list[BenchRow] = []
-    with freed_memory_kept():
+    big_repeats = 3 if quick else 5
+    with freed_memory_kept() as kept:
         for taus in ("octave", "dense"):
-            rows += _speed_rows(190_001, taus, repeats=11, anchor_repeats=5, quick=quick)
-            rows += _speed_rows(big, taus, repeats=3 if quick else 5, anchor_repeats=1, quick=quick)
+            rows += _speed_rows(190_001, taus, 11, anchor_repeats=5, quick=quick, kept=kept)
+            rows += _speed_rows(big, taus, big_repeats, anchor_repeats=1, quick=quick, kept=kept)
         if not quick:  # every tau, as Stable32's all-tau plots (allantools takes ~5 s here)
-            rows += _speed_rows(100_001, "all", repeats=3, anchor_repeats=1, quick=quick)
+            rows += _speed_rows(100_001, "all", 3, anchor_repeats=1, quick=quick, kept=kept)
         rows.append(_floor_row(10_000_000, repeats=7, quick=quick))
     rows.append(_rss_row(2_000_000 if quick else 100_000_000, quick))
     return rows
