@@ -292,8 +292,9 @@ def aligned_empty(size: int) -> np.ndarray:
     """An uninitialised float64 (size,) array starting on a 64-byte (cache-line) boundary.
 
     numpy's buffers start 16 bytes into a line, so half the kernels' 32-byte loads of x[k]
-    would straddle two lines; aligned, only the loads at an odd offset m do (the dense call's
-    sums ~4 % faster, measured). The values do not depend on it (the loads are unaligned ones).
+    would straddle two lines; aligned, only those of x[k + m] and x[k + 2 m] with m not a
+    multiple of four do (the dense call's sums ~4 % faster, measured). The values do not depend
+    on it (the kernels use unaligned loads).
     """
     raw = np.empty(size + 8)
     skip = (-raw.ctypes.data % 64) // 8
