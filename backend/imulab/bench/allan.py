@@ -13,6 +13,8 @@ only adds time, so the minimum is the stable estimate; white noise input):
   kernel, gives the read bandwidth, the bytes the blocked algorithm must move over it is the
   floor (10,000,000 samples, octave taus, in quick runs too: smaller arrays sit in cache):
   target within 1.5x (quick: 2x);
+- (not quick) allantools on 190,001 samples in a fresh process with glibc's defaults beside
+  the speed rows' anchor: the share of its time that page faults would be (informational);
 - ``imulab allan FILE.parquet`` on a single-channel Parquet log of 100,000,000 samples (quick:
   2,000,000), peak RSS of the process measured by scripts/peak_rss.py (wait4's ru_maxrss; from
   an installed wheel, without the script, the same wait4 measurement inline): target
@@ -313,11 +315,63 @@ def freed_memory_kept() -> Iterator[bool]:
         mallopt(_M_TRIM_THRESHOLD, _DEFAULT_TRIM_THRESHOLD)
 
 
+#: allantools timed in a fresh interpreter with glibc's own malloc settings (what a user's
+#: script gets): best of 5 calls after one warm-up, seconds, as JSON.
+_DEFAULTS_PROBE = """
+import json, sys, time
+import numpy as np
+import allantools
+from imulab.core.allan import tau_grid
+n, taus = int(sys.argv[1]), sys.argv[2]
+y = np.random.default_rng(0).standard_normal(n)
+mf = tau_grid(n, 1.0, taus).astype(np.float64)
+allantools.oadev(y, rate=1.0, data_type="freq", taus=mf)
+best = float("inf")
+for _ in range(5):
+    t = time.perf_counter()
+    allantools.oadev(y, rate=1.0, data_type="freq", taus=mf)
+    best = min(best, time.perf_counter() - t)
+print(json.dumps({"s": best}))
+"""
+
+
+def _fault_rows(kept_rows: list[BenchRow]) -> list[BenchRow]:
+    """allantools on 190,001 samples with glibc's defaults (a fresh process) beside the same
+    call with its freed memory kept (the speed rows' anchor, this run): how much of the anchor's
+    time page faults would be. Informational (no goal)."""
+    rows = []
+    env = dict(os.environ, PYTHONPATH=str(Path(imulab.__file__).resolve().parents[1]))
+    for taus in ("octave", "dense"):
+        label = f"190,001 samples, {taus} taus"
+        public = (r for r in kept_rows if r.name.startswith("allan_deviation"))
+        kept = next(r for r in public if label in r.name)
+        proc = subprocess.run(
+            [sys.executable, "-c", _DEFAULTS_PROBE, "190001", taus],
+            capture_output=True, text=True, env=env, timeout=600,
+        )  # fmt: skip
+        lines = proc.stdout.strip().splitlines()
+        t_default = json.loads(lines[-1])["s"] if proc.returncode == 0 and lines else math.nan
+        rows.append(
+            BenchRow(
+                name=f"allantools oadev, {label}: memory kept vs glibc defaults",
+                ours_s=kept.anchor_s,
+                anchor="the same call, glibc's defaults (fresh process)",
+                anchor_s=t_default,
+                ratio=t_default / kept.anchor_s,
+                target="-",
+                ok=True,
+                note="the page faults the speed rows' anchor is spared; informational",
+            )
+        )
+    return rows
+
+
 def run(quick: bool) -> list[BenchRow]:
     """Public call and kernel vs allantools on 190,001 and 10,000,000 samples (quick:
     1,000,000), octave and dense, and (not quick) on 100,001 samples with every tau; the kernel
-    vs the memory floor (1e7 samples); the Parquet peak RSS (a child process). The timed rows
-    run with freed memory kept (:func:`freed_memory_kept`), so page faults time neither side."""
+    vs the memory floor (1e7 samples); (not quick) the anchor with glibc's defaults; the
+    Parquet peak RSS (a child process). The timed rows run with freed memory kept
+    (:func:`freed_memory_kept`), so page faults time neither side."""
     big = 1_000_000 if quick else 10_000_000
     rows: list[BenchRow] = []
     big_repeats = 3 if quick else 5
@@ -328,5 +382,7 @@ def run(quick: bool) -> list[BenchRow]:
         if not quick:  # every tau, as Stable32's all-tau plots (allantools takes ~5 s here)
             rows += _speed_rows(100_001, "all", 3, anchor_repeats=1, quick=quick, kept=kept)
         rows.append(_floor_row(10_000_000, repeats=7, quick=quick))
+    if not quick:
+        rows += _fault_rows(rows)
     rows.append(_rss_row(2_000_000 if quick else 100_000_000, quick))
     return rows
