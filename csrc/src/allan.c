@@ -1237,12 +1237,6 @@ static double edf_basic_sum(double jj, double mm, double s, double f, int alpha)
   return z0 * z0 + (1.0 - jj / mm) * (zj * zj) + third;
 }
 
-/* sz(0)^2 at filter factor f. */
-static double edf_z0_sq(double f, int alpha) {
-  double z0 = edf_sz(0.0, f, alpha);
-  return z0 * z0;
-}
-
 /* Largest table of edf_table_sum: J + 4 S + 3 values of sw (J <= J_max = 100, S <= 33: 234), 8
  * bytes each on the stack (see allan.h); a smaller table leaves the longer of those taus to the
  * direct sum. */
@@ -1286,15 +1280,16 @@ static int edf_table_sum(double jj, double mm, size_t S, int alpha, double *sum,
   return 1;
 }
 
-/* edf_basic_sum / (sz(0)^2 M): by the table when f = s is a whole number, directly otherwise. */
-static double edf_basic_ratio(double jj, double mm, double s, double f, int alpha, double big_m) {
+/* edf_basic_sum / (sz(0)^2 M): by the table when f = s is a whole number, directly otherwise
+ * (and for white PM, alpha = 2, whose direct sum takes only the multiples of S: cheaper). */
+static double edf_basic_ratio(double jj, double mm, double s, double f, int alpha) {
   double sum, z0;
-  if (f == s && s >= 1.0 && s == floor(s) && jj == floor(jj) &&
+  if (alpha != 2 && f == s && s >= 1.0 && s == floor(s) && jj == floor(jj) &&
       edf_table_sum(jj, mm, (size_t)s, alpha, &sum, &z0)) {
-    return sum / (z0 * z0 * big_m);
+    return sum / (z0 * z0 * mm);
   }
   z0 = edf_sz(0.0, f, alpha);
-  return edf_basic_sum(jj, mm, s, f, alpha) / (z0 * z0 * big_m);
+  return edf_basic_sum(jj, mm, s, f, alpha) / (z0 * z0 * mm);
 }
 
 double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping) {
@@ -1314,13 +1309,11 @@ double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping) {
   if (alpha <= 0) {
     if (jj <= EDF_J_MAX) {
       double mp = md * (d + 1.0) <= EDF_J_MAX ? md : INFINITY;
-      inv = edf_basic_ratio(jj, big_m, s, mp, alpha, big_m);
+      inv = edf_basic_ratio(jj, big_m, s, mp, alpha);
     } else if (r > d + 1.0) {
       inv = (a0_tab[2 - alpha] - a1_tab[2 - alpha] / r) / r;
     } else {
-      double mp = EDF_J_MAX / r;
-      double z0 = edf_sz(0.0, INFINITY, alpha);
-      inv = edf_basic_sum(EDF_J_MAX, EDF_J_MAX, mp, INFINITY, alpha) / (z0 * z0 * EDF_J_MAX);
+      inv = edf_basic_ratio(EDF_J_MAX, EDF_J_MAX, EDF_J_MAX / r, INFINITY, alpha);
     }
     return 1.0 / inv;
   }
@@ -1328,8 +1321,7 @@ double imu_allan_edf(int alpha, size_t m, size_t n_phase, int overlapping) {
     /* alpha = 2 with K = ceil(r) <= d: the direct sum whatever J (the J > J_max forms below hold
      * for alpha = 1 only), as core/allan.py's edf_greenhall */
     if (jj <= EDF_J_MAX || alpha == 2) {
-      inv = alpha == 2 ? edf_basic_sum(jj, big_m, s, md, alpha) / (edf_z0_sq(md, alpha) * big_m)
-                       : edf_basic_ratio(jj, big_m, s, md, alpha, big_m);
+      inv = edf_basic_ratio(jj, big_m, s, md, alpha);
     } else if (alpha == 1 && r > d + 1.0) {
       double b = b0 + b1 * log(md);
       inv = (a0_tab[1] - a1_tab[1] / r) / (b * b * r);

@@ -48,17 +48,14 @@ def test_check_exit_code_of_a_real_quick_run(capsys) -> None:
 _KEPT_PROBE = """
 import json
 import numpy as np
+from imulab.bench import status_kib
 from imulab.bench.allan import freed_memory_kept
-
-def rss_kib():
-    with open("/proc/self/status") as fh:
-        return next(int(line.split()[1]) for line in fh if line.startswith("VmRSS:"))
 
 def dropped_on_free():
     block = np.ones(8 << 20)  # 64 MB, touched
-    held = rss_kib()
+    held = status_kib("VmRSS")
     del block
-    return held - rss_kib()
+    return held - status_kib("VmRSS")
 
 with freed_memory_kept() as kept:
     inside = dropped_on_free()

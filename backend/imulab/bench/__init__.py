@@ -11,6 +11,7 @@ import statistics
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 
@@ -66,6 +67,19 @@ def quick_sane(row: BenchRow) -> bool:
 def failed_goals(rows: list[BenchRow], quick: bool) -> list[BenchRow]:
     """The rows whose goal is not met: the sanity bound in a quick run, ``ok`` in a full one."""
     return [r for r in rows if not (quick_sane(r) if quick else r.ok)]
+
+
+def status_kib(field: str) -> int:
+    """A KiB field of this process's /proc/self/status ("VmRSS", "VmHWM"); 0 where it is
+    missing (not Linux)."""
+    try:
+        lines = Path("/proc/self/status").read_text().splitlines()
+    except OSError:
+        return 0
+    for line in lines:
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    return 0
 
 
 def median_time(fn: Callable[[], Any], repeats: int) -> float:

@@ -43,7 +43,7 @@ import pyarrow.parquet as pq
 
 import imulab
 from imulab import _core
-from imulab.bench import BenchRow
+from imulab.bench import BenchRow, status_kib
 from imulab.core.allan import allan_deviation, tau_grid
 from imulab.core.allan_stream import stream_ring_bytes
 
@@ -268,22 +268,13 @@ _M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
 _DEFAULT_TRIM_THRESHOLD, _DEFAULT_MMAP_MAX = 128 * 1024, 65536
 
 
-def _rss_kib() -> int:
-    """Resident set of this process in KiB (/proc; 0 where there is none)."""
-    try:
-        with open("/proc/self/status") as fh:
-            return next(int(line.split()[1]) for line in fh if line.startswith("VmRSS:"))
-    except (OSError, StopIteration, ValueError):
-        return 0
-
-
 def _freed_block_stays() -> bool:
     """True when freeing a 16 MB array leaves it resident (what freed_memory_kept asks of
     glibc); False where it went back to the kernel or /proc cannot tell."""
     block = np.ones(2 << 20)  # 16 MB, touched
-    held = _rss_kib()
+    held = status_kib("VmRSS")
     del block
-    return held > 0 and held - _rss_kib() < 1_000
+    return held > 0 and held - status_kib("VmRSS") < 1_000
 
 
 @contextlib.contextmanager

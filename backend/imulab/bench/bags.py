@@ -20,7 +20,7 @@ import numpy as np
 from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_typestore
 
-from imulab.bench import BenchRow
+from imulab.bench import BenchRow, status_kib
 
 FULL_MESSAGES = 1_000_000
 QUICK_MESSAGES = 50_000
@@ -110,13 +110,6 @@ def read_plain(path: Path) -> int:
     return int(arrays[1].shape[0])
 
 
-def _status_kib(field: str) -> int:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1])
-    return 0
-
-
 def child(which: str, path: str) -> None:
     """Run one reader in this (fresh) process and print {"s", "n", "peak_mb"} as JSON."""
     import rosbags.highlevel  # noqa: F401  (imports before the baseline)
@@ -124,11 +117,11 @@ def child(which: str, path: str) -> None:
     # lazy: `imulab bench` imports every area; each loads its modules only when it runs
     import imulab.io.formats.rosbag  # noqa: F401
 
-    base = _status_kib("VmRSS")
+    base = status_kib("VmRSS")
     t0 = time.perf_counter()
     n = (read_ours if which == "ours" else read_plain)(Path(path))
     seconds = time.perf_counter() - t0
-    peak = (_status_kib("VmHWM") - base) / 1024.0
+    peak = (status_kib("VmHWM") - base) / 1024.0
     print(json.dumps({"s": seconds, "n": n, "peak_mb": peak}))
 
 
