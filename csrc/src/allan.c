@@ -6,6 +6,12 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+/* IMU_ALLAN_NO_AVX2 (the CMake option IMU_PORTABLE) leaves the AVX2 paths out, so the portable
+ * ones are tested on a machine that has AVX2. */
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(IMU_ALLAN_NO_AVX2)
+#include <immintrin.h>
+#define IMU_ALLAN_HAVE_AVX2 1
+#endif
 
 /* Samples per block of the phase build's running sum (see imu_allan_phase). */
 #define IMU_ALLAN_PHASE_BLOCK 64u
@@ -21,6 +27,15 @@ static void neumaier_add(double *sum, double *comp, double v) {
   *sum = t;
 }
 
+/* 1 when this CPU runs the AVX2 + FMA kernels. */
+static int simd_avx2(void) {
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#else
+  return 0;
+#endif
+}
+
 size_t imu_allan_max_m(size_t n) { return n < 3 ? 0 : (n - 1) / 2; }
 
 size_t imu_allan_terms(size_t n, size_t m) {
@@ -30,12 +45,26 @@ size_t imu_allan_terms(size_t n, size_t m) {
   return n - 2 * m + 1;
 }
 
-/* Pass 2 of imu_allan_phase over the whole groups of four blocks: out_x[i + 1] for i below the
- * returned index, and the carried total (*sum, *comp) of those blocks. */
-static size_t phase_four_blocks(const double *y, size_t n, size_t stride, double c, double *out_x,
-                                double *sum, double *comp) {
+/* Add the locals of blocks b0 .. b1 (IMU_ALLAN_PHASE_BLOCK samples each, block b at o + b B,
+ * local[b] the block's total) to the carried total, in block order: o[i] = carried + o[i], then
+ * the block's total carried on with Neumaier compensation. */
+static void phase_finish_blocks(double *o, const double *local, size_t b0, size_t b1, double *sum,
+                                double *comp) {
   const size_t B = IMU_ALLAN_PHASE_BLOCK;
-  size_t i0 = 0;
+  for (size_t b = b0; b < b1; ++b) {
+    double base = *sum + *comp;
+    for (size_t i = 0; i < B; ++i) {
+      o[b * B + i] = base + o[b * B + i];
+    }
+    neumaier_add(sum, comp, local[b]);
+  }
+}
+
+/* Pass 2 of imu_allan_phase over the whole groups of four blocks from sample i0: out_x[i + 1]
+ * for i below the returned index, and the carried total (*sum, *comp) of those blocks. */
+static size_t phase_four_blocks(const double *y, size_t n, size_t stride, double c, double *out_x,
+                                size_t i0, double *sum, double *comp) {
+  const size_t B = IMU_ALLAN_PHASE_BLOCK;
   for (; i0 + 4 * B <= n; i0 += 4 * B) {
     double *o = out_x + i0 + 1;
     const double *y0 = y + i0 * stride;
@@ -46,15 +75,101 @@ static size_t phase_four_blocks(const double *y, size_t n, size_t stride, double
         o[b * B + i] = local[b];
       }
     }
-    for (size_t b = 0; b < 4; ++b) {
-      double base = *sum + *comp;
-      for (size_t i = 0; i < B; ++i) {
-        o[b * B + i] = base + o[b * B + i];
-      }
-      neumaier_add(sum, comp, local[b]);
-    }
+    phase_finish_blocks(o, local, 0, 4, sum, comp);
   }
   return i0;
+}
+
+#if defined(IMU_ALLAN_HAVE_AVX2)
+/* Transpose the 4 x 4 block of doubles held in the rows r[0..3] in place. */
+__attribute__((target("avx2,fma"))) static void transpose4(__m256d r[4]) {
+  __m256d u0 = _mm256_unpacklo_pd(r[0], r[1]), u1 = _mm256_unpackhi_pd(r[0], r[1]);
+  __m256d u2 = _mm256_unpacklo_pd(r[2], r[3]), u3 = _mm256_unpackhi_pd(r[2], r[3]);
+  r[0] = _mm256_permute2f128_pd(u0, u2, 0x20);
+  r[1] = _mm256_permute2f128_pd(u1, u3, 0x20);
+  r[2] = _mm256_permute2f128_pd(u0, u2, 0x31);
+  r[3] = _mm256_permute2f128_pd(u1, u3, 0x31);
+}
+
+/* phase_four_blocks for contiguous samples (stride 1), sixteen blocks side by side: lane l of
+ * vector g runs block 4 g + l, four samples of four blocks at a time loaded as rows and
+ * transposed, so each block's running sum is the scalar code's (the same operations on the
+ * same operands, in the same order: the same bits). Returns the first sample not done. */
+__attribute__((target("avx2,fma"))) static size_t
+phase_sixteen_blocks_avx2(const double *y, size_t n, double c, double *out_x, double *sum,
+                          double *comp) {
+  const size_t B = IMU_ALLAN_PHASE_BLOCK;
+  const __m256d vc = _mm256_set1_pd(c);
+  size_t i0 = 0;
+  for (; i0 + 16 * B <= n; i0 += 16 * B) {
+    double *o = out_x + i0 + 1;
+    const double *y0 = y + i0;
+    __m256d acc[4];
+    for (int g = 0; g < 4; ++g) {
+      acc[g] = _mm256_setzero_pd();
+    }
+    for (size_t i = 0; i < B; i += 4) { /* o holds the locals for now */
+      for (size_t g = 0; g < 4; ++g) {
+        __m256d r[4];
+        for (size_t l = 0; l < 4; ++l) {
+          r[l] = _mm256_loadu_pd(y0 + (4 * g + l) * B + i);
+        }
+        transpose4(r); /* r[j] lane l: sample i + j of block 4 g + l */
+        for (int j = 0; j < 4; ++j) {
+          acc[g] = _mm256_add_pd(acc[g], _mm256_sub_pd(r[j], vc));
+          r[j] = acc[g];
+        }
+        transpose4(r);
+        for (size_t l = 0; l < 4; ++l) {
+          _mm256_storeu_pd(o + (4 * g + l) * B + i, r[l]);
+        }
+      }
+    }
+    double local[16];
+    for (int g = 0; g < 4; ++g) {
+      _mm256_storeu_pd(local + 4 * g, acc[g]);
+    }
+    phase_finish_blocks(o, local, 0, 16, sum, comp);
+  }
+  return i0;
+}
+
+/* Pass 1 of imu_allan_phase for contiguous samples: the four sums and largest magnitudes of
+ * samples i = l mod 4 (l the lane) below 4 floor(n / 4), as the scalar code. */
+__attribute__((target("avx2,fma"))) static void phase_scan_avx2(const double *y, size_t n,
+                                                                double s[4], double a[4]) {
+  const __m256d sign = _mm256_set1_pd(-0.0);
+  __m256d vs = _mm256_setzero_pd(), va = _mm256_setzero_pd();
+  for (size_t i = 0; i + 4 <= n; i += 4) {
+    __m256d v = _mm256_loadu_pd(y + i);
+    vs = _mm256_add_pd(vs, v);
+    /* max_pd(x, a) is x > a ? x : a: a NaN is skipped, as in the scalar code */
+    va = _mm256_max_pd(_mm256_andnot_pd(sign, v), va);
+  }
+  _mm256_storeu_pd(s, vs);
+  _mm256_storeu_pd(a, va);
+}
+#endif
+
+/* Pass 1 of imu_allan_phase: the four sums and largest magnitudes of the samples i = l mod 4
+ * below 4 floor(n / 4) (accumulator l). */
+static void phase_scan(const double *y, size_t n, size_t stride, double s[4], double a[4]) {
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (stride == 1 && simd_avx2()) {
+    phase_scan_avx2(y, n, s, a);
+    return;
+  }
+#endif
+  for (int l = 0; l < 4; ++l) {
+    s[l] = a[l] = 0.0;
+  }
+  for (size_t i = 0; i + 4 <= n; i += 4) {
+    for (size_t l = 0; l < 4; ++l) {
+      double v = y[(i + l) * stride];
+      s[l] += v;
+      a[l] = fabs(v) > a[l] ? fabs(v) : a[l];
+    }
+  }
 }
 
 imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out_x) {
@@ -67,26 +182,14 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
   /* Pass 1: the mean, only to keep X small (its rounding cancels in the second difference), and
    * the largest magnitude, with four accumulators each; a NaN or inf sample makes the total
    * non-finite. */
-  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-  double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
-  size_t i = 0;
-  for (; i + 4 <= n; i += 4) {
-    double y0 = y[i * stride], y1 = y[(i + 1) * stride];
-    double y2 = y[(i + 2) * stride], y3 = y[(i + 3) * stride];
-    s0 += y0;
-    s1 += y1;
-    s2 += y2;
-    s3 += y3;
-    a0 = fabs(y0) > a0 ? fabs(y0) : a0;
-    a1 = fabs(y1) > a1 ? fabs(y1) : a1;
-    a2 = fabs(y2) > a2 ? fabs(y2) : a2;
-    a3 = fabs(y3) > a3 ? fabs(y3) : a3;
-  }
+  double s[4], a[4];
+  phase_scan(y, n, stride, s, a);
+  size_t i = n / 4 * 4;
   for (; i < n; ++i) {
-    s0 += y[i * stride];
-    a0 = fabs(y[i * stride]) > a0 ? fabs(y[i * stride]) : a0;
+    s[0] += y[i * stride];
+    a[0] = fabs(y[i * stride]) > a[0] ? fabs(y[i * stride]) : a[0];
   }
-  double total = (s0 + s1) + (s2 + s3);
+  double total = (s[0] + s[1]) + (s[2] + s[3]);
   if (!isfinite(total)) {
     for (i = 0; i < n; ++i) {
       if (!isfinite(y[i * stride])) {
@@ -96,19 +199,25 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
     return IMU_ERR_VALUE; /* finite samples whose sum overflows */
   }
   /* A NaN compares false and is skipped here, but it already made the total non-finite. */
-  if (fmax(fmax(a0, a1), fmax(a2, a3)) > IMU_ALLAN_MAX_ABS) {
+  if (fmax(fmax(a[0], a[1]), fmax(a[2], a[3])) > IMU_ALLAN_MAX_ABS) {
     return IMU_ERR_VALUE; /* the squared second differences could overflow */
   }
   double c = total / (double)n;
   /* Pass 2: the running sum of y - c. Within a block of IMU_ALLAN_PHASE_BLOCK samples it is a
    * plain running sum from the block's start (short, so its rounding stays far below one ulp of
    * X); the block totals are carried with Neumaier compensation, and X = carried + local. The
-   * running sums of different blocks are independent (each starts at 0), so four blocks are
-   * summed side by side (four dependency chains instead of one) and their locals finished in
-   * block order: the same operations on the same operands as one block at a time. */
+   * running sums of different blocks are independent (each starts at 0), so several blocks are
+   * summed side by side (sixteen in AVX2 lanes, or four dependency chains) and their locals
+   * finished in block order: the same operations on the same operands as one block at a time. */
   double sum = 0.0, comp = 0.0;
   out_x[0] = 0.0;
-  size_t i0 = phase_four_blocks(y, n, stride, c, out_x, &sum, &comp);
+  size_t i0 = 0;
+#if defined(IMU_ALLAN_HAVE_AVX2)
+  if (stride == 1 && simd_avx2()) {
+    i0 = phase_sixteen_blocks_avx2(y, n, c, out_x, &sum, &comp);
+  }
+#endif
+  i0 = phase_four_blocks(y, n, stride, c, out_x, i0, &sum, &comp);
   for (; i0 < n; i0 += IMU_ALLAN_PHASE_BLOCK) {
     size_t i1 = i0 + IMU_ALLAN_PHASE_BLOCK < n ? i0 + IMU_ALLAN_PHASE_BLOCK : n;
     double base = sum + comp, local = 0.0;
@@ -146,11 +255,7 @@ static double tail_sum(const double *a, const double *b, const double *c, size_t
   return s0;
 }
 
-/* IMU_ALLAN_NO_AVX2 (the CMake option IMU_PORTABLE) leaves the AVX2 paths out, so the portable
- * ones are tested on a machine that has AVX2. */
-#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(IMU_ALLAN_NO_AVX2)
-#include <immintrin.h>
-#define IMU_ALLAN_HAVE_AVX2 1
+#if defined(IMU_ALLAN_HAVE_AVX2)
 __attribute__((target("avx2,fma"))) static double sum3_avx2(const double *a, const double *b,
                                                             const double *c, size_t len) {
   const __m256d two = _mm256_set1_pd(2.0);
@@ -279,15 +384,6 @@ static double sum3_portable(const double *a, const double *b, const double *c, s
 #endif
   s[0] = tail_sum(a, b, c, i, len, s[0]);
   return combine16(s);
-}
-
-/* 1 when this CPU runs the AVX2 + FMA kernels. */
-static int simd_avx2(void) {
-#if defined(IMU_ALLAN_HAVE_AVX2)
-  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-#else
-  return 0;
-#endif
 }
 
 static double sum3(const double *a, const double *b, const double *c, size_t len) {
