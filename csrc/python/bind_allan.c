@@ -2,6 +2,7 @@
 #include "bind_common.h"
 
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 #include "imucore/allan.h"
@@ -720,6 +721,111 @@ out:
   return ret;
 }
 
+/* Cluster sizes claimed at a time by allan_from_phase_shared: four share the loads of x[k]. */
+#define SHARED_GROUP 4u
+
+/* Claim up to SHARED_GROUP cluster sizes from the front (or the back, from_end) of the
+ * unclaimed range packed in *cursor (front in the low 32 bits, back in the high 32): the
+ * count claimed (0 when none is left), the first index in *j0. Lock-free: a compare-and-swap
+ * of the whole word, so two threads never claim the same index. */
+static size_t claim_sizes(int64_t *cursor, int from_end, size_t *j0) {
+  uint64_t old = (uint64_t)__atomic_load_n(cursor, __ATOMIC_ACQUIRE);
+  for (;;) {
+    size_t front = (size_t)(old & 0xffffffffu), back = (size_t)(old >> 32);
+    if (front >= back) {
+      return 0;
+    }
+    size_t g = back - front < SHARED_GROUP ? back - front : SHARED_GROUP;
+    size_t nf = from_end ? front : front + g, nb = from_end ? back - g : back;
+    int64_t next = (int64_t)(((uint64_t)nb << 32) | (uint64_t)nf);
+    if (__atomic_compare_exchange_n(cursor, (int64_t *)&old, next, 0, __ATOMIC_ACQ_REL,
+                                    __ATOMIC_ACQUIRE)) {
+      *j0 = from_end ? back - g : front;
+      return g;
+    }
+  }
+}
+
+/* The cursor of allan_from_phase_shared: a writable, 8-byte aligned buffer of one int64. */
+static int get_cursor(PyObject *obj, Py_buffer *view) {
+  if (PyObject_GetBuffer(obj, view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) != 0) {
+    return -1;
+  }
+  if (view->len != 8 || view->itemsize != 8 || (uintptr_t)view->buf % 8 != 0) {
+    PyErr_SetString(PyExc_ValueError,
+                    "cursor: expected a writable, aligned (1,) int64 array (8 bytes)");
+    PyBuffer_Release(view);
+    return -1;
+  }
+  return 0;
+}
+
+/* allan_from_phase_shared(x, m, out_avar, cursor, from_end) -> int: allan_from_phase of the
+ * cluster sizes this thread claims, four at a time, from the front (or the back) of the range
+ * left in cursor, until none is left; GIL released. Two threads calling it with the same
+ * cursor (initially n_m << 32) share the work of m between them, however fast each runs, and
+ * write disjoint parts of out_avar: together the bits of one allan_from_phase call. Returns
+ * how many cluster sizes this call summed. */
+static PyObject *py_allan_from_phase_shared(PyObject *self, PyObject *args) {
+  PyObject *x_obj, *m_obj, *avar_obj, *cursor_obj;
+  int from_end;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OOOOp:allan_from_phase_shared", &x_obj, &m_obj, &avar_obj,
+                        &cursor_obj, &from_end)) {
+    return NULL;
+  }
+  imu_py_array x, avar;
+  avar.held = 0;
+  Py_buffer cursor;
+  cursor.obj = NULL;
+  size_t *m = NULL, n_m = 0, done = 0;
+  PyObject *ret = NULL;
+  if (imu_py_get_array(x_obj, "x", 1, 1, 0, &x) != 0) {
+    return NULL;
+  }
+  if (get_cluster_sizes(m_obj, &m, &n_m) != 0 ||
+      imu_py_get_array(avar_obj, "out_avar", 1, 1, 1, &avar) != 0 ||
+      imu_py_check_shape(&avar, "out_avar", n_m, 0) != 0 || get_cursor(cursor_obj, &cursor) != 0) {
+    goto out;
+  }
+  if (x.rows < 4) {
+    PyErr_Format(PyExc_ValueError, "x: expected at least 4 phase points, got %zu", x.rows);
+    goto out;
+  }
+  size_t n = x.rows - 1;
+  int64_t *word = cursor.buf;
+  uint64_t start = (uint64_t)__atomic_load_n(word, __ATOMIC_ACQUIRE);
+  if (check_cluster_range(m, n_m, n) != 0) {
+    goto out;
+  }
+  if ((start >> 32) > n_m || (start & 0xffffffffu) > (start >> 32)) {
+    PyErr_Format(PyExc_ValueError, "cursor: range %llu..%llu is not within the %zu cluster sizes",
+                 (unsigned long long)(start & 0xffffffffu), (unsigned long long)(start >> 32), n_m);
+    goto out;
+  }
+  imu_status st = IMU_OK;
+  Py_BEGIN_ALLOW_THREADS;
+  size_t j0, g;
+  while (st == IMU_OK && (g = claim_sizes(word, from_end, &j0)) > 0) {
+    st = imu_allan_from_phase_blocked(x.data, n, m + j0, g, avar.data + j0, NULL);
+    done += g;
+  }
+  Py_END_ALLOW_THREADS;
+  if (st != IMU_OK) {
+    imu_py_status_error(st, "imu_allan_from_phase_blocked");
+    goto out;
+  }
+  ret = PyLong_FromSize_t(done);
+out:
+  if (cursor.obj != NULL) {
+    PyBuffer_Release(&cursor);
+  }
+  PyMem_RawFree(m);
+  imu_py_release(&avar);
+  imu_py_release(&x);
+  return ret;
+}
+
 static PyObject *py_allan_edf(PyObject *self, PyObject *args) {
   PyObject *alpha_obj, *m_obj, *out_obj;
   Py_ssize_t n_phase;
@@ -788,6 +894,12 @@ static PyMethodDef allan_methods[] = {
      "allan_from_phase(x, m, out_avar, blocked=True): overlapping AVAR (n_m,) [unit of y\n"
      "squared] of one phase x (n + 1,) from allan_phase at the cluster sizes m (as for\n"
      "allan_overlapping; same bits for any subset of m). The GIL is released while C runs."},
+    {"allan_from_phase_shared", py_allan_from_phase_shared, METH_VARARGS,
+     "allan_from_phase_shared(x, m, out_avar, cursor, from_end) -> int: allan_from_phase of\n"
+     "the cluster sizes this call claims, four at a time, from the front (or the back) of the\n"
+     "range left in cursor ((1,) int64, front | back << 32; n_m << 32 at first), until none is\n"
+     "left: two threads with one cursor share the sums of m, each writing its own part of\n"
+     "out_avar. Returns how many cluster sizes it summed. The GIL is released while C runs."},
     {"allan_stream_ring_len", py_allan_stream_ring_len, METH_VARARGS,
      "allan_stream_ring_len(n, m_max) -> int: doubles of ring a stream needs."},
     {"allan_stream_init", py_allan_stream_init, METH_VARARGS,

@@ -1,6 +1,6 @@
-"""The public Allan call on two cores: the helper thread's share (the long taus' sums, the noise
-identification, the edf) gives the same bits as one thread doing everything, on every path
-(1-d, several axes, a busy helper, bad samples, calls from many threads at once)."""
+"""The public Allan call on two cores: the helper thread's share (the short taus' noise
+identification, the sums it claims) gives the same bits as one thread doing everything, on every
+path (1-d, several axes, a busy helper, bad samples, calls from many threads at once)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from imulab import _core
-from imulab.core import allan, allan_ci
+from imulab.core import allan_ci, allan_parallel
 from imulab.core.allan import AllanResult, allan_deviation, tau_grid
 from imulab.errors import InputError
 
@@ -19,12 +19,12 @@ from imulab.errors import InputError
 @pytest.fixture(autouse=True)
 def two_cores(monkeypatch: pytest.MonkeyPatch) -> None:
     """The two-core path whatever the machine the tests run on."""
-    monkeypatch.setattr(allan, "_cores", lambda: 2)
+    monkeypatch.setattr(allan_parallel, "cores", lambda: 2)
 
 
 def serial(y: np.ndarray, fs: float, taus: str) -> AllanResult:
     """allan_deviation with the helper thread taken: the one-thread path."""
-    with allan._helper_free:
+    with allan_parallel.helper_free:
         return allan_deviation(y, fs, taus)
 
 
@@ -46,29 +46,39 @@ def red_noise(n: int, k: int, seed: int) -> np.ndarray:
 def test_two_cores_give_the_bits_of_one(taus: str, k: int) -> None:
     y = red_noise(190_001, k, seed=k)
     m = tau_grid(y.shape[0], 100.0, taus)
-    assert 0 < allan._split(y.shape[0], m) <= m.size  # the two-core path is the one tested
+    assert (
+        allan_parallel.noise_cut(y.shape[0], m) is not None
+    )  # the two-core path is the one tested
     assert_same(allan_deviation(y, 100.0, taus), serial(y, 100.0, taus))
 
 
-def test_the_split_balances_the_two_shares() -> None:
+@pytest.mark.parametrize("taus", ["octave", "dense"])
+def test_the_identification_is_cut_in_halves(taus: str) -> None:
     n = 190_001
-    m = tau_grid(n, 1.0, "dense")
-    s = allan._split(n, m)
-    sums = (n - 2 * m + 1).astype(float)
+    m = tau_grid(n, 1.0, taus)
+    j = allan_parallel.noise_cut(n, m)
+    assert j is not None and 0 < j < m.size
     points = np.minimum(-(-(n + 1) // m), allan_ci.NOISE_ID_MAX_POINTS)
-    other = allan.NOISE_POINT_COST * points.sum() + allan.EDF_TAU_COST * m.size
-    mine, theirs = sums[:s].sum(), other + sums[s:].sum()
-    assert mine >= theirs > mine - sums[s - 1]  # the first s where this thread has no less
+    noise = allan_parallel.NOISE_POINT_COST * points + allan_parallel.EDF_TAU_COST
+    half = noise.sum() / 2
+    assert noise[:j].sum() >= half > noise[: j - 1].sum()  # the first j with the helper's half
     # short logs stay on one thread: the hand-off would cost more than it saves
-    assert allan._split(1000, tau_grid(1000, 1.0, "octave")) == 0
+    assert allan_parallel.noise_cut(1000, tau_grid(1000, 1.0, "octave")) is None
+    assert allan_parallel.noise_cut(n, m) == j  # cached per grid, the same answer
 
 
-def test_noise_heavy_grids_leave_every_sum_to_this_thread() -> None:
-    # octave taus on 190,001 samples: the identification outweighs all the sums
-    m = tau_grid(190_001, 1.0, "octave")
-    assert allan._split(190_001, m) == m.size
-    y = red_noise(190_001, 1, seed=7)
-    assert_same(allan_deviation(y, 1.0, "octave"), serial(y, 1.0, "octave"))
+def test_this_threads_identification_starts_at_an_identified_tau() -> None:
+    # long taus with fewer than NOISE_ID_MIN_POINTS points take the alpha of the last tau
+    # identified: that tau must be in the same share, whichever thread has it
+    n = 190_001
+    long_taus = np.arange(7_000, 90_000, 2_000)  # 28 .. 3 points each: none identified
+    m = np.concatenate([[2, 4], long_taus])
+    # the helper's half would end after m[1], the last identified tau: cut before it
+    assert allan_parallel.noise_cut(n, m) == 1
+    y = red_noise(n, 1, seed=5)
+    got, want = allan_deviation(y, 1.0, m.astype(float)), serial(y, 1.0, m.astype(float))
+    assert_same(got, want)
+    assert (got.alpha[2:] == got.alpha[1]).all() and any("carried over" in t for t in got.notes)
 
 
 def test_bad_sample_found_by_the_phase_build_names_the_row() -> None:
@@ -93,8 +103,8 @@ def test_concurrent_callers_share_one_helper() -> None:
         results = list(pool.map(call, range(6)))
     for got, want in zip(results, expected, strict=True):
         assert_same(got, want)
-    assert allan._helper_free.acquire(blocking=False)  # released after every call
-    allan._helper_free.release()
+    assert allan_parallel.helper_free.acquire(blocking=False)  # released after every call
+    allan_parallel.helper_free.release()
 
 
 def test_from_phase_binding_equals_the_whole_call_on_any_subset() -> None:
@@ -118,3 +128,58 @@ def test_from_phase_binding_equals_the_whole_call_on_any_subset() -> None:
     bad[7] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         _core.allan_phase(bad, phase)
+
+
+def shared_sums(phase: np.ndarray, m: np.ndarray, cursor: np.ndarray) -> tuple[np.ndarray, int]:
+    """allan_from_phase_shared from both ends at once on two threads: AVAR and how many taus
+    the helper summed."""
+    out = np.full(m.size, np.nan)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        theirs = pool.submit(_core.allan_from_phase_shared, phase, m, out, cursor, True)
+        mine = _core.allan_from_phase_shared(phase, m, out, cursor, False)
+        done = theirs.result()
+    assert mine + done == m.size  # every tau claimed once
+    return out, done
+
+
+def test_shared_sums_claim_every_tau_once_and_give_the_bits_of_one_call() -> None:
+    y = red_noise(100_001, 1, seed=13)
+    phase = np.empty((1, y.size + 1))
+    _core.allan_phase(y, phase)
+    m = tau_grid(y.size, 1.0, "dense").astype(np.float64)
+    whole = np.empty(m.size)
+    _core.allan_from_phase(phase[0], m, whole)
+    for _ in range(5):  # which thread claims what changes from run to run, the bits do not
+        cursor = np.array([m.size << 32], dtype=np.int64)
+        got, _ = shared_sums(phase[0], m, cursor)
+        np.testing.assert_array_equal(got, whole)
+        assert cursor[0] >> 32 == cursor[0] & 0xFFFFFFFF  # the range is used up
+    # alone, one call claims all; a used-up cursor claims nothing and writes nothing
+    out = np.full(m.size, np.nan)
+    cursor = np.array([m.size << 32], dtype=np.int64)
+    assert _core.allan_from_phase_shared(phase[0], m, out, cursor, True) == m.size
+    np.testing.assert_array_equal(out, whole)
+    out[:] = np.nan
+    assert _core.allan_from_phase_shared(phase[0], m, out, cursor, False) == 0
+    assert np.isnan(out).all()
+    # a cursor over part of the taus sums that part only
+    cursor = np.array([3 | (9 << 32)], dtype=np.int64)
+    assert _core.allan_from_phase_shared(phase[0], m, out, cursor, False) == 6
+    np.testing.assert_array_equal(out[3:9], whole[3:9])
+    assert np.isnan(out[:3]).all() and np.isnan(out[9:]).all()
+
+
+def test_shared_sums_refuse_a_bad_cursor() -> None:
+    y = red_noise(1_001, 1, seed=2)
+    phase = np.empty((1, y.size + 1))
+    _core.allan_phase(y, phase)
+    m, out = np.array([1.0, 2.0, 4.0]), np.empty(3)
+    for bad in (np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int32), b"12345678"):
+        with pytest.raises((ValueError, TypeError, BufferError), match="cursor|writable|read"):
+            _core.allan_from_phase_shared(phase[0], m, out, bad, False)
+    with pytest.raises(ValueError, match=r"cursor: range 0\.\.4 is not within the 3"):
+        _core.allan_from_phase_shared(phase[0], m, out, np.array([4 << 32]), False)
+    with pytest.raises(ValueError, match=r"cursor: range 3\.\.2"):
+        _core.allan_from_phase_shared(phase[0], m, out, np.array([3 | (2 << 32)]), False)
+    with pytest.raises(ValueError, match=r"m\[0\]: 501 exceeds"):
+        _core.allan_from_phase_shared(phase[0], [501], out[:1], np.array([1 << 32]), False)

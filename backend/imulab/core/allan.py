@@ -3,32 +3,23 @@
 The variance runs in C (csrc/src/allan.c, the phase / cumulative-sum form of IEEE Std 952 and
 NIST SP 1065 eq. 14; docs/algorithms.md, "Allan deviation"), and so do the noise identification
 and the edf of the 68.3 % bounds (:mod:`imulab.core.allan_ci`). This module validates the input,
-builds the tau grid, shares a long axis between two cores and assembles the result;
-:mod:`imulab.core.allan_stream` gives the same result bit for bit from chunks of samples read in
-order (a log larger than memory).
+builds the tau grid, runs each axis (on two cores: :mod:`imulab.core.allan_parallel`) and
+assembles the result; :mod:`imulab.core.allan_stream` gives the same result bit for bit from
+chunks of samples read in order (a log larger than memory).
 """
 
 from __future__ import annotations
 
 import functools
 import math
-import os
-import threading
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
 from imulab import _core
-from imulab.core.allan_ci import (
-    NOISE_ID_MAX_POINTS,
-    _scratch_array,
-    chi2_bounds,
-    chi2_factors,
-    edf_c,
-    identify_noise_c,
-)
+from imulab.core import allan_parallel
+from imulab.core.allan_ci import _scratch_array, chi2_bounds, edf_c
 from imulab.errors import InputError
 
 TauSpec = str | np.ndarray | list[float] | tuple[float, ...]  # octave|decade|dense|all or s
@@ -251,57 +242,6 @@ def tau_grid(n: int, fs: float, taus: TauSpec = "octave") -> np.ndarray:
 # --- the public entry ------------------------------------------------------------------------
 
 
-# --- two cores for one call: the sums of the short taus beside everything else ----------------
-
-#: Work of one axis (in second differences, KERNEL_COST each) from which a call uses a second
-#: core: about 1 ms of the kernel; below it the hand-off (~50 us) would not pay.
-PARALLEL_MIN_WORK = 4e6
-#: Cost of one decimated point of the noise identification and of one tau's edf and bounds
-#: factors, in second differences of the kernel, as they run beside the sums (the helper's work
-#: is slower then: timeline of both threads on 190,001 samples, dense grid, the call's total
-#: least at 14 and 27,000; alone each costs ~9 to 12 and 17,000 to 30,000).
-NOISE_POINT_COST = 14.0
-EDF_TAU_COST = 27_000.0
-
-_helper: ThreadPoolExecutor | None = None
-_helper_free = threading.Lock()  # held while the helper thread runs a call's share
-
-
-def _cores() -> int:
-    """CPUs this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
-def _split(n: int, m: np.ndarray) -> int:
-    """s such that the sums of m[:s] (this thread) take about as long as the noise
-    identification, the edf and the sums of m[s:] (the helper); 0 when one core is enough."""
-    sums = (n - 2 * m + 1).astype(np.float64)
-    points = np.minimum(-(-(n + 1) // m), NOISE_ID_MAX_POINTS).astype(np.float64)
-    other = NOISE_POINT_COST * float(points.sum()) + EDF_TAU_COST * m.size
-    if float(sums.sum()) + other < PARALLEL_MIN_WORK or _cores() < 2:
-        return 0
-    # this thread's share A(s) = cumsum(sums)[s - 1]; the helper's B(s) = other + the rest
-    mine = np.cumsum(sums)
-    theirs = other + (mine[-1] - mine)
-    return min(int(np.searchsorted(mine - theirs, 0.0)) + 1, m.size)
-
-
-def _axis_tail(
-    phase: np.ndarray, m: np.ndarray, s: int, n: int, out_avar: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """The helper's share for one axis: AVAR of m[s:] into out_avar (n_tau - s,), then alpha,
-    edf (n_tau,), the bounds' :func:`~imulab.core.allan_ci.chi2_factors` (2, n_tau) and the
-    notes of every tau, from the phase (n + 1,)."""
-    if s < m.size:
-        _core.allan_from_phase(phase, m[s:].astype(np.float64), out_avar)
-    alpha, notes = identify_noise_c(phase, m)
-    edf = edf_c(alpha, m, n + 1)
-    return alpha, edf, chi2_factors(edf), notes
-
-
 def _avar_alpha_edf(
     y: np.ndarray, m: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
@@ -309,18 +249,16 @@ def _avar_alpha_edf(
     (2, n_tau, k) of rate samples y (n,) or (n, k), and the notes; an axis at a time (one
     (n + 1,) phase buffer, this thread's scratch).
 
-    On two or more cores a long axis is shared with a helper thread: this one sums the short
-    taus while the helper sums the long ones, identifies the noise and computes the edf (the
-    same C code on disjoint taus: the same bits as one thread doing all). A NaN / inf or
+    On two or more cores a long axis is shared with a helper thread
+    (:func:`~imulab.core.allan_parallel.axis_shared`):
+    the same C code on disjoint taus, so the same bits as one thread doing all. A NaN / inf or
     beyond-MAX_ABS_SAMPLE sample (found by the C phase build) raises the InputError of
     :func:`_find_bad_sample`.
     """
     n = int(y.shape[0])
     k = 1 if y.ndim == 1 else int(y.shape[1])
-    s = _split(n, m)
-    shared = s > 0 and _helper_free.acquire(blocking=False)
-    s = s if shared else m.size  # alone, this thread sums every tau
-    mf = m.astype(np.float64)
+    j = allan_parallel.noise_cut(n, m)
+    shared = j is not None and allan_parallel.helper_free.acquire(blocking=False)
     avar, edf = np.empty((m.size, k)), np.empty((m.size, k))
     alpha = np.empty((m.size, k), dtype=np.int64)
     factors = np.empty((2, m.size, k))
@@ -329,17 +267,23 @@ def _avar_alpha_edf(
         phase = _scratch_array("phase", n + 1).reshape(1, n + 1)
         for c in range(k):
             _axis_phase(y, c, phase)
-            tail = np.empty(m.size - s)
-            future = _helper_pool().submit(_axis_tail, phase[0], m, s, n, tail) if shared else None
-            head = np.empty(s)
-            _core.allan_from_phase(phase[0], mf[:s], head)
-            share = _axis_tail(phase[0], m, s, n, tail) if future is None else future.result()
-            alpha[:, c], edf[:, c], factors[:, :, c], axis_notes = share
-            avar[:s, c], avar[s:, c] = head, tail
+            col = np.empty(m.size)
+            if shared and j is not None:
+                shares = allan_parallel.axis_shared(phase[0], m, j, n, col)
+            else:  # alone, this thread does every tau
+                _core.allan_from_phase(phase[0], m.astype(np.float64), col)
+                shares = [allan_parallel.noise_share(phase[0], m, n)]
+            lo, axis_notes = 0, []
+            for share in shares:  # in tau order: the helper's m[:j] first
+                hi = lo + share[0].size
+                alpha[lo:hi, c], edf[lo:hi, c], factors[:, lo:hi, c] = share[:3]
+                axis_notes += share[3]
+                lo = hi
+            avar[:, c] = col
             _axis_notes(notes, axis_notes, c, k)
     finally:
         if shared:
-            _helper_free.release()
+            allan_parallel.helper_free.release()
     return avar, (n - 2 * m + 1).astype(np.int64), alpha, edf, factors, notes
 
 
@@ -349,13 +293,6 @@ def _axis_phase(y: np.ndarray, c: int, out: np.ndarray) -> None:
         _core.allan_phase(y, out, column=c)
     except ValueError as exc:
         raise _find_bad_sample(y) or InputError(f"samples: {exc}") from None
-
-
-def _helper_pool() -> ThreadPoolExecutor:
-    global _helper
-    if _helper is None:
-        _helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix="imulab-allan")
-    return _helper
 
 
 def _result(
