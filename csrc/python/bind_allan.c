@@ -4,6 +4,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
+#include <time.h>
 
 #include "imucore/allan.h"
 
@@ -746,7 +747,7 @@ static size_t claim_sizes(int64_t *cursor, int from_end, size_t *j0) {
   }
 }
 
-/* The cursor of allan_from_phase_shared: a writable, 8-byte aligned buffer of one int64. */
+/* The cursor of allan_from_phase_shared (or a flag): a writable, aligned buffer of one int64. */
 static int get_cursor(PyObject *obj, Py_buffer *view) {
   if (PyObject_GetBuffer(obj, view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) != 0) {
     return -1;
@@ -758,6 +759,65 @@ static int get_cursor(PyObject *obj, Py_buffer *view) {
     return -1;
   }
   return 0;
+}
+
+/* Polls of flag_wait between two sleeps once it has spun FLAG_SPINS times (~1 ms). */
+#define FLAG_SPINS (1u << 16)
+
+/* One spin of a busy wait: a hint to the core (and to a hypervisor) that this is one. */
+static void cpu_relax(void) {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#elif defined(__aarch64__)
+  __asm__ __volatile__("yield");
+#endif
+}
+
+/* flag_wait(flag) -> int: wait, GIL released, until the int64 in flag ((1,) int64, as a cursor)
+ * is nonzero, and return it: spinning for about a millisecond (a waiting helper starts within
+ * a microsecond of flag_set instead of the ~0.1 to 0.2 ms of a wake-up from sleep on a VM),
+ * then polling every 20 us. */
+static PyObject *py_flag_wait(PyObject *self, PyObject *args) {
+  PyObject *flag_obj;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "O:flag_wait", &flag_obj)) {
+    return NULL;
+  }
+  Py_buffer flag;
+  if (get_cursor(flag_obj, &flag) != 0) {
+    return NULL;
+  }
+  int64_t *word = flag.buf, v;
+  Py_BEGIN_ALLOW_THREADS;
+  for (size_t spins = 0; (v = __atomic_load_n(word, __ATOMIC_ACQUIRE)) == 0; ++spins) {
+    if (spins < FLAG_SPINS) {
+      cpu_relax();
+    } else {
+      struct timespec nap = {0, 20000};
+      nanosleep(&nap, NULL);
+    }
+  }
+  Py_END_ALLOW_THREADS;
+  PyBuffer_Release(&flag);
+  return PyLong_FromLongLong((long long)v);
+}
+
+/* flag_set(flag, value): store value in the int64 of flag with release order (what this thread
+ * wrote before is seen by a flag_wait that returns it). */
+static PyObject *py_flag_set(PyObject *self, PyObject *args) {
+  PyObject *flag_obj;
+  long long value;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OL:flag_set", &flag_obj, &value)) {
+    return NULL;
+  }
+  Py_buffer flag;
+  if (get_cursor(flag_obj, &flag) != 0) {
+    return NULL;
+  }
+  __atomic_store_n((int64_t *)flag.buf, (int64_t)value, __ATOMIC_RELEASE);
+  PyBuffer_Release(&flag);
+  Py_RETURN_NONE;
 }
 
 /* allan_from_phase_shared(x, m, out_avar, cursor, from_end) -> int: allan_from_phase of the
@@ -900,6 +960,12 @@ static PyMethodDef allan_methods[] = {
      "range left in cursor ((1,) int64, front | back << 32; n_m << 32 at first), until none is\n"
      "left: two threads with one cursor share the sums of m, each writing its own part of\n"
      "out_avar. Returns how many cluster sizes it summed. The GIL is released while C runs."},
+    {"flag_wait", py_flag_wait, METH_VARARGS,
+     "flag_wait(flag) -> int: wait (GIL released, spinning ~1 ms, then polling every 20 us)\n"
+     "until the int64 in flag ((1,) int64) is nonzero; returns it."},
+    {"flag_set", py_flag_set, METH_VARARGS,
+     "flag_set(flag, value): store value in flag's int64 (release order: what this thread\n"
+     "wrote before is seen by the flag_wait that returns it)."},
     {"allan_stream_ring_len", py_allan_stream_ring_len, METH_VARARGS,
      "allan_stream_ring_len(n, m_max) -> int: doubles of ring a stream needs."},
     {"allan_stream_init", py_allan_stream_init, METH_VARARGS,

@@ -5,6 +5,7 @@ path (1-d, several axes, a busy helper, bad samples, calls from many threads at 
 from __future__ import annotations
 
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -183,3 +184,30 @@ def test_shared_sums_refuse_a_bad_cursor() -> None:
         _core.allan_from_phase_shared(phase[0], m, out, np.array([3 | (2 << 32)]), False)
     with pytest.raises(ValueError, match=r"m\[0\]: 501 exceeds"):
         _core.allan_from_phase_shared(phase[0], [501], out[:1], np.array([1 << 32]), False)
+
+
+def test_a_flag_releases_a_waiting_thread_with_its_value() -> None:
+    flag = np.zeros(1, dtype=np.int64)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        waiting = pool.submit(_core.flag_wait, flag)
+        time.sleep(0.05)
+        assert not waiting.done()  # still waiting: the flag is 0
+        _core.flag_set(flag, -1)
+        assert waiting.result(timeout=10) == -1
+    assert flag[0] == -1 and _core.flag_wait(flag) == -1  # set: returns at once
+    with pytest.raises(ValueError, match="cursor"):
+        _core.flag_set(np.zeros(2, dtype=np.int64), 1)
+
+
+def test_a_failed_phase_build_releases_the_waiting_helper() -> None:
+    # the helper is woken before the phase is built and waits for it: a build that raises
+    # must release it (and the call must not return before the helper is done)
+    m = tau_grid(190_001, 1.0, "octave")
+    phase, out = np.empty(190_002), np.empty(m.size)
+
+    def build() -> None:
+        raise InputError("samples: row 7 is NaN")
+
+    with pytest.raises(InputError, match="row 7"):
+        allan_parallel.axis_shared(build, phase, m, 2, 190_001, out)
+    assert allan_parallel._helper_pool().submit(lambda: 1).result(timeout=10) == 1  # free

@@ -266,11 +266,12 @@ def _avar_alpha_edf(
     try:
         phase = _scratch_array("phase", n + 1).reshape(1, n + 1)
         for c in range(k):
-            _axis_phase(y, c, phase)
             col = np.empty(m.size)
             if shared and j is not None:
-                shares = allan_parallel.axis_shared(phase[0], m, j, n, col)
+                build = functools.partial(_axis_phase, y, c, phase)
+                shares = allan_parallel.axis_shared(build, phase[0], m, j, n, col)
             else:  # alone, this thread does every tau
+                _axis_phase(y, c, phase)
                 _core.allan_from_phase(phase[0], m.astype(np.float64), col)
                 shares = [allan_parallel.noise_share(phase[0], m, n)]
             lo, axis_notes = 0, []

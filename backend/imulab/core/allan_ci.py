@@ -25,6 +25,7 @@ from imulab import _core
 CONFIDENCE = 0.683
 _P_LO = 0.5 + CONFIDENCE / 2.0  # 0.8415: chi2 quantile giving the lower variance bound
 _P_HI = 0.5 - CONFIDENCE / 2.0  # 0.1585
+_P_BOTH = np.array([_P_LO, _P_HI])  # both quantiles in one ufunc call
 #: Minimum number of (decimated) phase points for the lag-1 ACF noise identification.
 NOISE_ID_MIN_POINTS = 30
 #: At most this many decimated phase points enter the noise identification (the first ones):
@@ -35,7 +36,8 @@ NOISE_ID_MAX_POINTS = 100_000
 #: buffer costs a page fault per 4 KiB page on first touch, as much as the 190,001-sample OADEV
 #: itself; larger arrays get transparent huge pages from numpy and are allocated per call.
 SCRATCH_MAX_DOUBLES = 1 << 19
-#: Scratch of the noise identification: the decimated points of a group of taus (1 MiB).
+#: Scratch of the noise identification: the decimated points of a group of taus (1 MiB; at
+#: least NOISE_ID_MAX_POINTS, the most one tau keeps).
 NOISE_GROUP_DOUBLES = 1 << 17
 
 
@@ -265,12 +267,11 @@ def chi2_factors(edf: np.ndarray) -> np.ndarray:
     """(2, *edf.shape) variance factors of the 68.3 % bounds: edf / chi2.ppf(0.8415 | 0.1585, edf).
 
     chi2.ppf(p, edf) is 2 gammaincinv(edf / 2, p) (what scipy.stats.chi2 evaluates, bit for
-    bit), called directly to skip the distribution framework's per-call overhead. They depend on
-    the edf alone, so the helper thread of a two-core call computes them beside the sums.
+    bit), called directly (both quantiles in one call) to skip the distribution framework's
+    per-call overhead. They depend on the edf alone, so each thread of a two-core call computes
+    those of its own taus.
     """
-    half = edf / 2.0
-    lo = edf / (2.0 * gammaincinv(half, _P_LO))
-    return np.stack([lo, edf / (2.0 * gammaincinv(half, _P_HI))])
+    return edf / (2.0 * gammaincinv(edf / 2.0, _P_BOTH.reshape((2,) + (1,) * np.ndim(edf))))
 
 
 def chi2_bounds(
@@ -330,9 +331,8 @@ def identify_noise_c(phase: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, list
     alpha : (n_tau,) int64, and the notes of :func:`identify_noise`.
     """
     raw = np.empty(m.size)
-    points = int(np.minimum(-(-phase.size // m), NOISE_ID_MAX_POINTS).sum())
     # groups of taus of about 1 MiB of points: written and read back while still in cache
-    work = _scratch_array("noise", max(NOISE_ID_MAX_POINTS, min(points, NOISE_GROUP_DOUBLES)))
+    work = _scratch_array("noise", NOISE_GROUP_DOUBLES)
     _core.allan_noise_id(
         phase, m.astype(np.float64), raw, NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS, work=work
     )
@@ -341,24 +341,27 @@ def identify_noise_c(phase: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, list
 
 def _carry_over(raw: np.ndarray) -> tuple[np.ndarray, list[str]]:
     """alpha (n_tau,) int64 from raw (float64, NaN = not identifiable): each NaN takes the
-    nearest identified smaller tau's alpha (0 when none), as :func:`identify_noise`."""
-    ok = ~np.isnan(raw)
-    notes: list[str] = []
-    if ok.all():
-        return raw.astype(np.int64), notes
-    if not ok.any():
-        notes.append(
+    nearest identified smaller tau's alpha (0 when none), as :func:`identify_noise`. Plain
+    Python: on a few dozen taus a loop costs less than numpy's per-call overhead."""
+    values = raw.tolist()
+    missing = sum(v != v for v in values)  # v != v: NaN
+    if missing == 0:
+        return raw.astype(np.int64), []
+    if missing == len(values):
+        note = (
             f"noise type not identifiable (fewer than {NOISE_ID_MIN_POINTS} points): "
             "white rate noise (alpha 0) assumed for the confidence bounds"
         )
-        return np.zeros(raw.size, dtype=np.int64), notes
-    last = np.maximum.accumulate(np.where(ok, np.arange(raw.size), -1))
-    filled = np.where(last >= 0, raw[np.maximum(last, 0)], 0.0)
-    notes.append(
-        f"noise type at the {int((~ok).sum())} longest taus (fewer than {NOISE_ID_MIN_POINTS} "
+        return np.zeros(raw.size, dtype=np.int64), [note]
+    alpha, last = [], 0
+    for v in values:
+        last = last if v != v else int(v)
+        alpha.append(last)
+    note = (
+        f"noise type at the {missing} longest taus (fewer than {NOISE_ID_MIN_POINTS} "
         "decimated points) carried over from the longest identified tau"
     )
-    return filled.astype(np.int64), notes
+    return np.array(alpha, dtype=np.int64), [note]
 
 
 def edf_c(alpha: np.ndarray, m: np.ndarray, n_phase: int) -> np.ndarray:

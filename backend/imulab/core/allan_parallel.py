@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import os
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, wait
 
 import numpy as np
@@ -91,27 +92,48 @@ def noise_share(
 
 
 def _helper_share(
-    phase: np.ndarray, m: np.ndarray, j: int, n: int, out_avar: np.ndarray, cursor: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """The helper's share of one axis: :func:`noise_share` of m[:j], then the sums of the
-    longest taus still unclaimed in cursor, into out_avar (n_tau,)."""
+    ready: np.ndarray,
+    phase: np.ndarray,
+    m: np.ndarray,
+    j: int,
+    n: int,
+    out_avar: np.ndarray,
+    cursor: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]] | None:
+    """The helper's share of one axis, once ready says the phase is built (None if the build
+    failed): :func:`noise_share` of m[:j], then the sums of the longest taus still unclaimed
+    in cursor, into out_avar (n_tau,)."""
+    if _core.flag_wait(ready) < 0:
+        return None
     share = noise_share(phase, m[:j], n)
     _core.allan_from_phase_shared(phase, m.astype(np.float64), out_avar, cursor, True)
     return share
 
 
 def axis_shared(
-    phase: np.ndarray, m: np.ndarray, j: int, n: int, out_avar: np.ndarray
+    build: Callable[[], None],
+    phase: np.ndarray,
+    m: np.ndarray,
+    j: int,
+    n: int,
+    out_avar: np.ndarray,
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]]:
-    """AVAR (n_tau,) of one axis into out_avar on two threads, and the noise shares of m[:j]
-    and m[j:] (:func:`noise_share`; empty ones left out): each thread identifies its share
-    first, then claims the sums (this one the shortest taus left, the helper the longest)."""
+    """One axis on two threads: build() writes its phase (n + 1,) into phase, then AVAR
+    (n_tau,) goes into out_avar; returns the noise shares of m[:j] and m[j:]
+    (:func:`noise_share`; empty ones left out). The helper is woken first, so its wake-up
+    (0.1 to 0.2 ms on a VM) passes while the phase is built, and waits for it spinning; then
+    each thread identifies its share and claims the sums (this one the shortest taus left, the
+    helper the longest)."""
+    ready = np.zeros(1, dtype=np.int64)  # 1: the phase is built; -1: its build failed
     cursor = np.array([m.size << 32], dtype=np.int64)  # unclaimed taus: front 0, back m.size
-    future = _helper_pool().submit(_helper_share, phase, m, j, n, out_avar, cursor)
+    future = _helper_pool().submit(_helper_share, ready, phase, m, j, n, out_avar, cursor)
     try:
+        build()
+        _core.flag_set(ready, 1)
         mine = noise_share(phase, m[j:], n) if j < m.size else None
         _core.allan_from_phase_shared(phase, m.astype(np.float64), out_avar, cursor, False)
     except BaseException:
+        _core.flag_set(ready, -1)  # a helper still waiting gives up
         wait([future])  # the helper reads the caller's phase buffer: let it finish first
         raise
     theirs = future.result()
