@@ -747,12 +747,25 @@ static size_t claim_sizes(int64_t *cursor, int from_end, size_t *j0) {
   }
 }
 
+/* 1 when a buffer format is a signed 8-byte integer ('q', or 'l' where long is 8 bytes), with
+ * or without a byte-order prefix. */
+static int is_int64_format(const char *format) {
+  if (format == NULL) {
+    return 0;
+  }
+  if (*format == '@' || *format == '=' || *format == '<' || *format == '>' || *format == '!') {
+    ++format;
+  }
+  return strcmp(format, "q") == 0 || (strcmp(format, "l") == 0 && sizeof(long) == 8);
+}
+
 /* The cursor of allan_from_phase_shared (or a flag): a writable, aligned buffer of one int64. */
 static int get_cursor(PyObject *obj, Py_buffer *view) {
-  if (PyObject_GetBuffer(obj, view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) != 0) {
+  if (PyObject_GetBuffer(obj, view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) != 0) {
     return -1;
   }
-  if (view->len != 8 || view->itemsize != 8 || (uintptr_t)view->buf % 8 != 0) {
+  if (view->len != 8 || view->itemsize != 8 || !is_int64_format(view->format) ||
+      (uintptr_t)view->buf % 8 != 0) {
     PyErr_SetString(PyExc_ValueError,
                     "cursor: expected a writable, aligned (1,) int64 array (8 bytes)");
     PyBuffer_Release(view);

@@ -175,7 +175,13 @@ def test_shared_sums_refuse_a_bad_cursor() -> None:
     phase = np.empty((1, y.size + 1))
     _core.allan_phase(y, phase)
     m, out = np.array([1.0, 2.0, 4.0]), np.empty(3)
-    for bad in (np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int32), b"12345678"):
+    for bad in (
+        np.zeros(2, dtype=np.int64),
+        np.zeros(2, dtype=np.int32),  # 8 bytes, not one int64
+        np.zeros(1, dtype=np.float64),  # 8 bytes, not an integer
+        np.zeros(1, dtype=np.uint64),
+        b"12345678",  # read-only
+    ):
         with pytest.raises((ValueError, TypeError, BufferError), match="cursor|writable|read"):
             _core.allan_from_phase_shared(phase[0], m, out, bad, False)
     with pytest.raises(ValueError, match=r"cursor: range 0\.\.4 is not within the 3"):
