@@ -725,15 +725,16 @@ out:
 /* Cluster sizes claimed at a time by allan_from_phase_shared: four share the loads of x[k]. */
 #define SHARED_GROUP 4u
 
-/* Claim up to SHARED_GROUP cluster sizes from the front (or the back, from_end) of the
- * unclaimed range packed in *cursor (front in the low 32 bits, back in the high 32): the
- * count claimed (0 when none is left), the first index in *j0. Lock-free: a compare-and-swap
- * of the whole word, so two threads never claim the same index. */
-static size_t claim_sizes(int64_t *cursor, int from_end, size_t *j0) {
+/* Claim up to SHARED_GROUP of the n_m cluster sizes from the front (or the back, from_end) of
+ * the unclaimed range packed in *cursor (front in the low 32 bits, back in the high 32): the
+ * count claimed (0 when none is left, or when the word no longer holds a range within n_m),
+ * the first index in *j0. Lock-free: a compare-and-swap of the whole word, so two threads
+ * never claim the same index. */
+static size_t claim_sizes(int64_t *cursor, size_t n_m, int from_end, size_t *j0) {
   uint64_t old = (uint64_t)__atomic_load_n(cursor, __ATOMIC_ACQUIRE);
   for (;;) {
     size_t front = (size_t)(old & 0xffffffffu), back = (size_t)(old >> 32);
-    if (front >= back) {
+    if (front >= back || back > n_m) {
       return 0;
     }
     size_t g = back - front < SHARED_GROUP ? back - front : SHARED_GROUP;
@@ -747,13 +748,13 @@ static size_t claim_sizes(int64_t *cursor, int from_end, size_t *j0) {
   }
 }
 
-/* 1 when a buffer format is a signed 8-byte integer ('q', or 'l' where long is 8 bytes), with
- * or without a byte-order prefix. */
+/* 1 when a buffer format is a signed 8-byte integer in the host's byte order ('q', or 'l' where
+ * long is 8 bytes; no prefix, '@' or '='): what the atomics read. */
 static int is_int64_format(const char *format) {
   if (format == NULL) {
     return 0;
   }
-  if (*format == '@' || *format == '=' || *format == '<' || *format == '>' || *format == '!') {
+  if (*format == '@' || *format == '=') {
     ++format;
   }
   return strcmp(format, "q") == 0 || (strcmp(format, "l") == 0 && sizeof(long) == 8);
@@ -871,6 +872,11 @@ static PyObject *py_allan_from_phase_shared(PyObject *self, PyObject *args) {
   if (check_cluster_range(m, n_m, n) != 0) {
     goto out;
   }
+  if (n_m > 0xffffffffu) {
+    PyErr_Format(PyExc_ValueError, "m: %zu cluster sizes, more than a cursor holds (2^32 - 1)",
+                 n_m);
+    goto out;
+  }
   if ((start >> 32) > n_m || (start & 0xffffffffu) > (start >> 32)) {
     PyErr_Format(PyExc_ValueError, "cursor: range %llu..%llu is not within the %zu cluster sizes",
                  (unsigned long long)(start & 0xffffffffu), (unsigned long long)(start >> 32), n_m);
@@ -879,7 +885,7 @@ static PyObject *py_allan_from_phase_shared(PyObject *self, PyObject *args) {
   imu_status st = IMU_OK;
   Py_BEGIN_ALLOW_THREADS;
   size_t j0, g;
-  while (st == IMU_OK && (g = claim_sizes(word, from_end, &j0)) > 0) {
+  while (st == IMU_OK && (g = claim_sizes(word, n_m, from_end, &j0)) > 0) {
     st = imu_allan_from_phase_blocked(x.data, n, m + j0, g, avar.data + j0, NULL);
     done += g;
   }

@@ -132,6 +132,17 @@ def test_strided_column_equals_contiguous_copy() -> None:
         np.testing.assert_array_equal(both[:, j], single)
 
 
+@pytest.mark.parametrize("n", [3, 4, 63, 64, 65, 1023, 1024, 1025, 1279, 2305, 17_000])
+def test_phase_of_a_strided_column_equals_its_contiguous_copy(n: int) -> None:
+    # a column of (n, 3) takes the scalar block sums, its contiguous copy the AVX2 lanes
+    # (sixteen blocks at a time, then four, then one): the same bits at every tail length
+    y = np.random.default_rng(n).standard_normal((n, 3)) * 40.0 + 3.0
+    strided, contiguous = np.empty((1, n + 1)), np.empty((1, n + 1))
+    _core.allan_phase(y, strided, column=1)
+    _core.allan_phase(np.ascontiguousarray(y[:, 1]), contiguous)
+    np.testing.assert_array_equal(strided, contiguous)
+
+
 def test_phase_input_equals_rate_input() -> None:
     rng = np.random.default_rng(2)
     y = rng.standard_normal(5000)

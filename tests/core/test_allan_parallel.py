@@ -4,6 +4,7 @@ path (1-d, several axes, a busy helper, bad samples, calls from many threads at 
 
 from __future__ import annotations
 
+import multiprocessing
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -180,6 +181,7 @@ def test_shared_sums_refuse_a_bad_cursor() -> None:
         np.zeros(2, dtype=np.int32),  # 8 bytes, not one int64
         np.zeros(1, dtype=np.float64),  # 8 bytes, not an integer
         np.zeros(1, dtype=np.uint64),
+        np.zeros(1, dtype=">i8"),  # not the host's byte order (the atomics would misread it)
         b"12345678",  # read-only
     ):
         with pytest.raises((ValueError, TypeError, BufferError), match="cursor|writable|read"):
@@ -217,3 +219,49 @@ def test_a_failed_phase_build_releases_the_waiting_helper() -> None:
     with pytest.raises(InputError, match="row 7"):
         allan_parallel.axis_shared(build, phase, m, 2, 190_001, out)
     assert allan_parallel._helper_pool().submit(lambda: 1).result(timeout=10) == 1  # free
+
+
+def test_a_raise_after_the_build_waits_for_the_helper(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the caller fails after the phase is built (here: in its noise share) while the helper is
+    # still at work on the caller's phase buffer: the call must not return before it is done
+    m = tau_grid(190_001, 1.0, "octave")
+    y = red_noise(190_001, 1, seed=9)
+    phase, out = np.empty((1, 190_002)), np.empty(m.size)
+    main = threading.current_thread()
+    helper_started = threading.Event()
+    helper_done: list[float] = []
+    real = allan_parallel.noise_share
+
+    def share(ph: np.ndarray, mm: np.ndarray, n: int) -> tuple:
+        if threading.current_thread() is main:
+            assert helper_started.wait(10)
+            raise KeyboardInterrupt
+        helper_started.set()
+        time.sleep(0.2)
+        result = real(ph, mm, n)
+        helper_done.append(time.perf_counter())
+        return result
+
+    def build() -> None:
+        _core.allan_phase(y, phase)
+
+    monkeypatch.setattr(allan_parallel, "noise_share", share)
+    with pytest.raises(KeyboardInterrupt):
+        allan_parallel.axis_shared(build, phase[0], m, 2, 190_001, out)
+    raised = time.perf_counter()
+    assert helper_done and helper_done[0] <= raised  # the helper had finished
+
+
+def _dense_adev(y: np.ndarray) -> np.ndarray:
+    return allan_deviation(y, 1.0, "dense").adev
+
+
+def test_a_forked_child_starts_its_own_helper() -> None:
+    # a process forked after a two-core call has no helper thread (threads do not survive a
+    # fork) and may have inherited its lock held: without the at-fork reset the child's first
+    # two-core call would wait for ever
+    y = red_noise(190_001, 1, seed=4)
+    want = _dense_adev(y)  # the helper thread exists now
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        got = pool.apply_async(_dense_adev, (y,)).get(timeout=120)
+    np.testing.assert_array_equal(got, want)

@@ -257,17 +257,19 @@ def _avar_alpha_edf(
     """
     n = int(y.shape[0])
     k = 1 if y.ndim == 1 else int(y.shape[1])
-    j = allan_parallel.noise_cut(n, m)
-    shared = j is not None and allan_parallel.helper_free.acquire(blocking=False)
     avar, edf = np.empty((m.size, k)), np.empty((m.size, k))
     alpha = np.empty((m.size, k), dtype=np.int64)
     factors = np.empty((2, m.size, k))
     notes: list[str] = []
+    phase = _scratch_array("phase", n + 1).reshape(1, n + 1)
+    j = allan_parallel.noise_cut(n, m)
+    helper = allan_parallel.helper_free  # the lock this call may hold (a fork replaces it)
+    if j is not None and not helper.acquire(blocking=False):
+        j = None  # the helper is busy with another caller's axis: alone
     try:
-        phase = _scratch_array("phase", n + 1).reshape(1, n + 1)
         for c in range(k):
             col = np.empty(m.size)
-            if shared and j is not None:
+            if j is not None:
                 build = functools.partial(_axis_phase, y, c, phase)
                 shares = allan_parallel.axis_shared(build, phase[0], m, j, n, col)
             else:  # alone, this thread does every tau
@@ -283,8 +285,8 @@ def _avar_alpha_edf(
             avar[:, c] = col
             _axis_notes(notes, axis_notes, c, k)
     finally:
-        if shared:
-            allan_parallel.helper_free.release()
+        if j is not None:
+            helper.release()
     return avar, (n - 2 * m + 1).astype(np.int64), alpha, edf, factors, notes
 
 

@@ -10,7 +10,7 @@ import functools
 import os
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor, wait
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 
 import numpy as np
 
@@ -23,8 +23,8 @@ from imulab.core.allan_ci import (
     identify_noise_c,
 )
 
-#: Work of one axis (in second differences, KERNEL_COST each) from which a call uses a second
-#: core: about 1 ms of the kernel; below it the hand-off (~50 us) would not pay.
+#: Work of one axis (in second differences of the kernel, ~0.2 ns each) from which a call uses a
+#: second core: about 1 ms; below it the hand-off would not pay.
 PARALLEL_MIN_WORK = 4e6
 #: Cost of one decimated point of the noise identification and of one tau's edf and bounds
 #: factors, in second differences of the kernel (~9 to 12 and 17,000 to 30,000 measured alone
@@ -34,7 +34,7 @@ NOISE_POINT_COST = 14.0
 EDF_TAU_COST = 27_000.0
 
 _helper: ThreadPoolExecutor | None = None
-helper_free = threading.Lock()  # held while the helper thread runs a call's share
+helper_free = threading.Lock()  # held while the helper thread runs a call's share (see fork)
 
 
 def cores() -> int:
@@ -45,40 +45,53 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
+#: Grids of at most this many taus have their plan cached (the key is the grid's bytes; an
+#: all-tau grid, up to 500,000 taus, is planned afresh).
+PLAN_CACHE_TAUS = 4096
+
+
 def _tau_costs(n: int, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Per tau (n_tau,): the sums' work (second differences), the noise share's work (points
     identified, edf and bounds factors, in the same unit) and how many taus lead with enough
-    points to be identified (the others take their alpha from the last of those)."""
+    points to be identified (with m increasing, the rest take their alpha from the last of
+    those)."""
     sums = (n - 2 * m + 1).astype(np.float64)
     points = np.minimum(-(-(n + 1) // m), NOISE_ID_MAX_POINTS)
     noise = NOISE_POINT_COST * points.astype(np.float64) + EDF_TAU_COST
-    return sums, noise, int(np.count_nonzero(points >= NOISE_ID_MIN_POINTS))
+    ok = points >= NOISE_ID_MIN_POINTS
+    return sums, noise, m.size if ok.all() else int(np.argmin(ok))
 
 
-@functools.lru_cache(maxsize=64)
-def plan(n: int, m_bytes: bytes) -> int | None:
-    """Where the taus (int64 bytes of m) on n samples are cut for two cores: the helper
-    identifies the noise of m[:j], this thread that of m[j:] (about half the work each, this
-    share starting at an identified tau so each carries its own alphas over); the sums are then
-    claimed four taus at a time by whichever thread is free (:func:`axis_shared`). None when
-    one core is enough (short logs: the hand-off would cost more than it saves).
+def plan(n: int, m: np.ndarray) -> int | None:
+    """Where the taus m (n_tau,) int64 on n samples are cut for two cores: the helper
+    identifies the noise of m[:j], this thread that of m[j:] (about half the work each, the
+    cut within the leading identified taus, so each share starts at an identified tau and
+    carries its own alphas over); the sums are then claimed four taus at a time by whichever
+    thread is free (:func:`axis_shared`). None when one core is enough (short logs: the
+    hand-off would cost more than it saves).
     """
-    m = np.frombuffer(m_bytes, dtype=np.int64)
-    sums, noise, identifiable = _tau_costs(n, m)
+    sums, noise, identified = _tau_costs(n, m)
     half = 0.5 * float(noise.sum())
     if float(sums.sum()) + 2.0 * half < PARALLEL_MIN_WORK:
         return None
-    if identifiable < 2:  # no identified tau to start this thread's share: the helper's all
+    if identified < 2:  # no identified tau to start this thread's share: the helper's all
         return m.size
     j = int(np.searchsorted(np.cumsum(noise), half)) + 1  # first j with the helper's >= half
-    return min(j, identifiable - 1)
+    return min(j, identified - 1)
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_plan(n: int, m_bytes: bytes) -> int | None:
+    return plan(n, np.frombuffer(m_bytes, dtype=np.int64))
 
 
 def noise_cut(n: int, m: np.ndarray) -> int | None:
-    """:func:`plan` of the cluster sizes m (n_tau,) int64 (cached per grid); None on one CPU."""
+    """:func:`plan` of the cluster sizes m (n_tau,) int64 (cached per grid up to
+    PLAN_CACHE_TAUS taus); None on one CPU."""
     if cores() < 2:
         return None
-    return plan(n, np.ascontiguousarray(m, dtype=np.int64).tobytes())
+    m64 = np.ascontiguousarray(m, dtype=np.int64)
+    return _cached_plan(n, m64.tobytes()) if m64.size <= PLAN_CACHE_TAUS else plan(n, m64)
 
 
 def noise_share(
@@ -91,22 +104,28 @@ def noise_share(
     return alpha, edf, chi2_factors(edf), notes
 
 
+#: Values of the ready flag: the phase is built / its build failed (flag_wait waits for
+#: either; 0 is "not yet").
+PHASE_BUILT, BUILD_FAILED = 1, -1
+
+
 def _helper_share(
     ready: np.ndarray,
     phase: np.ndarray,
     m: np.ndarray,
+    mf: np.ndarray,
     j: int,
     n: int,
     out_avar: np.ndarray,
     cursor: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]] | None:
-    """The helper's share of one axis, once ready says the phase is built (None if the build
+    """The helper's share of one axis, once ready says the phase is built (None if its build
     failed): :func:`noise_share` of m[:j], then the sums of the longest taus still unclaimed
-    in cursor, into out_avar (n_tau,)."""
-    if _core.flag_wait(ready) < 0:
+    in cursor, into out_avar (n_tau,); mf is m as float64."""
+    if _core.flag_wait(ready) == BUILD_FAILED:
         return None
     share = noise_share(phase, m[:j], n)
-    _core.allan_from_phase_shared(phase, m.astype(np.float64), out_avar, cursor, True)
+    _core.allan_from_phase_shared(phase, mf, out_avar, cursor, True)
     return share
 
 
@@ -123,21 +142,37 @@ def axis_shared(
     (:func:`noise_share`; empty ones left out). The helper is woken first, so its wake-up
     (0.1 to 0.2 ms on a VM) passes while the phase is built, and waits for it spinning; then
     each thread identifies its share and claims the sums (this one the shortest taus left, the
-    helper the longest)."""
-    ready = np.zeros(1, dtype=np.int64)  # 1: the phase is built; -1: its build failed
+    helper the longest). Whatever is raised here (a bad sample, KeyboardInterrupt), the helper
+    is released and waited for before it propagates: it reads the caller's phase buffer."""
+    mf = m.astype(np.float64)
+    ready = np.zeros(1, dtype=np.int64)
     cursor = np.array([m.size << 32], dtype=np.int64)  # unclaimed taus: front 0, back m.size
-    future = _helper_pool().submit(_helper_share, ready, phase, m, j, n, out_avar, cursor)
+    future: Future[tuple[np.ndarray, np.ndarray, np.ndarray, list[str]] | None] | None = None
     try:
+        future = _helper_pool().submit(_helper_share, ready, phase, m, mf, j, n, out_avar, cursor)
         build()
-        _core.flag_set(ready, 1)
+        _core.flag_set(ready, PHASE_BUILT)
         mine = noise_share(phase, m[j:], n) if j < m.size else None
-        _core.allan_from_phase_shared(phase, m.astype(np.float64), out_avar, cursor, False)
+        _core.allan_from_phase_shared(phase, mf, out_avar, cursor, False)
+        theirs = future.result()
     except BaseException:
-        _core.flag_set(ready, -1)  # a helper still waiting gives up
-        wait([future])  # the helper reads the caller's phase buffer: let it finish first
+        _core.flag_set(ready, BUILD_FAILED)  # a helper still waiting gives up
+        _core.flag_set(cursor, 0)  # one summing claims no more taus
+        if future is not None:
+            wait([future])
         raise
-    theirs = future.result()
     return [share for share in (theirs, mine) if share is not None and share[0].size > 0]
+
+
+def _forget_helper() -> None:
+    """In a forked child: the parent's helper thread is not there, and the lock may have been
+    held by a thread that is gone; start afresh."""
+    global _helper, helper_free
+    _helper = None
+    helper_free = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_helper)
 
 
 def _helper_pool() -> ThreadPoolExecutor:
