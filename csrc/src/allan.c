@@ -152,14 +152,16 @@ __attribute__((target("avx2,fma"))) static void phase_scan_avx2(const double *y,
 #endif
 
 /* Pass 1 of imu_allan_phase: the four sums and largest magnitudes of the samples i = l mod 4
- * below 4 floor(n / 4) (accumulator l). */
-static void phase_scan(const double *y, size_t n, size_t stride, double s[4], double a[4]) {
+ * below 4 floor(n / 4) (accumulator l); vector (stride 1 on an AVX2 CPU) or scalar. */
+static void phase_scan(int vector, const double *y, size_t n, size_t stride, double s[4],
+                       double a[4]) {
 #if defined(IMU_ALLAN_HAVE_AVX2)
-  if (stride == 1 && simd_avx2()) {
+  if (vector) {
     phase_scan_avx2(y, n, s, a);
     return;
   }
 #endif
+  (void)vector;
   for (int l = 0; l < 4; ++l) {
     s[l] = a[l] = 0.0;
   }
@@ -182,8 +184,9 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
   /* Pass 1: the mean, only to keep X small (its rounding cancels in the second difference), and
    * the largest magnitude, with four accumulators each; a NaN or inf sample makes the total
    * non-finite. */
+  const int vector = stride == 1 && simd_avx2(); /* the AVX2 paths of both passes */
   double s[4], a[4];
-  phase_scan(y, n, stride, s, a);
+  phase_scan(vector, y, n, stride, s, a);
   size_t i = n / 4 * 4;
   for (; i < n; ++i) {
     s[0] += y[i * stride];
@@ -213,7 +216,7 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
   out_x[0] = 0.0;
   size_t i0 = 0;
 #if defined(IMU_ALLAN_HAVE_AVX2)
-  if (stride == 1 && simd_avx2()) {
+  if (vector) {
     i0 = phase_sixteen_blocks_avx2(y, n, c, out_x, &sum, &comp);
   }
 #endif

@@ -36,9 +36,10 @@ NOISE_ID_MAX_POINTS = 100_000
 #: buffer costs a page fault per 4 KiB page on first touch, as much as the 190,001-sample OADEV
 #: itself; larger arrays get transparent huge pages from numpy and are allocated per call.
 SCRATCH_MAX_DOUBLES = 1 << 19
-#: Scratch of the noise identification: the decimated points of a group of taus (1 MiB; at
-#: least NOISE_ID_MAX_POINTS, the most one tau keeps).
+#: Scratch of the noise identification: the decimated points of a group of taus (1 MiB).
 NOISE_GROUP_DOUBLES = 1 << 17
+#: Its size: never below NOISE_ID_MAX_POINTS, the most one tau keeps.
+_NOISE_WORK_DOUBLES = max(NOISE_GROUP_DOUBLES, NOISE_ID_MAX_POINTS)
 
 
 # --- noise identification (Riley's lag-1 ACF) -------------------------------------------------
@@ -332,7 +333,7 @@ def identify_noise_c(phase: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, list
     """
     raw = np.empty(m.size)
     # groups of taus of about 1 MiB of points: written and read back while still in cache
-    work = _scratch_array("noise", NOISE_GROUP_DOUBLES)
+    work = _scratch_array("noise", _NOISE_WORK_DOUBLES)
     _core.allan_noise_id(
         phase, m.astype(np.float64), raw, NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS, work=work
     )
