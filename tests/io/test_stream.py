@@ -14,6 +14,7 @@ import zlib
 from collections.abc import Callable, Iterator
 
 import numpy as np
+import pyarrow as pa
 import pytest
 
 from imulab.core.log import ImuLog
@@ -77,12 +78,28 @@ def test_chunked_log_is_the_whole_text_log(
     monkeypatch: pytest.MonkeyPatch, max_rows: int | None
 ) -> None:
     """With a row limit the triads are filled into arrays allocated at the limit, without one
-    chunk blocks are joined: both give the whole-text log."""
+    into arrays that double as they fill (3,000 rows: twice from 1,024): both give the
+    whole-text log."""
     data = _csv()
     whole, chunked = _both(monkeypatch, lambda: load(data, filename="x.csv", max_rows=max_rows))
     _assert_same(whole, chunked)
     assert isinstance(chunked, ImuLog) and chunked.n == 3000
     assert chunked.acc is not None and chunked.acc.flags.c_contiguous
+
+
+def test_stacks_grow_to_the_rows_added() -> None:
+    """Without a row limit the arrays start at FIRST_ROWS and double: the rows come out in
+    order, cut to the rows added, each array C-contiguous and its own."""
+    cols = ("gx", "gy", "gz")
+    stacks = text_format.Stacks([cols], None)
+    rows = np.arange(3 * 5000, dtype=np.float64).reshape(5000, 3)
+    for lo in range(0, 5000, 700):  # 8 tables, the last short
+        part = rows[lo : lo + 700]
+        left = stacks.add(pa.table({c: part[:, j] for j, c in enumerate(cols)} | {"t": part[:, 0]}))
+        assert left.column_names == ["t"]
+    out = stacks.finish()[cols]
+    np.testing.assert_array_equal(out, rows)
+    assert out.flags.c_contiguous and out.flags.owndata
 
 
 @pytest.mark.parametrize("chunk", [4096, 5000, 65536])

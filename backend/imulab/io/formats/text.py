@@ -103,17 +103,34 @@ class Stacks:
 
     Each chunk's columns are copied into place and dropped from its table at once, so a long
     text never holds its parsed columns twice. With a row limit the arrays are allocated at
-    that size up front (``np.empty``: pages are resident only once written) and cut to the
-    rows read at the end; without one, each chunk's block is kept and the blocks are joined at
-    the end, a group at a time.
+    that size up front (``np.empty``: pages are resident only once written); without one they
+    start at four times the first chunk's rows and double when full (a copy of one group at a
+    time; joining per-chunk blocks at the end held the log twice, as glibc kept the freed blocks:
+    1.2 GB instead of 0.8 GB for a 5 M-row file). Either way they are cut to the rows read at
+    the end (a shrink, no copy).
     """
+
+    #: Rows of a group's first array without a row limit, at least (and 4 x the first chunk's).
+    FIRST_ROWS = 1024
 
     def __init__(self, groups: list[tuple[str, ...]], max_rows: int | None) -> None:
         self.groups = groups
         self.capacity = max_rows
         self.arrays: dict[tuple[str, ...], np.ndarray] = {}
-        self.blocks: dict[tuple[str, ...], list[np.ndarray]] = {g: [] for g in groups}
         self.rows = 0
+
+    def _room(self, cols: tuple[str, ...], m: int) -> np.ndarray:
+        """The array of group cols, with room for m more rows."""
+        need = self.rows + m
+        arr = self.arrays.get(cols)
+        if arr is None:
+            size = self.capacity if self.capacity is not None else max(4 * need, self.FIRST_ROWS)
+            arr = self.arrays[cols] = np.empty((size, len(cols)))
+        elif need > arr.shape[0]:  # no row limit: doubled (np.empty: no zero fill)
+            grown = np.empty((max(need, 2 * arr.shape[0]), len(cols)))
+            grown[: self.rows] = arr[: self.rows]
+            arr = self.arrays[cols] = grown
+        return arr
 
     def add(self, table: pa.Table) -> pa.Table:
         """Copy the groups' columns of ``table`` in; the table without them."""
@@ -121,15 +138,7 @@ class Stacks:
         if self.capacity is not None and self.rows + m > self.capacity:
             return table  # over the row limit: the caller refuses the file
         for cols in self.groups:
-            if self.capacity is None:
-                block = np.empty((m, len(cols)))
-                self.blocks[cols].append(block)
-                fill_columns(block, table, cols, 0)
-            else:
-                arr = self.arrays.get(cols)
-                if arr is None:
-                    arr = self.arrays[cols] = np.empty((self.capacity, len(cols)))
-                fill_columns(arr, table, cols, self.rows)
+            fill_columns(self._room(cols, m), table, cols, self.rows)
             table = table.drop_columns(list(cols))
         self.rows += m
         return table
@@ -138,16 +147,11 @@ class Stacks:
         """The arrays, each of the rows added (C-contiguous, owning their data)."""
         out: dict[tuple[str, ...], np.ndarray] = {}
         for cols in self.groups:
-            if self.capacity is None:
-                blocks = self.blocks.pop(cols)
-                out[cols] = np.concatenate(blocks) if blocks else np.empty((0, len(cols)))
-                blocks.clear()
-            else:
-                arr = self.arrays.pop(cols, None)
-                if arr is None:
-                    arr = np.empty((0, len(cols)))
-                arr.resize((self.rows, len(cols)), refcheck=False)  # shrinks: no copy
-                out[cols] = arr
+            arr = self.arrays.pop(cols, None)
+            if arr is None:
+                arr = np.empty((0, len(cols)))
+            arr.resize((self.rows, len(cols)), refcheck=False)  # shrinks: no copy
+            out[cols] = arr
         return out
 
 
