@@ -206,3 +206,18 @@ def test_motion_index_separates_static_from_moving_logs():
     assert motion_note(static) is None
     note = motion_note(moving)
     assert note is not None and "moves" in note and motion_index(moving) > MOTION_INDEX_LIMIT
+
+
+@pytest.mark.parametrize("n", [3, 1000, 4096, 4097, 10_001])
+def test_motion_index_parts_match_their_numpy_forms(n: int) -> None:
+    """Oracles: the blockwise standard deviation (BLAS column sums, blocks of 4,096 rows here)
+    is numpy's std over axis 0, and the white-noise variance is the textbook
+    (1.4826 MAD)^2 / 6 with numpy's medians over axis 0, exactly."""
+    from imulab.core.noise_floor import _blockwise_std, _white_variance
+
+    rng = np.random.default_rng(n)
+    y = 9.81 + 0.01 * rng.standard_normal((n, 3))  # an offset far above the spread
+    np.testing.assert_allclose(_blockwise_std(y, block=4096), y.std(axis=0), rtol=1e-9)
+    d2 = np.diff(y, n=2, axis=0)
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    np.testing.assert_array_equal(_white_variance(d2), (1.4826 * mad) ** 2 / 6.0)

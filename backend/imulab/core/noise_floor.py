@@ -33,8 +33,24 @@ def second_difference_noise(samples: np.ndarray) -> np.ndarray:
 def _white_variance(d2: np.ndarray) -> np.ndarray:
     """(k,) white-noise variance per sample from second differences d2 (m, k): the robust
     (1.4826 MAD)^2 of d2 over the 6 sigma^2 a second difference of white noise has."""
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
-    return (1.4826 * mad) ** 2 / 6.0
+    rows = np.ascontiguousarray(np.asarray(d2, dtype=np.float64).T)  # (k, m): one row per axis
+    rows -= _median_rows(rows)[:, None]
+    np.abs(rows, out=rows)
+    return np.asarray((1.4826 * _median_rows(rows)) ** 2 / 6.0)
+
+
+def _median_rows(rows: np.ndarray) -> np.ndarray:
+    """``np.median(rows, axis=1)`` of rows (k, m), the same values, from one partition of the
+    (k, m) array (numpy's median also partitions the largest value in for its NaN check: 4.3 ms
+    against 15 ms a million values, measured); rows holding a NaN or inf go to numpy's median."""
+    m = rows.shape[1]
+    if m == 0 or not np.isfinite(rows).all():
+        return np.asarray(np.median(rows, axis=1))
+    half = m // 2
+    part = np.partition(rows, half, axis=1)
+    if m % 2:
+        return np.asarray(part[:, half])
+    return np.asarray((part[:, :half].max(axis=1) + part[:, half]) / 2.0)
 
 
 #: ``motion_index`` above this means the log moves: its Allan deviation shows the motion.
@@ -56,11 +72,24 @@ def _spread_blocks(y: np.ndarray) -> list[np.ndarray]:
 
 
 def _blockwise_std(y: np.ndarray, block: int = 1 << 18) -> np.ndarray:
-    """``y.std(axis=0)`` (population) in two passes over blocks of rows (small temporaries)."""
+    """``y.std(axis=0)`` (population) of y (n, k) in two passes over blocks of rows (small
+    temporaries), each block's column sums one BLAS matrix-vector product: numpy's sum over
+    axis 0 of a narrow C-contiguous array is ~15x slower (20 M x 3 samples: 1.1 s -> 0.1 s)."""
     n = y.shape[0]
-    mean = sum(y[i : i + block].sum(axis=0) for i in range(0, n, block)) / n
-    sq = sum(((y[i : i + block] - mean) ** 2).sum(axis=0) for i in range(0, n, block))
-    return np.sqrt(np.asarray(sq) / n)
+    ones = np.ones(min(block, n))
+    total = np.zeros(y.shape[1])
+    for i in range(0, n, block):
+        part = y[i : i + block]
+        total += ones[: part.shape[0]] @ part
+    mean = total / n
+    sq = np.zeros(y.shape[1])
+    work = np.empty((ones.size, y.shape[1]))
+    for i in range(0, n, block):
+        part = y[i : i + block]
+        dev = np.subtract(part, mean, out=work[: part.shape[0]])
+        np.square(dev, out=dev)
+        sq += ones[: dev.shape[0]] @ dev
+    return np.asarray(np.sqrt(sq / n))
 
 
 def motion_index(samples: Any) -> float:
@@ -82,13 +111,12 @@ def motion_index(samples: Any) -> float:
     """
     y = np.asarray(samples, dtype=np.float64)
     y = y.reshape(y.shape[0], -1)
-    long = y.shape[0] > MOTION_SAMPLES  # the noise floor from blocks spread over the log
     d2 = np.concatenate([np.diff(b, n=2, axis=0) for b in _spread_blocks(y)])
     floor = np.sqrt(_white_variance(d2))  # as second_difference_noise
     # a coarsely quantized axis can have a zero median second difference: use its RMS instead
     rms = np.sqrt(np.mean(d2**2, axis=0) / 6.0)
     floor = np.where(floor > 0, floor, rms)
-    spread = _blockwise_std(y) if long else y.std(axis=0)
+    spread = _blockwise_std(y)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(floor > 0, spread / floor, np.where(spread > 0, np.inf, 0.0))
     return float(np.max(ratio))
