@@ -48,11 +48,17 @@ class Overview:
 
     @classmethod
     def build(cls, t: np.ndarray, y: np.ndarray) -> Overview:
+        """The levels of t, y (n,): the finest from the samples, each coarser one from the
+        extremes of the finer (a bucket of 1,024 is 16 of 64: the same indices, read from
+        1/32 of the samples)."""
         levels = []
-        for bucket in OVERVIEW_BUCKETS:
-            idx = overview_indices(y, bucket)
+        finer: tuple[int, np.ndarray, np.ndarray] | None = None
+        for bucket in sorted(OVERVIEW_BUCKETS):
+            lo, hi = _bucket_extremes(y, bucket, finer)
+            idx = _merged(lo, hi, y, bucket)
             levels.append((bucket, idx, np.ascontiguousarray(t[idx]), np.ascontiguousarray(y[idx])))
-        return cls(tuple(levels))
+            finer = (bucket, lo, hi)
+        return cls(tuple(sorted(levels, key=lambda level: -level[0])))
 
     @classmethod
     def stream(cls, chunks: Iterable[tuple[np.ndarray, np.ndarray]]) -> Overview | None:
@@ -125,17 +131,53 @@ def overview_indices(y: np.ndarray, bucket: int) -> np.ndarray:
 
     Returns
     -------
-    (m,) int64 indices into ``y``, sorted, unique, first and last sample included.
+    (m,) int64 indices into ``y``, sorted, unique, first and last sample included: the same
+    as ``np.unique`` of them all (the buckets are in order, so no sort is needed).
     """
+    lo, hi = _bucket_extremes(y, bucket, None)
+    return _merged(lo, hi, y, bucket)
+
+
+def _bucket_extremes(
+    y: np.ndarray, bucket: int, finer: tuple[int, np.ndarray, np.ndarray] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(argmin, argmax) (n // bucket,) int64 of every whole bucket of y (n,), the first of
+    equal values as np.argmin / np.argmax; from a finer level's (fine bucket, argmin, argmax)
+    when the bucket is a multiple of it (the first finer bucket holding the extreme, then its
+    first index holding it: the same index)."""
+    count = y.shape[0] // bucket
+    if finer is not None and bucket % finer[0] == 0:
+        k = bucket // finer[0]
+        lo_f = finer[1][: count * k].reshape(count, k)
+        hi_f = finer[2][: count * k].reshape(count, k)
+        rows = np.arange(count)
+        lo = lo_f[rows, y[lo_f].argmin(axis=1)]
+        hi = hi_f[rows, y[hi_f].argmax(axis=1)]
+        return lo, hi
+    blocks = y[: count * bucket].reshape(count, bucket)
+    base = np.arange(count, dtype=np.int64) * bucket
+    return base + blocks.argmin(axis=1), base + blocks.argmax(axis=1)
+
+
+def _merged(lo: np.ndarray, hi: np.ndarray, y: np.ndarray, bucket: int) -> np.ndarray:
+    """The sorted unique indices of the first sample, each whole bucket's argmin and argmax
+    (lo, hi), the tail's and the last sample of y (n,): buckets are disjoint and in order, so
+    the pairs ordered within each bucket are already sorted."""
     n = y.shape[0]
-    full = (n // bucket) * bucket
-    blocks = y[:full].reshape(-1, bucket)
-    base = np.arange(blocks.shape[0], dtype=np.int64) * bucket
-    parts = [base + blocks.argmin(axis=1), base + blocks.argmax(axis=1), np.array([0, n - 1])]
-    if full < n:
-        tail = y[full:]
-        parts.append(np.array([full + int(tail.argmin()), full + int(tail.argmax())]))
-    return np.unique(np.concatenate(parts))
+    pairs = np.empty((lo.shape[0], 2), dtype=np.int64)
+    np.minimum(lo, hi, out=pairs[:, 0])
+    np.maximum(lo, hi, out=pairs[:, 1])
+    full = lo.shape[0] * bucket
+    tail = y[full:]
+    parts = [np.zeros(1, dtype=np.int64), pairs.ravel()]
+    if tail.shape[0]:
+        ends = full + np.array([int(tail.argmin()), int(tail.argmax())], dtype=np.int64)
+        parts.append(np.sort(ends))
+    parts.append(np.array([n - 1], dtype=np.int64))
+    idx = np.concatenate(parts)
+    keep = np.ones(idx.shape[0], dtype=bool)
+    np.not_equal(idx[1:], idx[:-1], out=keep[1:])
+    return idx[keep]
 
 
 def decimate(

@@ -1,0 +1,43 @@
+"""The min/max overview levels against their textbook form: np.unique of every bucket's argmin
+and argmax, the tail's and the first and last sample (the levels are built without a sort, the
+coarse one from the fine one's extremes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from imulab.service.window import OVERVIEW_BUCKETS, Overview, overview_indices
+
+
+def _oracle(y: np.ndarray, bucket: int) -> np.ndarray:
+    n = y.shape[0]
+    full = (n // bucket) * bucket
+    blocks = y[:full].reshape(-1, bucket)
+    base = np.arange(blocks.shape[0]) * bucket
+    parts = [base + blocks.argmin(axis=1), base + blocks.argmax(axis=1), np.array([0, n - 1])]
+    if full < n:
+        tail = y[full:]
+        parts.append(np.array([full + int(tail.argmin()), full + int(tail.argmax())]))
+    return np.unique(np.concatenate(parts))
+
+
+@pytest.mark.parametrize("n", [1, 2, 63, 64, 65, 1023, 1024, 1025, 5000, 70_001])
+@pytest.mark.parametrize("kind", ["noise", "ties", "constant"])
+def test_levels_are_the_unique_bucket_extremes(n: int, kind: str) -> None:
+    rng = np.random.default_rng(n)
+    values = {
+        "noise": rng.standard_normal(n),
+        "ties": np.round(rng.standard_normal(n)),  # equal values: the first one is kept
+        "constant": np.zeros(n),
+    }[kind]
+    y = np.column_stack([values, values, values])[:, 1]  # a strided column, as the log's
+    t = np.arange(n) * 0.01
+    levels = Overview.build(t, y).levels
+    assert [level[0] for level in levels] == list(OVERVIEW_BUCKETS)
+    for bucket, idx, tt, yy in levels:
+        want = _oracle(values, bucket)
+        np.testing.assert_array_equal(idx, want)
+        np.testing.assert_array_equal(overview_indices(y, bucket), want)
+        np.testing.assert_array_equal(tt, t[want])
+        np.testing.assert_array_equal(yy, values[want])
