@@ -221,3 +221,21 @@ def test_motion_index_parts_match_their_numpy_forms(n: int) -> None:
     d2 = np.diff(y, n=2, axis=0)
     mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
     np.testing.assert_array_equal(_white_variance(d2), (1.4826 * mad) ** 2 / 6.0)
+
+
+def test_motion_index_of_the_shortest_logs_and_one_axis() -> None:
+    """The noise floor leaves its second differences as they were: with one difference (n = 3)
+    the MAD is 0 and the index falls back to their RMS (the old code's values, 0.6667 and
+    0.5774); a 1-d log is its one column; second_difference_noise takes (n,) too."""
+    from imulab.core.noise_floor import _white_variance, motion_index, second_difference_noise
+
+    y = np.array([[0.0, 1.0, 2.0], [1.0, 0.0, 5.0], [0.0, 2.0, 1.0]])
+    assert motion_index(y) == pytest.approx(2.0 / 3.0, rel=1e-12)
+    assert motion_index(y[:, 0]) == pytest.approx(0.5773502691896258, rel=1e-12)
+    for d2 in (np.arange(5.0).reshape(5, 1), np.asfortranarray(np.arange(15.0).reshape(5, 3))):
+        before = d2.copy()
+        _white_variance(d2)
+        np.testing.assert_array_equal(d2, before)
+    x = np.random.default_rng(5).standard_normal(1000)
+    assert second_difference_noise(x).shape == ()
+    assert second_difference_noise(x) == second_difference_noise(x[:, None])[0]

@@ -33,10 +33,13 @@ def second_difference_noise(samples: np.ndarray) -> np.ndarray:
 def _white_variance(d2: np.ndarray) -> np.ndarray:
     """(k,) white-noise variance per sample from second differences d2 (m, k): the robust
     (1.4826 MAD)^2 of d2 over the 6 sigma^2 a second difference of white noise has."""
-    rows = np.ascontiguousarray(np.asarray(d2, dtype=np.float64).T)  # (k, m): one row per axis
+    d2 = np.asarray(d2, dtype=np.float64)
+    # (k, m), one row per axis: always a copy (a transposed view of one column is already
+    # contiguous, and the caller's d2 must stay as it was)
+    rows = np.array(d2.reshape(d2.shape[0], -1).T, order="C", copy=True)
     rows -= _median_rows(rows)[:, None]
     np.abs(rows, out=rows)
-    return np.asarray((1.4826 * _median_rows(rows)) ** 2 / 6.0)
+    return np.asarray((1.4826 * _median_rows(rows)) ** 2 / 6.0).reshape(d2.shape[1:])
 
 
 def _median_rows(rows: np.ndarray) -> np.ndarray:
