@@ -1,6 +1,6 @@
 """The min/max overview levels against their textbook form: np.unique of every bucket's argmin
 and argmax, the tail's and the first and last sample (the levels are built without a sort, the
-coarse one from the fine one's extremes)."""
+coarse one from the fine one's extremes), whole or streamed chunk by chunk."""
 
 from __future__ import annotations
 
@@ -41,3 +41,10 @@ def test_levels_are_the_unique_bucket_extremes(n: int, kind: str) -> None:
         np.testing.assert_array_equal(overview_indices(y, bucket), want)
         np.testing.assert_array_equal(tt, t[want])
         np.testing.assert_array_equal(yy, values[want])
+    for chunk in (50, 777):  # streamed: buckets cut by chunk ends, chunks below a bucket
+        streamed = Overview.stream((t[i : i + chunk], y[i : i + chunk]) for i in range(0, n, chunk))
+        assert streamed is not None
+        for got, want_level in zip(streamed.levels, levels, strict=True):
+            assert got[0] == want_level[0]
+            for a, b in zip(got[1:], want_level[1:], strict=True):
+                np.testing.assert_array_equal(a, b)

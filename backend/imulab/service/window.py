@@ -97,9 +97,7 @@ class _LevelStream:
             t, y = np.concatenate([self.rest_t, t]), np.concatenate([self.rest_y, y])
         self.n = start + y.shape[0]
         full = (y.shape[0] // self.bucket) * self.bucket
-        blocks = y[:full].reshape(-1, self.bucket)
-        base = np.arange(blocks.shape[0], dtype=np.int64) * self.bucket
-        local = np.concatenate([base + blocks.argmin(axis=1), base + blocks.argmax(axis=1)])
+        local = _in_order(*_bucket_extremes(y, self.bucket, None))
         self._keep(start + local, t[local], y[local])
         self.rest_t, self.rest_y = t[full:].copy(), y[full:].copy()
         self.last = (t[-1:].copy(), y[-1:].copy())
@@ -111,13 +109,15 @@ class _LevelStream:
         """(bucket, indices, t, y), as :meth:`Overview.build` gives them."""
         tail = self.rest_y.shape[0]
         if tail:
-            local = np.array([int(self.rest_y.argmin()), int(self.rest_y.argmax())])
+            local = _tail_pair(self.rest_y)
             self._keep(self.n - tail + local, self.rest_t[local], self.rest_y[local])
         if self.n:
             self._keep(np.array([self.n - 1], dtype=np.int64), *self.last)
-        idx, first = np.unique(np.concatenate([p[0] for p in self.parts]), return_index=True)
+        idx = np.concatenate([p[0] for p in self.parts])  # in order: build's, repeats and all
+        first = _first_of_runs(idx)
         t = np.concatenate([p[1] for p in self.parts])[first]
         y = np.concatenate([p[2] for p in self.parts])[first]
+        idx = idx[first]
         return self.bucket, idx, t, y
 
 
@@ -161,23 +161,37 @@ def _bucket_extremes(
 
 def _merged(lo: np.ndarray, hi: np.ndarray, y: np.ndarray, bucket: int) -> np.ndarray:
     """The sorted unique indices of the first sample, each whole bucket's argmin and argmax
-    (lo, hi), the tail's and the last sample of y (n,): buckets are disjoint and in order, so
-    the pairs ordered within each bucket are already sorted."""
+    (lo, hi), the tail's and the last sample of y (n,)."""
     n = y.shape[0]
+    full = lo.shape[0] * bucket
+    parts = [np.zeros(1, dtype=np.int64), _in_order(lo, hi)]
+    if full < n:
+        parts.append(full + _tail_pair(y[full:]))
+    parts.append(np.array([n - 1], dtype=np.int64))
+    idx = np.concatenate(parts)
+    return idx[_first_of_runs(idx)]
+
+
+def _in_order(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(2 m,) int64: every bucket's argmin and argmax (lo, hi (m,)) in ascending order, bucket
+    after bucket: sorted, since the buckets are disjoint and in order."""
     pairs = np.empty((lo.shape[0], 2), dtype=np.int64)
     np.minimum(lo, hi, out=pairs[:, 0])
     np.maximum(lo, hi, out=pairs[:, 1])
-    full = lo.shape[0] * bucket
-    tail = y[full:]
-    parts = [np.zeros(1, dtype=np.int64), pairs.ravel()]
-    if tail.shape[0]:
-        ends = full + np.array([int(tail.argmin()), int(tail.argmax())], dtype=np.int64)
-        parts.append(np.sort(ends))
-    parts.append(np.array([n - 1], dtype=np.int64))
-    idx = np.concatenate(parts)
+    return pairs.ravel()
+
+
+def _tail_pair(tail: np.ndarray) -> np.ndarray:
+    """The argmin and argmax (2,) int64 of the samples after the last whole bucket, ascending."""
+    return np.sort(np.array([int(tail.argmin()), int(tail.argmax())], dtype=np.int64))
+
+
+def _first_of_runs(idx: np.ndarray) -> np.ndarray:
+    """(m,) bool: where the sorted indices idx (m,) differ from the one before (np.unique of a
+    sorted array, its first occurrences)."""
     keep = np.ones(idx.shape[0], dtype=bool)
     np.not_equal(idx[1:], idx[:-1], out=keep[1:])
-    return idx[keep]
+    return keep
 
 
 def decimate(
