@@ -166,9 +166,27 @@ class DatasetArrays:
         return self.columns["t"]
 
 
+#: Prefix of a stored dataset's column marking, for a sensor that holds its value between
+#: updates (``ImuLog.updates``), the rows where a new value arrived (uint8, 1 = updated).
+UPDATES_PREFIX = "_updates_"
+
+
+def _dataset_columns(log: ImuLog) -> dict[str, np.ndarray]:
+    """The columns a dataset is stored as: ``log.to_columns`` (views) and one
+    UPDATES_PREFIX column per held sensor, so a log read back has the same updates (its Allan
+    deviation and noise model use them)."""
+    cols = log.to_columns(contiguous=False)
+    for sensor, idx in log.updates.items():
+        mark = np.zeros(log.n, dtype=np.uint8)
+        mark[idx] = 1
+        cols[UPDATES_PREFIX + sensor] = mark
+    return cols
+
+
 def _log_from_columns(meta: dict[str, Any], cols: Mapping[str, np.ndarray]) -> ImuLog:
-    """The ImuLog of a dataset from its stored columns and catalog metadata."""
-    return ImuLog.from_columns(
+    """The ImuLog of a dataset from its stored columns and catalog metadata (with the updates
+    of its held sensors, where stored)."""
+    log = ImuLog.from_columns(
         cols,
         float(meta["rate"]),
         units=dict(meta["units"]),
@@ -176,6 +194,12 @@ def _log_from_columns(meta: dict[str, Any], cols: Mapping[str, np.ndarray]) -> I
         warnings=tuple(meta["warnings"]),
         source=meta["name"],
     )
+    updates = {
+        sensor: np.flatnonzero(np.asarray(cols[UPDATES_PREFIX + sensor]))
+        for sensor in log.sensors()
+        if UPDATES_PREFIX + sensor in cols
+    }
+    return dataclasses.replace(log, updates=updates) if updates else log
 
 
 def _nbytes(value: Any) -> int:
@@ -465,7 +489,7 @@ class Store:
         """Store ``log`` (Parquet, then the catalog row) and return its metadata."""
         dataset_id = check_id(dataset_id or new_id(), "dataset")
         rel = f"datasets/{dataset_id}.parquet"
-        write_parquet_atomic(log.to_columns(contiguous=False), self.data_dir / rel, self.tmp_dir)
+        write_parquet_atomic(_dataset_columns(log), self.data_dir / rel, self.tmp_dir)
         channels = channel_names(log)
         try:
             with self._tx() as db:
