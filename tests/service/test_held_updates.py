@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 from storedata import make_log
 
 from imulab.core.kalman import log_preset_base
@@ -51,3 +52,21 @@ def test_logs_without_held_sensors_store_no_update_columns(tmp_path: Path) -> No
     names = pq.ParquetFile(tmp_path / row["file"]).schema_arrow.names
     assert not [n for n in names if n.startswith(store_module.UPDATES_PREFIX)]
     assert Store(tmp_path).arrays(meta["id"]).log.updates == {}
+
+
+def test_a_file_stored_before_the_marks_gets_its_updates_found_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A dataset written without the update marks (as before them) is read back with the
+    updates the loader's rule finds in its values: those of the stored log here."""
+    log = _held_log()
+    monkeypatch.setattr(store_module, "_dataset_columns", lambda lg: lg.to_columns(False))
+    meta = Store(tmp_path).add_dataset(log, "old")
+    monkeypatch.undo()
+    names = pq.ParquetFile(
+        tmp_path / Store(tmp_path)._dataset_row(meta["id"])["file"]
+    ).schema_arrow.names
+    assert not [n for n in names if n.startswith(store_module.UPDATES_PREFIX)]
+    back = Store(tmp_path).arrays(meta["id"]).log
+    np.testing.assert_array_equal(back.updates["mag"], log.updates["mag"])
+    assert set(back.updates) == {"mag"}

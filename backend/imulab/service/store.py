@@ -39,6 +39,7 @@ import pyarrow.parquet as pq
 from imulab.core.log import SENSORS, ImuLog
 from imulab.core.log import channel_names as _column_names
 from imulab.errors import InputError
+from imulab.io.normalize import held_updates
 from imulab.service.rowgroups import RowGroups
 
 ID_RE = re.compile(r"[0-9a-f]{16}|demo|demo-static")
@@ -184,8 +185,10 @@ def _dataset_columns(log: ImuLog) -> dict[str, np.ndarray]:
 
 
 def _log_from_columns(meta: dict[str, Any], cols: Mapping[str, np.ndarray]) -> ImuLog:
-    """The ImuLog of a dataset from its stored columns and catalog metadata (with the updates
-    of its held sensors, where stored)."""
+    """The ImuLog of a dataset from its stored columns and catalog metadata, with the updates
+    of its held sensors: as stored, else found again in the values as the loader finds them
+    (``held_updates``: a file stored before the marks; a sensor the loader found none in gets
+    none again, its values being the same)."""
     log = ImuLog.from_columns(
         cols,
         float(meta["rate"]),
@@ -194,11 +197,14 @@ def _log_from_columns(meta: dict[str, Any], cols: Mapping[str, np.ndarray]) -> I
         warnings=tuple(meta["warnings"]),
         source=meta["name"],
     )
-    updates = {
-        sensor: np.flatnonzero(np.asarray(cols[UPDATES_PREFIX + sensor]))
-        for sensor in log.sensors()
-        if UPDATES_PREFIX + sensor in cols
-    }
+    updates = {}
+    for sensor in log.sensors():
+        if UPDATES_PREFIX + sensor in cols:
+            updates[sensor] = np.flatnonzero(np.asarray(cols[UPDATES_PREFIX + sensor]))
+        else:
+            found = held_updates(log.sensor(sensor))  # type: ignore[arg-type]
+            if found is not None:
+                updates[sensor] = found
     return dataclasses.replace(log, updates=updates) if updates else log
 
 
