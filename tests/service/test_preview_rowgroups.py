@@ -7,7 +7,6 @@ store under test is a fresh one on the same folder (as after a restart).
 from __future__ import annotations
 
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -81,21 +80,24 @@ def test_preview_with_a_cached_base_reads_only_the_window_and_its_margins(
     assert f"d:{stored.id}" not in cold._cache
 
 
-def test_preview_without_a_cached_base_decodes_the_log_once(stored, monkeypatch) -> None:
-    """The presets' own tuning characterizes the whole log: a miss decodes it, once."""
+def test_preview_without_a_cached_base_reads_the_tuned_sensors_only(stored, monkeypatch) -> None:
+    """The presets' own tuning characterizes every sample of a sensor: a miss reads that
+    sensor's columns (and t) whole, once per (preset, sensor), not the rest of the dataset,
+    and keeps no decoded log."""
     want = _preview(stored.hot, TuningCache(), stored.id, REQUESTS[1], WINDOWS[0])
     cold, cache = stored.fresh(), TuningCache()
-    decoded: list[Path] = []
-    opened = store_module.ParquetColumns.__init__
+    read: list[str] = []
+    column = store_module.ParquetColumns.__getitem__
 
-    def counted(self: Any, path: Path) -> None:
-        decoded.append(path)
-        opened(self, path)
+    def counted(self: Any, name: str) -> Any:
+        read.append(name)
+        return column(self, name)
 
-    monkeypatch.setattr(store_module.ParquetColumns, "__init__", counted)
+    monkeypatch.setattr(store_module.ParquetColumns, "__getitem__", counted)
     assert _preview(cold, cache, stored.id, REQUESTS[1], WINDOWS[0]) == want
-    assert len(decoded) == 1 and decoded[0].name == f"{stored.id}.parquet"
-    assert f"d:{stored.id}" in cold._cache  # kept: the next request is the decoded path
+    # acc (thesis) and gyr (noise-model) tuned: their columns and t, once each; no mag
+    assert sorted(read) == sorted(["t", "acc_x", "acc_y", "acc_z", "t", "gyr_x", "gyr_y", "gyr_z"])
+    assert f"d:{stored.id}" not in cold._cache
     again = _preview(cold, cache, stored.id, REQUESTS[1], WINDOWS[3])
     assert again == _preview(stored.hot, cache, stored.id, REQUESTS[1], WINDOWS[3])
-    assert len(decoded) == 1
+    assert len(read) == 8  # the bases are cached: the next preview reads row groups only

@@ -7,8 +7,9 @@ full run (tests/api/test_preview.py).
 
 A dataset whose decoded log is not in the store's LRU is previewed from its row groups: the
 window's rows plus ``MAX_MARGIN`` on each side, of the sensors shown only. The presets' own
-tuning is a characterization of the whole log: when the cache lacks it for the request's
-(dataset, preset, sensor), computing it decodes the whole log once (which the LRU then keeps).
+tuning is a characterization of every sample of a sensor: when the cache lacks it for the
+request's (dataset, preset, sensor), computing it reads that sensor's columns (and t) whole,
+once, without keeping them (:meth:`Store.sensor_log`), not the whole dataset.
 """
 
 from __future__ import annotations
@@ -50,9 +51,10 @@ class TuningCache:
         self._lock = threading.Lock()
         self._cache: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
-    def base(self, key: str, whole_log: Callable[[], ImuLog]) -> BaseTuning:
+    def base(self, key: str, sensor_log: Callable[[str], ImuLog]) -> BaseTuning:
         """``base(sensor, preset) -> (q, r, p0)`` for :func:`resolve_tuning`, cached under key;
-        ``whole_log()`` (the dataset's whole log) is called only for an entry not cached."""
+        ``sensor_log(sensor)`` (a log holding every sample of that sensor) is called only for
+        an entry not cached."""
 
         def lookup(sensor: str, preset: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             ck = (key, preset, sensor)
@@ -60,7 +62,7 @@ class TuningCache:
                 hit = self._cache.get(ck)
             if hit is not None:
                 return hit
-            value = log_preset_base(whole_log(), sensor, preset)
+            value = log_preset_base(sensor_log(sensor), sensor, preset)
             with self._lock:
                 self._cache[ck] = value
             return value
@@ -147,7 +149,7 @@ def preview(
         i0, i1 = win.time_range(source.t, request.get("t0"), request.get("t1"))
     else:
         log, i0, i1 = _rows_around(source, request, channels)
-    base = tunings.base(dataset_id, lambda: store.arrays(dataset_id).log)
+    base = tunings.base(dataset_id, lambda sensor: store.sensor_log(dataset_id, sensor))
     out = _filtered_window(log, i0, i1, request, channels, base)
     out["server_ms"] = round((time.perf_counter() - started) * 1000.0, 2)
     return out

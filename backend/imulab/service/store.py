@@ -316,9 +316,9 @@ class ParquetColumns(Mapping[str, np.ndarray]):
     :meth:`ImuLog.from_columns` over it stacks a sensor from its three columns, so reading a
     dataset back holds the log plus one triad's columns, not every column at once."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, only: set[str] | None = None) -> None:
         self._file = pq.ParquetFile(path, memory_map=True)
-        self._names = list(self._file.schema_arrow.names)
+        self._names = [n for n in self._file.schema_arrow.names if only is None or n in only]
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name not in self._names:
@@ -622,6 +622,19 @@ class Store:
         )
         self._remember(key, value)
         return value
+
+    def sensor_log(self, dataset_id: str, sensor: str) -> ImuLog:
+        """A log of the dataset holding ``sensor`` (every row): the decoded log when the LRU
+        holds it, else t and that sensor's columns (and its update marks) read from the
+        Parquet file and not kept, so a tuning that characterizes one sensor reads that sensor
+        only, not the whole dataset."""
+        hit = self._cached(f"d:{dataset_id}")
+        if hit is not None:
+            return hit.log  # type: ignore[no-any-return]
+        meta = self.dataset(dataset_id)
+        path = self.data_dir / self._dataset_row(dataset_id)["file"]
+        only = {"t", UPDATES_PREFIX + sensor, *_column_names((sensor,))}
+        return _log_from_columns(meta, ParquetColumns(path, only))
 
     def source(self, dataset_id: str) -> DatasetArrays | RowGroups:
         """Where a window or a preview reads a dataset from: its decoded arrays when the LRU
