@@ -615,13 +615,19 @@ class Store:
         hit = self._cached(key)
         if hit is not None:
             return hit  # type: ignore[no-any-return]
-        meta = self.dataset(dataset_id)
-        row = self._dataset_row(dataset_id)
-        value = self._decoded(
-            meta, _log_from_columns(meta, ParquetColumns(self.data_dir / row["file"]))
-        )
+        meta, log = self._read_log(dataset_id)
+        value = self._decoded(meta, log)
         self._remember(key, value)
         return value
+
+    def _read_log(
+        self, dataset_id: str, only: set[str] | None = None
+    ) -> tuple[dict[str, Any], ImuLog]:
+        """The dataset's metadata and its log read from its Parquet file (the columns ``only``
+        when given), not kept."""
+        row = self._dataset_row(dataset_id)
+        meta = self._dataset_meta(row)
+        return meta, _log_from_columns(meta, ParquetColumns(self.data_dir / row["file"], only))
 
     def sensor_log(self, dataset_id: str, sensor: str) -> ImuLog:
         """A log of the dataset holding ``sensor`` (every row): the decoded log when the LRU
@@ -631,10 +637,8 @@ class Store:
         hit = self._cached(f"d:{dataset_id}")
         if hit is not None:
             return hit.log  # type: ignore[no-any-return]
-        meta = self.dataset(dataset_id)
-        path = self.data_dir / self._dataset_row(dataset_id)["file"]
         only = {"t", UPDATES_PREFIX + sensor, *_column_names((sensor,))}
-        return _log_from_columns(meta, ParquetColumns(path, only))
+        return self._read_log(dataset_id, only)[1]
 
     def source(self, dataset_id: str) -> DatasetArrays | RowGroups:
         """Where a window or a preview reads a dataset from: its decoded arrays when the LRU
