@@ -35,13 +35,24 @@ BROAD07 = "07_undisturbed_fast_rotation_B.csv.gz"
 
 
 def _upload(page, path: Path) -> str:
-    """Upload ``path`` through the page's input; returns the new dataset's id."""
+    """Upload ``path`` through the page's input; returns the new dataset's id.
+
+    Waits for a dataset that was not in the list before (a second upload of a file with the same
+    name is a new dataset: the one already open must not satisfy the wait), opened with its run
+    and plots, or for this file's own upload error."""
+    known = page.evaluate("(window.imulab.state.datasets || []).map(d => d.id)")
     page.set_input_files('[data-testid="upload-input"]', str(path))
     page.wait_for_function(
-        f"window.imulab.state.dataset && window.imulab.state.dataset.name === '{path.name}'"
-        f" && window.imulab.state.run && {FILLED} && {READY} || {FAILED}",
+        f"""(() => {{
+          const s = window.imulab.state;
+          const error = document.getElementById('upload-error').textContent;
+          if (error.startsWith({(path.name + ": ")!r})) return true;
+          return !!(s.dataset && !{known!r}.includes(s.dataset.id)
+            && s.dataset.name === {path.name!r} && s.run && {FILLED} && {READY});
+        }})()""",
         timeout=90000,
     )
+    assert page.text_content('[data-testid="upload-error"]') == ""
     assert page.text_content('[data-testid="status"]') == "ready"
     return str(page.evaluate("window.imulab.state.dataset.id"))
 
@@ -286,6 +297,7 @@ def test_delete_asks_for_confirmation(page) -> None:
         f"document.querySelectorAll('[data-testid=\"dataset-list\"] li').length === {before - 1}",
         timeout=10000,
     )
+    assert button.count() == 0  # the one asked about went, not another
 
 
 def test_angle_traces_break_at_the_wrap(page) -> None:
