@@ -14,6 +14,7 @@ import pyarrow.compute as pc
 
 from imulab.core.frames import ned_log_to_enu
 from imulab.core.log import ImuLog
+from imulab.core.rows import rows_equal
 from imulab.errors import InputError
 from imulab.io import motion, parsed_columns, units
 from imulab.io.columns import AXES, Q_KEYS, SENSORS, UNIT_SCALE
@@ -250,22 +251,21 @@ _WORDS = {"acc": "accelerometer", "gyr": "gyroscope", "mag": "magnetometer"}
 
 def _movement(text: Text, column: pa.ChunkedArray, name: str) -> np.ndarray:
     """The (n,) bool mask from a text column of 0/1 (or 0.0/1.0, true/false, yes/no)."""
-    plain = set(pc.unique(column).to_pylist()) <= {"0", "1"}  # the usual case: no rewriting
-    cells = column if plain else pc.utf8_lower(pc.utf8_trim_whitespace(column))
-    true = pc.is_in(cells, value_set=pa.array(["1", "1.0", "true", "yes"]))
-    false = pc.is_in(cells, value_set=pa.array(["0", "0.0", "false", "no"]))
-    first_bad = pc.index(pc.or_(true, false), False).as_py()
-    if first_bad >= 0:
-        cell = str(column[first_bad].as_py()).strip()
-        raise InputError(
-            f"{text.name}: column {name!r} must be 0 or 1, not {cell[:20]!r} at line "
-            f"{line_of(text, first_bad)}"
-        )
-    return (
-        np.concatenate([np.asarray(c, dtype=bool) for c in true.chunks])
-        if true.num_chunks
-        else np.zeros(0, bool)
-    )
+    true = pc.equal(column, "1")
+    if not pc.all(pc.or_(true, pc.equal(column, "0"))).as_py():  # not the usual bare 0 / 1
+        cells = pc.utf8_lower(pc.utf8_trim_whitespace(column))
+        true = pc.is_in(cells, value_set=pa.array(["1", "1.0", "true", "yes"]))
+        false = pc.is_in(cells, value_set=pa.array(["0", "0.0", "false", "no"]))
+        first_bad = pc.index(pc.or_(true, false), False).as_py()
+        if first_bad >= 0:
+            cell = str(column[first_bad].as_py()).strip()
+            raise InputError(
+                f"{text.name}: column {name!r} must be 0 or 1, not {cell[:20]!r} at line "
+                f"{line_of(text, first_bad)}"
+            )
+    if not true.num_chunks:
+        return np.zeros(0, bool)
+    return np.asarray(true.to_numpy(zero_copy_only=False), dtype=bool)
 
 
 #: Share of samples equal to the one before above which a channel counts as held.
@@ -286,7 +286,7 @@ def held_updates(values: np.ndarray) -> np.ndarray | None:
     first = values[1:, 0] == values[:-1, 0]  # a repeat repeats the x axis: an exact bound first
     if float(first.mean()) <= HELD_SHARE:
         return None
-    same = np.all(values[1:] == values[:-1], axis=1)
+    same = rows_equal(values[1:], values[:-1])
     if float(same.mean()) <= HELD_SHARE:
         return None
     idx = np.concatenate(([0], np.flatnonzero(~same) + 1))

@@ -12,6 +12,7 @@ import numpy as np
 
 from imulab.core.frames import ned_quaternion_to_enu
 from imulab.core.quaternion import qrotate
+from imulab.core.rows import row_norms, rows_finite, rows_zero
 from imulab.core.units import GRAVITY
 from imulab.errors import InputError
 from imulab.io import parsed_columns
@@ -38,7 +39,7 @@ def read_quaternion(
             f"{text.name}: column {cols[int(axes[0])]!r} is infinite at line "
             f"{line_of(text, int(rows[0]))}"
         )
-    zero = np.concatenate([np.all(b == 0.0, axis=1) for b in _blocks(q)])
+    zero = np.concatenate([rows_zero(b) for b in _blocks(q)])
     nan = None if finite else np.isnan(q)
     partial = np.zeros(0, bool) if nan is None else nan.any(axis=1) & ~nan.all(axis=1)
     if partial.any():
@@ -69,7 +70,7 @@ def read_quaternion(
         )
     if worst_dev > 1e-6:
         for block in _blocks(q):
-            block /= np.linalg.norm(block, axis=1)[:, None]
+            block /= row_norms(block)[:, None]
         warnings.append(f"quaternions renormalized (largest | |q| - 1 | was {worst_dev:.2g})")
     n_missing = int(missing.sum())
     if n_missing:
@@ -90,7 +91,7 @@ def _farthest_from_one(q: np.ndarray) -> tuple[int, float, float]:
     rows skipped ((-1, -1, NaN): none); norms computed a block of rows at a time."""
     worst, worst_dev, worst_norm = -1, -1.0, math.nan
     for start in range(0, q.shape[0], parsed_columns.BLOCK_ROWS):
-        norm = np.linalg.norm(q[start : start + parsed_columns.BLOCK_ROWS], axis=1)
+        norm = row_norms(q[start : start + parsed_columns.BLOCK_ROWS])
         dev = np.abs(norm - 1.0)
         if np.isnan(dev).all():
             continue
@@ -107,7 +108,8 @@ ORDER_CHECK_SAMPLES = 200_000
 def _gravity_up(q: np.ndarray, acc: np.ndarray, still: np.ndarray) -> float:
     """Median earth-frame up component of the unit specific force rotated by q (wxyz, sensor
     to earth) over the ``still`` samples: about +1 when q follows this project's convention."""
-    a = acc[still] / np.linalg.norm(acc[still], axis=1, keepdims=True)
+    a = acc[still]
+    a /= row_norms(a)[:, None]
     return float(np.median(qrotate(q[still], a)[:, 2]))
 
 
@@ -117,8 +119,8 @@ def _still_rows(q: np.ndarray, acc: np.ndarray) -> np.ndarray:
     still = np.empty(q.shape[0], dtype=bool)
     for start in range(0, q.shape[0], parsed_columns.BLOCK_ROWS):
         rows = slice(start, start + parsed_columns.BLOCK_ROWS)
-        norm = np.linalg.norm(acc[rows], axis=1)
-        still[rows] = np.isfinite(q[rows]).all(axis=1) & (np.abs(norm - GRAVITY) < 0.03 * GRAVITY)
+        norm = row_norms(acc[rows])
+        still[rows] = rows_finite(q[rows]) & (np.abs(norm - GRAVITY) < 0.03 * GRAVITY)
     return still
 
 

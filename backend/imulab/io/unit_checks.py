@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from imulab.core.log import ImuLog
+from imulab.core.rows import row_norms
 from imulab.errors import InputError
 
 #: Plausible range of the median norm per sensor after conversion to SI (acc m/s^2, gyr rad/s,
@@ -28,7 +29,7 @@ PLAUSIBLE: dict[str, tuple[float, float, str, float]] = {
 
 def median_norm(samples: np.ndarray) -> float:
     """The median Euclidean norm of (n, 3) samples over their finite rows (NaN when none)."""
-    norms = np.linalg.norm(np.asarray(samples, dtype=np.float64), axis=1)
+    norms = row_norms(samples)
     norms = norms[np.isfinite(norms)]
     return float(np.median(norms)) if norms.size else float("nan")
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from imulab.core.rows import row_norms
 from imulab.core.units import GRAVITY
 
 #: Seconds per window when looking for the stillest part of a log.
@@ -59,7 +60,7 @@ def _windows(n: int, rate: float) -> int:
 
 def rest_norm(values: np.ndarray, rate: float) -> float:
     """Median |v| over the stillest windows (lowest std of |v|) of (n, 3) ``values``."""
-    norm = np.linalg.norm(values, axis=1)
+    norm = row_norms(values)
     w = _windows(norm.size, rate)
     k = norm.size // w
     if k < 1:
@@ -86,7 +87,7 @@ def decide_acc(values: np.ndarray, rate: float) -> Decision:
 
 def decide_mag(values: np.ndarray, rate: float) -> Decision:
     """The magnetometer's unit from the field norm (see the module docstring)."""
-    norm = float(np.median(np.linalg.norm(values, axis=1)))
+    norm = float(np.median(row_norms(values)))
     for unit, lo, hi in (
         ("uT", 15.0, 100.0),
         ("gauss", 0.15, 1.0),
@@ -241,7 +242,7 @@ def _gyro_at_rest(
     k = acc.shape[0] // w
     if k < 1:
         return None, None
-    a = np.linalg.norm(acc[: k * w], axis=1).reshape(k, w)
+    a = row_norms(acc[: k * w]).reshape(k, w)
     blocks = gyr[: k * w].reshape(k, w, 3)
     std = a.std(axis=1)
     pick = np.argsort(std)[: max(1, int(math.ceil(STILL_FRACTION * k)))]
