@@ -292,7 +292,11 @@ def test_delete_asks_for_confirmation(page) -> None:
     button.press("Escape")
     assert button.text_content() == "×"
     button.click()
-    button.click()
+    assert "confirming" in (button.get_attribute("class") or "")  # asked again
+    # The confirming click as a DOM event, at once: a second mouse click waits for the page to
+    # be stable and hit-testable, which on a loaded machine took 8.3 s after the first (the
+    # ask expires after 6 s); the handler is the same either way.
+    button.dispatch_event("click")
     page.wait_for_function(
         f"document.querySelectorAll('[data-testid=\"dataset-list\"] li').length === {before - 1}",
         timeout=10000,
