@@ -47,6 +47,7 @@ from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from imulab.core.log import ImuLog
+from imulab.core.rows import rows_finite, rows_zero
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, StreamInfo, register
 from imulab.io.formats.align import hold, increasing, update_indices
@@ -673,7 +674,7 @@ def _time_base(
 def _reference(imu: TopicArrays) -> np.ndarray | None:
     """(n, 4) wxyz from a driver that fills the orientation; NaN rows where it does not."""
     q_xyzw, cov0 = imu.values["q_xyzw"], imu.values["q_cov0"][:, 0]
-    filled = (cov0 != -1.0) & np.any(q_xyzw != 0.0, axis=1) & np.all(np.isfinite(q_xyzw), axis=1)
+    filled = (cov0 != -1.0) & ~rows_zero(q_xyzw) & rows_finite(q_xyzw)
     if not np.any(filled):
         return None
     q = q_xyzw[:, [3, 0, 1, 2]]

@@ -40,6 +40,7 @@ from pyulog.exceptions import ULogException
 
 from imulab.core.frames import frd_ned_to_flu_enu, frd_to_flu
 from imulab.core.log import ImuLog
+from imulab.core.rows import rows_finite
 from imulab.errors import InputError
 from imulab.io.formats import LoadOptions, LogFormat, StreamInfo, register
 from imulab.io.formats.align import hold, increasing, interpolate_quaternions, update_indices
@@ -207,7 +208,7 @@ def _imu(datasets: dict[str, Any], stream: str, name: str) -> tuple[np.ndarray, 
     keep = increasing(t)
     if t.size < MIN_MESSAGES:
         raise InputError(f"{name}: {stream} has {t.size} samples, need {MIN_MESSAGES}")
-    bad = ~(np.all(np.isfinite(gyr), axis=1) & np.all(np.isfinite(acc), axis=1))
+    bad = ~(rows_finite(gyr) & rows_finite(acc))
     if np.any(bad & keep):
         row = int(np.flatnonzero(bad & keep)[0])
         raise InputError(f"{name}: {stream} sample {row} holds a non-finite value")
@@ -226,7 +227,7 @@ def _mag(datasets: dict[str, Any], stream: str) -> Stream:
         data = datasets[stream].data
         t = _time(data)
         values = _triad(data, _MAG_FIELDS[datasets[stream].name], stream)
-    keep = increasing(t) & np.all(np.isfinite(values), axis=1)
+    keep = increasing(t) & rows_finite(values)
     return Stream(stream, t[keep], frd_to_flu(values[keep]) * UT_PER_GAUSS)
 
 
