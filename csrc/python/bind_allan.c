@@ -619,19 +619,47 @@ out:
   return ret;
 }
 
-/* allan_phase(y, out_phase, column=-1): the phase of every column of y (imu_allan_phase), or
- * of the one column given into out_phase (1, n + 1); GIL released. */
+static int get_cursor(PyObject *obj, Py_buffer *view);
+
+/* The phase of column c of y (n samples, k columns) into x (n + 1,); when early is not NULL,
+ * first the samples up to the first group boundary at or past early_at (a phase point index),
+ * then *early = that boundary (release order: the points x[0 .. boundary] are built), then the
+ * rest. Runs without the GIL. */
+static imu_status phase_column(const imu_py_array *y, size_t c, double *x, int64_t *early,
+                               size_t early_at) {
+  size_t n = y->rows, k = y->cols;
+  double mean, carry[2] = {0.0, 0.0};
+  imu_status st = imu_allan_phase_mean(y->data + c, n, k, &mean);
+  size_t cut =
+      (early_at + IMU_ALLAN_PHASE_GROUP - 1) / IMU_ALLAN_PHASE_GROUP * IMU_ALLAN_PHASE_GROUP;
+  if (st == IMU_OK && early != NULL && cut < n) {
+    st = imu_allan_phase_range(y->data + c, n, k, mean, 0, cut, carry, x);
+    if (st == IMU_OK) {
+      __atomic_store_n(early, (int64_t)cut, __ATOMIC_RELEASE);
+    }
+  } else {
+    cut = 0;
+  }
+  return st != IMU_OK ? st : imu_allan_phase_range(y->data + c, n, k, mean, cut, n, carry, x);
+}
+
+/* allan_phase(y, out_phase, column=-1, early=None, early_at=0): the phase of every column of y
+ * (imu_allan_phase), or of the one column given into out_phase (1, n + 1), with early (a (1,)
+ * int64 flag) set to the index of the last phase point built once those up to early_at are
+ * (phase_column: another thread may read them while the rest is built); GIL released. */
 static PyObject *py_allan_phase(PyObject *self, PyObject *args, PyObject *kwargs) {
-  static char *kwlist[] = {"y", "out_phase", "column", NULL};
-  PyObject *y_obj, *phase_obj;
-  Py_ssize_t column = -1;
+  static char *kwlist[] = {"y", "out_phase", "column", "early", "early_at", NULL};
+  PyObject *y_obj, *phase_obj, *early_obj = Py_None;
+  Py_ssize_t column = -1, early_at = 0;
   (void)self;
-  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OO|n:allan_phase", kwlist, &y_obj, &phase_obj,
-                                   &column)) {
+  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OO|nOn:allan_phase", kwlist, &y_obj, &phase_obj,
+                                   &column, &early_obj, &early_at)) {
     return NULL;
   }
   imu_py_array y, phase;
   phase.held = 0;
+  Py_buffer early;
+  early.obj = NULL;
   PyObject *ret = NULL;
   if (imu_py_get_array(y_obj, "y", 1, 2, 0, &y) != 0) {
     return NULL;
@@ -639,6 +667,13 @@ static PyObject *py_allan_phase(PyObject *self, PyObject *args, PyObject *kwargs
   size_t n = y.rows, k = y.cols;
   if (column >= 0 && (size_t)column >= k) {
     PyErr_Format(PyExc_ValueError, "column: %zd is not a column of y (%zu columns)", column, k);
+    goto out;
+  }
+  if (early_obj != Py_None && (column < 0 || early_at < 1)) {
+    PyErr_SetString(PyExc_ValueError, "early: needs a column and early_at >= 1");
+    goto out;
+  }
+  if (early_obj != Py_None && get_cursor(early_obj, &early) != 0) {
     goto out;
   }
   size_t c0 = column >= 0 ? (size_t)column : 0, c1 = column >= 0 ? c0 + 1 : k;
@@ -652,9 +687,10 @@ static PyObject *py_allan_phase(PyObject *self, PyObject *args, PyObject *kwargs
     goto out;
   }
   imu_status st = IMU_OK;
+  int64_t *flag = early.obj != NULL ? early.buf : NULL;
   Py_BEGIN_ALLOW_THREADS;
   for (size_t c = c0; c < c1 && st == IMU_OK; ++c) {
-    st = imu_allan_phase(y.data + c, n, k, phase.data + (c - c0) * (n + 1));
+    st = phase_column(&y, c, phase.data + (c - c0) * (n + 1), flag, (size_t)early_at);
   }
   Py_END_ALLOW_THREADS;
   if (st == IMU_ERR_NONFINITE || st == IMU_ERR_VALUE) {
@@ -668,6 +704,9 @@ static PyObject *py_allan_phase(PyObject *self, PyObject *args, PyObject *kwargs
   ret = Py_None;
   Py_INCREF(ret);
 out:
+  if (early.obj != NULL) {
+    PyBuffer_Release(&early);
+  }
   imu_py_release(&phase);
   imu_py_release(&y);
   return ret;
@@ -905,6 +944,18 @@ out:
   return ret;
 }
 
+/* Grids of at most this many taus have their edf computed with the GIL held (about 1 us a tau,
+ * less than a hand-over: released, a call of a two-thread Allan call would wait for the GIL
+ * while the other thread runs Python, measured 50 us on 15 taus). */
+#define EDF_GIL_KEPT 64u
+
+static void edf_values(const imu_py_array *alpha, const size_t *m, size_t n_m, size_t n_phase,
+                       imu_py_array *out) {
+  for (size_t j = 0; j < n_m; ++j) {
+    out->data[j] = imu_allan_edf((int)alpha->data[j], m[j], n_phase, 1);
+  }
+}
+
 static PyObject *py_allan_edf(PyObject *self, PyObject *args) {
   PyObject *alpha_obj, *m_obj, *out_obj;
   Py_ssize_t n_phase;
@@ -937,11 +988,13 @@ static PyObject *py_allan_edf(PyObject *self, PyObject *args) {
       goto out;
     }
   }
-  Py_BEGIN_ALLOW_THREADS;
-  for (size_t j = 0; j < n_m; ++j) {
-    out.data[j] = imu_allan_edf((int)alpha.data[j], m[j], (size_t)n_phase, 1);
+  if (n_m <= EDF_GIL_KEPT) {
+    edf_values(&alpha, m, n_m, (size_t)n_phase, &out);
+  } else {
+    Py_BEGIN_ALLOW_THREADS;
+    edf_values(&alpha, m, n_m, (size_t)n_phase, &out);
+    Py_END_ALLOW_THREADS;
   }
-  Py_END_ALLOW_THREADS;
   ret = Py_None;
   Py_INCREF(ret);
 out:
@@ -964,10 +1017,12 @@ static PyMethodDef allan_methods[] = {
      "X_k = sum_{i<k} (y_i - mean) of each column [unit of y times samples].\n"
      "The GIL is released while C runs."},
     {"allan_phase", (PyCFunction)(void (*)(void))py_allan_phase, METH_VARARGS | METH_KEYWORDS,
-     "allan_phase(y, out_phase, column=-1): the phase X_k = sum_{i<k} (y_i - mean) of every\n"
-     "column of y (n,) or (n, k) float64 into out_phase (k, n + 1) float64 [unit of y times\n"
-     "samples], or of column ``column`` only into out_phase (1, n + 1); ValueError on a NaN,\n"
-     "inf or out-of-range sample. The GIL is released while C runs."},
+     "allan_phase(y, out_phase, column=-1, early=None, early_at=0): the phase\n"
+     "X_k = sum_{i<k} (y_i - mean) of every column of y (n,) or (n, k) float64 into out_phase\n"
+     "(k, n + 1) float64 [unit of y times samples], or of column ``column`` only into out_phase\n"
+     "(1, n + 1); with early ((1,) int64) and a column, early is set to i >= early_at once\n"
+     "X_0..X_i are built (another thread may read them while the rest is; the same bits).\n"
+     "ValueError on a NaN, inf or out-of-range sample. The GIL is released while C runs."},
     {"allan_from_phase", (PyCFunction)(void (*)(void))py_allan_from_phase,
      METH_VARARGS | METH_KEYWORDS,
      "allan_from_phase(x, m, out_avar, blocked=True): overlapping AVAR (n_m,) [unit of y\n"

@@ -13,8 +13,12 @@
 #define IMU_ALLAN_HAVE_AVX2 1
 #endif
 
-/* Samples per block of the phase build's running sum (see imu_allan_phase). */
+/* Samples per block of the phase build's running sum (see imu_allan_phase_range); sixteen of
+ * them are IMU_ALLAN_PHASE_GROUP. */
 #define IMU_ALLAN_PHASE_BLOCK 64u
+#if IMU_ALLAN_PHASE_GROUP != 16 * IMU_ALLAN_PHASE_BLOCK
+#error "IMU_ALLAN_PHASE_GROUP must be sixteen blocks"
+#endif
 
 /* Neumaier's compensated addition: (*sum + *comp) accumulates v with about one rounding. */
 static void neumaier_add(double *sum, double *comp, double v) {
@@ -174,19 +178,18 @@ static void phase_scan(int vector, const double *y, size_t n, size_t stride, dou
   }
 }
 
-imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out_x) {
-  if (y == NULL || out_x == NULL) {
+imu_status imu_allan_phase_mean(const double *y, size_t n, size_t stride, double *out_c) {
+  if (y == NULL || out_c == NULL) {
     return IMU_ERR_NULL;
   }
   if (n < 3 || stride == 0) {
     return IMU_ERR_SIZE;
   }
-  /* Pass 1: the mean, only to keep X small (its rounding cancels in the second difference), and
-   * the largest magnitude, with four accumulators each; a NaN or inf sample makes the total
+  /* The mean, only to keep X small (its rounding cancels in the second difference), and the
+   * largest magnitude, with four accumulators each; a NaN or inf sample makes the total
    * non-finite. */
-  const int vector = stride == 1 && simd_avx2(); /* the AVX2 paths of both passes */
   double s[4], a[4];
-  phase_scan(vector, y, n, stride, s, a);
+  phase_scan(stride == 1 && simd_avx2(), y, n, stride, s, a);
   size_t i = n / 4 * 4;
   for (; i < n; ++i) {
     s[0] += y[i * stride];
@@ -205,32 +208,60 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
   if (fmax(fmax(a[0], a[1]), fmax(a[2], a[3])) > IMU_ALLAN_MAX_ABS) {
     return IMU_ERR_VALUE; /* the squared second differences could overflow */
   }
-  double c = total / (double)n;
-  /* Pass 2: the running sum of y - c. Within a block of IMU_ALLAN_PHASE_BLOCK samples it is a
-   * plain running sum from the block's start (short, so its rounding stays far below one ulp of
-   * X); the block totals are carried with Neumaier compensation, and X = carried + local. The
+  *out_c = total / (double)n;
+  return IMU_OK;
+}
+
+imu_status imu_allan_phase_range(const double *y, size_t n, size_t stride, double c, size_t i0,
+                                 size_t i1, double carry[2], double *out_x) {
+  if (y == NULL || carry == NULL || out_x == NULL) {
+    return IMU_ERR_NULL;
+  }
+  if (n < 3 || stride == 0 || i0 > i1 || i1 > n || i0 % IMU_ALLAN_PHASE_GROUP != 0 ||
+      (i1 != n && i1 % IMU_ALLAN_PHASE_GROUP != 0)) {
+    return IMU_ERR_SIZE;
+  }
+  /* The running sum of y - c. Within a block of IMU_ALLAN_PHASE_BLOCK samples it is a plain
+   * running sum from the block's start (short, so its rounding stays far below one ulp of X);
+   * the block totals are carried with Neumaier compensation, and X = carried + local. The
    * running sums of different blocks are independent (each starts at 0), so several blocks are
    * summed side by side (sixteen in AVX2 lanes, or four dependency chains) and their locals
-   * finished in block order: the same operations on the same operands as one block at a time. */
-  double sum = 0.0, comp = 0.0;
-  out_x[0] = 0.0;
-  size_t i0 = 0;
+   * finished in block order: the same operations on the same operands as one block at a time.
+   * A range starts on a group of sixteen blocks, so any cut gives the bits of one call. */
+  const double *yr = y + i0 * stride;
+  double *xr = out_x + i0;
+  size_t len = i1 - i0, k = 0;
+  double sum = carry[0], comp = carry[1];
+  if (i0 == 0) {
+    out_x[0] = 0.0;
+  }
 #if defined(IMU_ALLAN_HAVE_AVX2)
-  if (vector) {
-    i0 = phase_sixteen_blocks_avx2(y, n, c, out_x, &sum, &comp);
+  if (stride == 1 && simd_avx2()) {
+    k = phase_sixteen_blocks_avx2(yr, len, c, xr, &sum, &comp);
   }
 #endif
-  i0 = phase_four_blocks(y, n, stride, c, out_x, i0, &sum, &comp);
-  for (; i0 < n; i0 += IMU_ALLAN_PHASE_BLOCK) {
-    size_t i1 = i0 + IMU_ALLAN_PHASE_BLOCK < n ? i0 + IMU_ALLAN_PHASE_BLOCK : n;
+  k = phase_four_blocks(yr, len, stride, c, xr, k, &sum, &comp);
+  for (; k < len; k += IMU_ALLAN_PHASE_BLOCK) {
+    size_t k1 = k + IMU_ALLAN_PHASE_BLOCK < len ? k + IMU_ALLAN_PHASE_BLOCK : len;
     double base = sum + comp, local = 0.0;
-    for (i = i0; i < i1; ++i) {
-      local += y[i * stride] - c;
-      out_x[i + 1] = base + local;
+    for (size_t i = k; i < k1; ++i) {
+      local += yr[i * stride] - c;
+      xr[i + 1] = base + local;
     }
     neumaier_add(&sum, &comp, local);
   }
+  carry[0] = sum;
+  carry[1] = comp;
   return IMU_OK;
+}
+
+imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out_x) {
+  if (y == NULL || out_x == NULL) {
+    return IMU_ERR_NULL;
+  }
+  double c, carry[2] = {0.0, 0.0};
+  imu_status st = imu_allan_phase_mean(y, n, stride, &c);
+  return st != IMU_OK ? st : imu_allan_phase_range(y, n, stride, c, 0, n, carry, out_x);
 }
 
 /* Sum of (c[i] - 2 b[i] + a[i])^2 for i in [0, len): sixteen partial sums (term i goes to

@@ -288,6 +288,39 @@ static void test_stream_and_twin(void) {
   check(isnan(imu_allan_edf(3, 1, 1001, 1)), "edf alpha out of range");
 }
 
+/* The phase built in ranges (imu_allan_phase_mean, then imu_allan_phase_range cut at group
+ * boundaries) equals imu_allan_phase bit for bit, contiguous (AVX2 path) and strided; a range
+ * that does not start on a group is refused. */
+static void test_phase_in_ranges(void) {
+  static double whole[NBIG + 1], parts[NBIG + 1];
+  const size_t G = IMU_ALLAN_PHASE_GROUP;
+  const size_t cuts[4] = {G, 97 * G, (NBIG / G) * G, NBIG}; /* the last group is partial */
+  for (size_t stride = 1; stride <= 3; stride += 2) {
+    const double *y = stride == 1 ? ybig : ybig + 1;
+    size_t n = NBIG; /* 195.3 groups: the last range ends inside one */
+    check(imu_allan_phase(y, n, stride, whole) == IMU_OK, "phase ok");
+    double c, carry[2] = {0.0, 0.0};
+    check(imu_allan_phase_mean(y, n, stride, &c) == IMU_OK, "mean ok");
+    size_t i0 = 0;
+    int ok = 1;
+    for (size_t k = 0; k < 4; ++k) {
+      size_t i1 = cuts[k] < n ? cuts[k] : n;
+      ok &= imu_allan_phase_range(y, n, stride, c, i0, i1, carry, parts) == IMU_OK;
+      i0 = i1;
+    }
+    ok &= memcmp(whole, parts, (n + 1) * sizeof(double)) == 0;
+    check(ok, "phase in ranges equals one call bit for bit");
+  }
+  double c = 0.0, carry[2] = {0.0, 0.0};
+  check(imu_allan_phase_range(ybig, NBIG, 1, c, 1, G, carry, parts) == IMU_ERR_SIZE, "i0 off");
+  check(imu_allan_phase_range(ybig, NBIG, 1, c, 0, G + 1, carry, parts) == IMU_ERR_SIZE, "i1 off");
+  check(imu_allan_phase_range(ybig, NBIG, 1, c, 2 * G, G, carry, parts) == IMU_ERR_SIZE, "i0 > i1");
+  check(imu_allan_phase_range(ybig, NBIG, 1, c, 0, NBIG + 1, carry, parts) == IMU_ERR_SIZE,
+        "i1 > n");
+  check(imu_allan_phase_range(ybig, NBIG, 1, c, 0, G, NULL, parts) == IMU_ERR_NULL, "NULL carry");
+  check(imu_allan_phase_mean(ybig, 2, 1, &c) == IMU_ERR_SIZE, "mean n < 3");
+}
+
 /* Noise identification of power laws made here (a 64-bit LCG and Box-Muller, fixed seed): white
  * PM (y = first difference of white noise) alpha 2, white FM (y white) 0, random-walk FM (y = the
  * running sum of white noise) -2, at cluster sizes 1, 4 and 16; imu_allan_noise_id_all gives
@@ -342,6 +375,7 @@ int main(void) {
   test_drift_closed_form();
   test_status();
   test_stream_and_twin();
+  test_phase_in_ranges();
   test_noise_id();
   printf("%d passed, %d failed\n", passed, failed);
   return failed != 0;

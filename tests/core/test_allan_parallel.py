@@ -213,7 +213,7 @@ def test_a_failed_phase_build_releases_the_waiting_helper() -> None:
     m = tau_grid(190_001, 1.0, "octave")
     phase, out = np.empty(190_002), np.empty(m.size)
 
-    def build() -> None:
+    def build(early: np.ndarray, early_at: int) -> None:
         raise InputError("samples: row 7 is NaN")
 
     with pytest.raises(InputError, match="row 7"):
@@ -232,24 +232,80 @@ def test_a_raise_after_the_build_waits_for_the_helper(monkeypatch: pytest.Monkey
     helper_done: list[float] = []
     real = allan_parallel.noise_share
 
-    def share(ph: np.ndarray, mm: np.ndarray, n: int) -> tuple:
+    def share(ph: np.ndarray, mm: np.ndarray, n: int, raw: np.ndarray | None = None) -> tuple:
         if threading.current_thread() is main:
             assert helper_started.wait(10)
             raise KeyboardInterrupt
         helper_started.set()
         time.sleep(0.2)
-        result = real(ph, mm, n)
+        result = real(ph, mm, n, raw)
         helper_done.append(time.perf_counter())
         return result
 
-    def build() -> None:
-        _core.allan_phase(y, phase)
+    def build(early: np.ndarray, early_at: int) -> None:
+        _core.allan_phase(y, phase, column=0, early=early, early_at=early_at)
 
     monkeypatch.setattr(allan_parallel, "noise_share", share)
     with pytest.raises(KeyboardInterrupt):
         allan_parallel.axis_shared(build, phase[0], m, 2, 190_001, out)
     raised = time.perf_counter()
     assert helper_done and helper_done[0] <= raised  # the helper had finished
+
+
+def test_the_early_flag_marks_the_points_built_and_changes_no_bit() -> None:
+    y = red_noise(190_001, 3, seed=4)
+    whole, parts = np.empty((1, 190_002)), np.empty((1, 190_002))
+    _core.allan_phase(y, whole, column=1)
+    early = np.zeros(1, dtype=np.int64)
+    _core.allan_phase(y, parts, column=1, early=early, early_at=99_999)
+    assert 99_999 <= early[0] < 190_001  # set before the last points were built
+    assert early[0] % 1024 == 0  # the end of a group of sixteen blocks
+    np.testing.assert_array_equal(parts, whole)
+    unset = np.zeros(1, dtype=np.int64)
+    _core.allan_phase(y, parts, column=1, early=unset, early_at=190_001)
+    assert unset[0] == 0  # nothing built early: the whole phase is one range
+    np.testing.assert_array_equal(parts, whole)
+    with pytest.raises(ValueError, match="early"):
+        _core.allan_phase(y, parts, early=early, early_at=5)  # every column: no flag
+    with pytest.raises(ValueError, match="cursor"):
+        _core.allan_phase(y, parts, column=0, early=np.zeros(2, np.int64), early_at=5)
+    bad = y.copy()
+    bad[150_000, 1] = np.nan
+    failed = np.zeros(1, dtype=np.int64)
+    with pytest.raises(ValueError, match="NaN"):
+        _core.allan_phase(bad, parts, column=1, early=failed, early_at=99_999)
+    assert failed[0] == 0  # pass 1 finds it before any point is built
+
+
+def test_the_helper_identifies_its_first_tau_while_the_phase_is_built(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # m = 1 reads the first NOISE_ID_MAX_POINTS phase points, about half of 190,001: the
+    # helper starts on them before the build returns (here the build waits for it to)
+    n = 190_001
+    y = red_noise(n, 1, seed=6)
+    m = tau_grid(n, 1.0, "octave")
+    phase, out = np.empty((1, n + 1)), np.empty(m.size)
+    first_tau_started = threading.Event()
+    real = allan_parallel.raw_noise_id
+
+    def raw(ph: np.ndarray, mm: np.ndarray) -> np.ndarray:
+        if mm.size == 1 and mm[0] == 1 and threading.current_thread() is not main:
+            first_tau_started.set()
+        return real(ph, mm)
+
+    def build(early: np.ndarray, early_at: int) -> None:
+        assert early_at == allan_ci.NOISE_ID_MAX_POINTS - 1
+        _core.allan_phase(y, phase, column=0, early=early, early_at=early_at)
+        assert first_tau_started.wait(10)  # before the ready flag is set
+
+    main = threading.current_thread()
+    monkeypatch.setattr(allan_parallel, "raw_noise_id", raw)
+    shares = allan_parallel.axis_shared(build, phase[0], m, 2, n, out)
+    ref = serial(y, 1.0, "octave")
+    np.testing.assert_array_equal(np.concatenate([s[0] for s in shares]), ref.alpha)
+    np.testing.assert_array_equal(np.concatenate([s[1] for s in shares]), ref.edf)
+    np.testing.assert_array_equal(np.sqrt(out), ref.adev)
 
 
 def _dense_adev(y: np.ndarray) -> np.ndarray:

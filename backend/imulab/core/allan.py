@@ -290,10 +290,13 @@ def _avar_alpha_edf(
     return avar, (n - 2 * m + 1).astype(np.int64), alpha, edf, factors, notes
 
 
-def _axis_phase(y: np.ndarray, c: int, out: np.ndarray) -> None:
-    """The phase of column c of y into out (1, n + 1); InputError on a bad sample."""
+def _axis_phase(
+    y: np.ndarray, c: int, out: np.ndarray, early: np.ndarray | None = None, early_at: int = 0
+) -> None:
+    """The phase of column c of y into out (1, n + 1), setting the flag early ((1,) int64) once
+    the points up to index early_at are built (when given); InputError on a bad sample."""
     try:
-        _core.allan_phase(y, out, column=c)
+        _core.allan_phase(y, out, column=c, early=early, early_at=early_at)
     except ValueError as exc:
         raise _find_bad_sample(y) or InputError(f"samples: {exc}") from None
 

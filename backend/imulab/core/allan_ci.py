@@ -331,16 +331,31 @@ def identify_noise_c(phase: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, list
     -------
     alpha : (n_tau,) int64, and the notes of :func:`identify_noise`.
     """
+    return carry_over(raw_noise_id(phase, m))
+
+
+def raw_noise_id(phase: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """alpha (n_tau,) float64 of the cluster sizes m (n_tau,) int64 from the phase (n + 1,)
+    float64, NaN where fewer than NOISE_ID_MIN_POINTS points are left (before
+    :func:`carry_over`). Reads the phase up to :func:`noise_id_last_point` of the largest m."""
     raw = np.empty(m.size)
+    if m.size == 0:
+        return raw
     # groups of taus of about 1 MiB of points: written and read back while still in cache
     work = _scratch_array("noise", _NOISE_WORK_DOUBLES)
     _core.allan_noise_id(
         phase, m.astype(np.float64), raw, NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS, work=work
     )
-    return _carry_over(raw)
+    return raw
 
 
-def _carry_over(raw: np.ndarray) -> tuple[np.ndarray, list[str]]:
+def noise_id_last_point(n_phase: int, m: int) -> int:
+    """Index of the last phase point the identification of cluster size m reads on a phase of
+    n_phase points: (count - 1) m, count = min(ceil(n_phase / m), NOISE_ID_MAX_POINTS)."""
+    return (min(-(-n_phase // m), NOISE_ID_MAX_POINTS) - 1) * m
+
+
+def carry_over(raw: np.ndarray) -> tuple[np.ndarray, list[str]]:
     """alpha (n_tau,) int64 from raw (float64, NaN = not identifiable): each NaN takes the
     nearest identified smaller tau's alpha (0 when none), as :func:`identify_noise`. Plain
     Python: on a few dozen taus a loop costs less than numpy's per-call overhead."""

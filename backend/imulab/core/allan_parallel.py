@@ -18,9 +18,11 @@ from imulab import _core
 from imulab.core.allan_ci import (
     NOISE_ID_MAX_POINTS,
     NOISE_ID_MIN_POINTS,
+    carry_over,
     chi2_factors,
     edf_c,
-    identify_noise_c,
+    noise_id_last_point,
+    raw_noise_id,
 )
 
 #: Work of one axis (in second differences of the kernel, ~0.2 ns each) from which a call uses a
@@ -95,22 +97,26 @@ def noise_cut(n: int, m: np.ndarray) -> int | None:
 
 
 def noise_share(
-    phase: np.ndarray, m: np.ndarray, n: int
+    phase: np.ndarray, m: np.ndarray, n: int, raw: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """alpha, edf (n_tau,), the bounds' :func:`~imulab.core.allan_ci.chi2_factors` (2, n_tau)
-    and the notes of the taus m (n_tau,), from the phase (n + 1,)."""
-    alpha, notes = identify_noise_c(phase, m)
+    and the notes of the taus m (n_tau,), from the phase (n + 1,); raw: the
+    :func:`~imulab.core.allan_ci.raw_noise_id` of m, when already known."""
+    alpha, notes = carry_over(raw_noise_id(phase, m) if raw is None else raw)
     edf = edf_c(alpha, m, n + 1)
     return alpha, edf, chi2_factors(edf), notes
 
 
 #: Values of the ready flag: the phase is built / its build failed (flag_wait waits for
-#: either; 0 is "not yet").
+#: either; 0 is "not yet"). The early flag holds the index of the last phase point built (or
+#: BUILD_FAILED).
 PHASE_BUILT, BUILD_FAILED = 1, -1
+
+Share = tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]
 
 
 def _helper_share(
-    ready: np.ndarray,
+    flags: tuple[np.ndarray, np.ndarray],
     phase: np.ndarray,
     m: np.ndarray,
     mf: np.ndarray,
@@ -118,45 +124,61 @@ def _helper_share(
     n: int,
     out_avar: np.ndarray,
     cursor: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]] | None:
-    """The helper's share of one axis, once ready says the phase is built (None if its build
-    failed): :func:`noise_share` of m[:j], then the sums of the longest taus still unclaimed
-    in cursor, into out_avar (n_tau,); mf is m as float64."""
+) -> Share | None:
+    """The helper's share of one axis (None if the phase's build failed): :func:`noise_share`
+    of m[:j], its first tau identified as soon as the early flag says the points it reads are
+    built (while the rest of the phase is), the others once the ready flag says all are; then
+    the sums of the longest taus still unclaimed in cursor, into out_avar (n_tau,); mf is m as
+    float64."""
+    early, ready = flags
+    built = _core.flag_wait(early)
+    if built == BUILD_FAILED:
+        return None
+    head = 1 if built >= noise_id_last_point(n + 1, int(m[0])) else 0
+    first = raw_noise_id(phase, m[:head])
     if _core.flag_wait(ready) == BUILD_FAILED:
         return None
-    share = noise_share(phase, m[:j], n)
+    raw = np.concatenate((first, raw_noise_id(phase, m[head:j])))
+    share = noise_share(phase, m[:j], n, raw)
     _core.allan_from_phase_shared(phase, mf, out_avar, cursor, True)
     return share
 
 
 def axis_shared(
-    build: Callable[[], None],
+    build: Callable[[np.ndarray, int], None],
     phase: np.ndarray,
     m: np.ndarray,
     j: int,
     n: int,
     out_avar: np.ndarray,
-) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]]:
-    """One axis on two threads: build() writes its phase (n + 1,) into phase, then AVAR
-    (n_tau,) goes into out_avar; returns the noise shares of m[:j] and m[j:]
-    (:func:`noise_share`; empty ones left out). The helper is woken first, so its wake-up
-    (0.1 to 0.2 ms on a VM) passes while the phase is built, and waits for it spinning; then
-    each thread identifies its share and claims the sums (this one the shortest taus left, the
-    helper the longest). Whatever is raised here (a bad sample, KeyboardInterrupt), the helper
-    is released and waited for before it propagates: it reads the caller's phase buffer."""
+) -> list[Share]:
+    """One axis on two threads: build(early, early_at) writes its phase (n + 1,) into phase
+    (setting the early flag once the points up to early_at are), then AVAR (n_tau,) goes into
+    out_avar; returns the noise shares of m[:j] and m[j:] (:func:`noise_share`; empty ones left
+    out). The helper is woken first, so its wake-up (0.1 to 0.2 ms on a VM) passes while the
+    phase is built, and waits for it spinning; it identifies its first tau from the points
+    built early (the first NOISE_ID_MAX_POINTS of m = 1 are half of a 190,001-sample phase),
+    then each thread identifies its share and claims the sums (this one the shortest taus
+    left, the helper the longest). Whatever is raised here (a bad sample, KeyboardInterrupt),
+    the helper is released and waited for before it propagates: it reads the caller's phase
+    buffer."""
     mf = m.astype(np.float64)
-    ready = np.zeros(1, dtype=np.int64)
+    early, ready = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
     cursor = np.array([m.size << 32], dtype=np.int64)  # unclaimed taus: front 0, back m.size
-    future: Future[tuple[np.ndarray, np.ndarray, np.ndarray, list[str]] | None] | None = None
+    future: Future[Share | None] | None = None
     try:
-        future = _helper_pool().submit(_helper_share, ready, phase, m, mf, j, n, out_avar, cursor)
-        build()
+        future = _helper_pool().submit(
+            _helper_share, (early, ready), phase, m, mf, j, n, out_avar, cursor
+        )
+        build(early, max(1, noise_id_last_point(n + 1, int(m[0]))))
+        _core.flag_set(early, n)  # every point (the build may not have set it early)
         _core.flag_set(ready, PHASE_BUILT)
         mine = noise_share(phase, m[j:], n) if j < m.size else None
         _core.allan_from_phase_shared(phase, mf, out_avar, cursor, False)
         theirs = future.result()
     except BaseException:
-        _core.flag_set(ready, BUILD_FAILED)  # a helper still waiting gives up
+        for flag in (early, ready):
+            _core.flag_set(flag, BUILD_FAILED)  # a helper still waiting gives up
         _core.flag_set(cursor, 0)  # one summing claims no more taus
         if future is not None:
             wait([future])

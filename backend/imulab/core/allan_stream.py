@@ -24,8 +24,8 @@ from imulab.core.allan import (
 from imulab.core.allan_ci import (
     NOISE_ID_MAX_POINTS,
     NOISE_ID_MIN_POINTS,
-    _carry_over,
     aligned_empty,
+    carry_over,
 )
 from imulab.errors import InputError
 
@@ -66,7 +66,7 @@ class _Decimator:
         one = np.ones(1)
         for j, pts in enumerate(self.points):
             _core.allan_noise_id(pts, one, raw[j : j + 1], NOISE_ID_MAX_POINTS, NOISE_ID_MIN_POINTS)
-        return _carry_over(raw)
+        return carry_over(raw)
 
 
 def stream_ring_bytes(n: int, m_max: int) -> int:

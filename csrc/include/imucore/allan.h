@@ -55,6 +55,20 @@ size_t imu_allan_terms(size_t n, size_t m);
  * IMU_ALLAN_MAX_ABS) or IMU_OK; on error out_x is unspecified. */
 imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out_x);
 
+/* imu_allan_phase in two steps, so a caller can hand the phase to another thread as its points
+ * are built (the first points of the noise identification before the last ones exist), with the
+ * same bits as one call.
+ * imu_allan_phase_mean: pass 1, the checks of imu_allan_phase (the same status codes) and the
+ * mean c of the samples, into *out_c.
+ * imu_allan_phase_range: pass 2 over the samples [i0, i1): out_x[i0 + 1 .. i1] (and out_x[0] = 0
+ * when i0 == 0), carry (2,) the compensated running total, {0, 0} at i0 = 0 and updated for the
+ * next range. i0 must be a multiple of IMU_ALLAN_PHASE_GROUP samples, and i1 one too or n
+ * (otherwise IMU_ERR_SIZE). Ranges in order from 0 to n give the bits of imu_allan_phase. */
+#define IMU_ALLAN_PHASE_GROUP 1024u
+imu_status imu_allan_phase_mean(const double *y, size_t n, size_t stride, double *out_c);
+imu_status imu_allan_phase_range(const double *y, size_t n, size_t stride, double c, size_t i0,
+                                 size_t i1, double carry[2], double *out_x);
+
 /* AVAR from a phase array built by imu_allan_phase, one pass over x per cluster size.
  *   x:         (n + 1,) phase from imu_allan_phase
  *   n:         number of rate samples (x has n + 1 points), >= 3
