@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import gzip
 import io
+import zipfile
 import zlib
 from collections.abc import Callable, Iterator
 
@@ -19,6 +20,7 @@ import pytest
 
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
+from imulab.io import archive as archive_module
 from imulab.io import stream
 from imulab.io.export import write_csv
 from imulab.io.formats import text as text_format
@@ -295,6 +297,62 @@ def test_a_path_is_streamed_from_the_file(
     whole, chunked = _both(monkeypatch, lambda: load(path))
     _assert_same(whole, chunked)
     _assert_same(load(data, filename="x.csv"), chunked)
+
+
+def _zipped(files: dict[str, bytes]) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, content in files.items():
+            zf.writestr(name, content)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("member", ["log.csv", "dir/log.csv.gz"])
+def test_a_zipped_log_is_streamed_like_a_csv(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: pytest.TempPathFactory, member: str
+) -> None:
+    """One log in a zip (as bytes or a path, plain or gzipped inside) is inflated and parsed
+    chunk by chunk: the plain CSV's log, with no limit but the budget on its text."""
+    data = _csv(20.0)
+    content = gzip.compress(data) if member.endswith(".gz") else data
+    archive = _zipped({member: content})
+    path = tmp_path / "up.zip"  # type: ignore[operator]
+    path.write_bytes(archive)
+    plain = load(data, filename="log.csv")
+    for source in (archive, path):
+        whole, chunked = _both(monkeypatch, lambda s=source: load(s, filename="up.zip"))
+        _assert_same(whole, chunked)
+        _assert_same(plain, chunked)
+        assert isinstance(chunked, ImuLog) and chunked.source.startswith("up.zip/log.csv")
+    # longer than a text read whole may be: a single log is streamed, a phone export is not
+    monkeypatch.setattr(stream, "WHOLE_TEXT_BYTES", 64 << 10)
+    monkeypatch.setattr(archive_module, "WHOLE_TEXT_BYTES", 64 << 10)
+    _assert_same(plain, load(path, filename="up.zip"))
+    export = _zipped({"Gyroscope.csv": b"time,seconds_elapsed,z,y,x\n" + b"1,0.0,0,0,0\n" * 9000})
+    with pytest.raises(InputError, match="more than 65536 bytes") as info:
+        load(export, filename="phone.zip")
+    assert info.value.status_code == 413
+
+
+def test_a_zipped_log_stops_at_the_budget_and_names_a_broken_member() -> None:
+    text = b"t,acc_x,acc_y,acc_z\n" + b"0.01,0,0,9.8\n" * 300_000  # 4.2 MB, 0.02 MB deflated
+    with pytest.raises(InputError, match="more than 1000000 bytes") as info:
+        load(_zipped({"log.csv": text}), filename="bomb.zip", max_bytes=1_000_000)
+    assert info.value.status_code == 413
+    good = _zipped({"log.csv": _csv(5.0)})
+    corrupt = bytearray(good)
+    corrupt[len(good) // 3] ^= 0xFF  # inside the deflated member
+    with pytest.raises(InputError, match="cannot be extracted"):
+        load(bytes(corrupt), filename="up.zip")
+    wrong_crc = bytearray(good)
+    at = wrong_crc.find(b"PK\x01\x02")
+    wrong_crc[at + 16] ^= 1  # the central directory's CRC-32
+    with pytest.raises(InputError, match="up.zip/log.csv: cannot be extracted .*CRC"):
+        load(bytes(wrong_crc), filename="up.zip")
+    locked = bytearray(good)
+    locked[at + 8] |= 1  # the encrypted flag
+    with pytest.raises(InputError, match="encrypted"):
+        load(bytes(locked), filename="up.zip")
 
 
 def test_quietest_window_search_stops_once_quiet_enough() -> None:

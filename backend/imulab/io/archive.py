@@ -10,25 +10,37 @@ from __future__ import annotations
 
 import io
 import zipfile
+import zlib
 from collections.abc import Mapping
 from pathlib import PurePosixPath
-from typing import Any
+from typing import IO, Any
 
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import formats
-from imulab.io.loader import _decompress, load_text
-from imulab.io.stream import DECOMPRESS_STEP, Budget, LineGuard
+from imulab.io.loader import _decompress, load_csv
+from imulab.io.stream import DECOMPRESS_STEP, WHOLE_TEXT_BYTES, Budget, LineGuard, TextSource
 
 _LOG_SUFFIXES = (".csv", ".csv.gz", ".txt", ".tsv")
 #: Most members a zip may list (a Sensor Logger export has about 15).
 MAX_MEMBERS = 1000
 #: File names listed in a message at most.
 _LISTED = 10
+#: What a member that cannot be extracted raises while it is read (a corrupt deflate stream:
+#: zlib.error; a bad CRC: BadZipFile; an unsupported method or an encrypted member:
+#: NotImplementedError / RuntimeError).
+_EXTRACT_ERRORS = (
+    zipfile.BadZipFile,
+    zlib.error,
+    EOFError,
+    OSError,
+    NotImplementedError,
+    RuntimeError,
+)
 
 
 def load_zip(
-    data: bytes,
+    data: bytes | IO[bytes],
     name: str,
     mapping: Mapping[str, Any] | None,
     max_rows: int | None,
@@ -36,10 +48,14 @@ def load_zip(
 ) -> ImuLog:
     """Read a zip holding one log, or a Sensor Logger export (see the module docstring).
 
+    A single log is streamed from its member as a CSV file is (decompressed and parsed in
+    chunks: its length is bounded by the budget alone); the members of a phone export are read
+    whole, at most ``WHOLE_TEXT_BYTES`` together.
+
     Parameters
     ----------
     data:
-        The archive's bytes.
+        The archive's bytes, or a seekable binary file of them.
     name:
         Its name, for messages.
     mapping, max_rows:
@@ -50,7 +66,7 @@ def load_zip(
     """
     budget = limit if isinstance(limit, Budget) else Budget(limit)
     try:
-        archive = zipfile.ZipFile(io.BytesIO(data))
+        archive = zipfile.ZipFile(io.BytesIO(data) if isinstance(data, bytes) else data)
     except zipfile.BadZipFile:
         raise InputError(f"{name}: not a valid zip archive") from None
     infos = archive.infolist()
@@ -65,13 +81,19 @@ def load_zip(
         if info.is_dir() or "__MACOSX" in path.parts or path.name.startswith("."):
             continue
         if path.name.lower().endswith(_LOG_SUFFIXES):
+            if info.flag_bits & 0x1:
+                raise InputError(
+                    f"{name}/{info.filename[:120]}: the member is encrypted (a password-"
+                    "protected zip); unpack it first, or zip the log without a password"
+                )
             members[path.name.lower()] = info
     for fmt in formats.formats():  # phone exports: one CSV per sensor
         claims = fmt.extra.get("claims_zip")
-        if claims is not None and claims(archive, members):
+        if claims is not None and _claims(claims, archive, members, name):
             if mapping:
                 raise InputError(f"{name}: a mapping cannot be applied to a {fmt.label}")
-            log: ImuLog = fmt.extra["read_zip"](archive, members, name, max_rows, budget)
+            whole = Budget(min(budget.left, WHOLE_TEXT_BYTES))  # its members are held whole
+            log: ImuLog = fmt.extra["read_zip"](archive, members, name, max_rows, whole)
             return log
     if len(members) != 1:
         names = sorted(i.filename[:80] for i in members.values())
@@ -82,8 +104,50 @@ def load_zip(
             f"{name}: a zip must hold one log or a Sensor Logger export; CSV files found: {found}"
         )
     (info,) = members.values()
-    text = _read_member(archive, info, name, budget)
-    return load_text(text, f"{name}/{PurePosixPath(info.filename).name}", mapping, max_rows)[0]
+    return _stream_member(archive, info, name, mapping, max_rows, budget)
+
+
+def _claims(
+    claims: Any, archive: zipfile.ZipFile, members: dict[str, zipfile.ZipInfo], name: str
+) -> bool:
+    """A format's ``claims_zip`` (which may read the members' first bytes); InputError when a
+    member it reads cannot be extracted."""
+    try:
+        return bool(claims(archive, members))
+    except _EXTRACT_ERRORS as exc:
+        raise InputError(f"{name}: a member cannot be extracted ({exc})") from None
+
+
+def _stream_member(
+    archive: zipfile.ZipFile,
+    info: zipfile.ZipInfo,
+    name: str,
+    mapping: Mapping[str, Any] | None,
+    max_rows: int | None,
+    budget: Budget,
+) -> ImuLog:
+    """The log of one member, streamed (:func:`imulab.io.loader.load_csv`): inflated in
+    blocks charged to ``budget`` (a gzipped member gunzipped on the way), cut into chunks and
+    parsed as they come."""
+    _check_declared_size(info, f"{name}/{info.filename[:120]}", budget)
+    try:
+        with archive.open(info) as fh:
+            member = f"{name}/{PurePosixPath(info.filename).name}"
+            with TextSource(fh.read, member, budget) as source:
+                return load_csv(source, mapping, max_rows)
+    except _EXTRACT_ERRORS as exc:
+        raise InputError(f"{name}/{info.filename[:120]}: cannot be extracted ({exc})") from None
+
+
+def _check_declared_size(info: zipfile.ZipInfo, member: str, budget: Budget) -> None:
+    """InputError 413 when the member says it is larger than the budget left (before any
+    work; a member that lies about its size is stopped by the budget as it is read)."""
+    if info.file_size > budget.left:
+        raise InputError(
+            f"{member}: decompresses to more than {budget.limit} bytes (the limit, over the "
+            f"file's every layer): {info.file_size} bytes",
+            status_code=413,
+        )
 
 
 def _read_member(
@@ -92,12 +156,7 @@ def _read_member(
     """One member's text, read in steps charged to ``budget`` (a gzip member is unpacked on
     the same budget), with the line-length limit checked while it is read."""
     member = f"{name}/{info.filename[:120]}"
-    if info.file_size > budget.left:
-        raise InputError(
-            f"{member}: decompresses to more than {budget.limit} bytes (the limit, over the "
-            f"file's every layer): {info.file_size} bytes",
-            status_code=413,
-        )
+    _check_declared_size(info, member, budget)
     parts: list[bytes] = []
     guard = LineGuard(member)
     gzipped = False
@@ -109,7 +168,7 @@ def _read_member(
                 if not gzipped:
                     guard.feed(chunk)
                 parts.append(chunk)
-    except (zipfile.BadZipFile, EOFError, OSError, NotImplementedError) as exc:
+    except _EXTRACT_ERRORS as exc:
         raise InputError(f"{member}: cannot be extracted ({exc})") from None
     raw = b"".join(parts)
     if not gzipped:

@@ -131,23 +131,29 @@ def _load_source(
 ) -> ImuLog:
     """A zip, a text format of the registry, or CSV text (chunk by chunk when long)."""
     name = source.name
-    head = source.head()
-    if head[:4] == b"PK\x03\x04":
+    if source.zipped:
         # lazy: archive's formats call back into the loader
         from imulab.io.archive import load_zip
 
-        members = Budget(min(budget.left, WHOLE_TEXT_BYTES))  # a zip's members are held whole
-        return finish(load_zip(source.read_all(), name, mapping, max_rows, members), mapping)
+        with source.archive() as fh:
+            return finish(load_zip(fh, name, mapping, max_rows, budget), mapping)
+    head = source.head()
     fmt = formats.detect(head[:4096], name)
     reader = fmt.extra.get("read_bytes") if fmt is not None else None
     if reader is not None:
         return reader(source.read_all(), name, options)[0]  # type: ignore[no-any-return]
+    return load_csv(source, mapping, max_rows)
+
+
+def load_csv(source: TextSource, mapping: Mapping[str, Any] | None, max_rows: int | None) -> ImuLog:
+    """The CSV text of ``source``: parsed whole when it is one chunk, else chunk by chunk."""
+    head = source.head()
     if source.single:
-        return load_text(head, name, mapping, max_rows)[0]
+        return load_text(head, source.name, mapping, max_rows)[0]
     # lazy: the text format calls back into the loader
     from imulab.io.formats.text import read_text_chunks
 
-    return read_text_chunks(head, source.rest(), name, mapping, max_rows)[0]
+    return read_text_chunks(head, source.rest(), source.name, mapping, max_rows)[0]
 
 
 def load_text(

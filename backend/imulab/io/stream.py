@@ -10,6 +10,7 @@ of one endless line at ``MAX_LINE_BYTES``, after work proportional to the limit,
 
 from __future__ import annotations
 
+import io
 import queue
 import threading
 import types
@@ -33,10 +34,12 @@ GUNZIP_INPUT_STEP = 1 << 16  # compressed bytes fed to zlib at a time
 #: 32 MiB chunks cost twice the page faults (790k against 350k for 5 M rows) and ~1 s of
 #: system time more.
 CHUNK_BYTES = 8 << 20
-#: Largest text held whole (bytes): a zip's members, the formats that parse all at once. A CSV
-#: is streamed and has only the budget as its limit.
+#: Largest text held whole (bytes): a phone export's members, the formats that parse all at
+#: once. A CSV (plain, gzipped or the one log of a zip) is streamed and has only the budget as
+#: its limit.
 WHOLE_TEXT_BYTES = 1 << 30
 GZIP_MAGIC = b"\x1f\x8b"
+ZIP_MAGIC = b"PK\x03\x04"
 
 _inflate: types.ModuleType = zlib
 try:  # zlib-ng inflates about twice as fast as zlib, with the same interface and output
@@ -285,9 +288,17 @@ class TextSource:
     held at a time: the one being parsed, the next, and the one being decompressed.
     """
 
-    def __init__(self, read: Reader, name: str, budget: Budget, closer: Any = None) -> None:
+    def __init__(
+        self,
+        read: Reader,
+        name: str,
+        budget: Budget,
+        closer: Any = None,
+        reopen: Callable[[], IO[bytes]] | None = None,
+    ) -> None:
         self.name = name
         self._close = closer
+        self._reopen = reopen
         first = read(GUNZIP_INPUT_STEP)
         self._read, self._budget, self._first = read, budget, first
         self._blocks: Iterator[bytes] | None = None
@@ -325,6 +336,20 @@ class TextSource:
             assert self._chunks is not None
             self._next = next(self._chunks, None)
             yield chunk, breaks, self._next is None
+
+    @property
+    def zipped(self) -> bool:
+        """True when the text is a zip archive (as it is, or gzipped)."""
+        return self._first[:4] == ZIP_MAGIC or self.head()[:4] == ZIP_MAGIC
+
+    def archive(self) -> IO[bytes]:
+        """The zip this source is, as a seekable binary file: the file or buffer itself when it
+        is not gzipped and can be opened again (a path, bytes: nothing is read whole, and its
+        compressed bytes are not charged as text), else the whole decompressed text in memory
+        (:meth:`read_all`)."""
+        if self._first[:4] == ZIP_MAGIC and self._reopen is not None:
+            return self._reopen()
+        return io.BytesIO(self.read_all())
 
     def read_all(self) -> bytes:
         """The whole text as one bytes object; InputError 413 beyond ``WHOLE_TEXT_BYTES``."""
@@ -374,7 +399,9 @@ def open_text(source: Any, filename: str | None, budget: Budget) -> TextSource:
     if isinstance(source, (str, Path)):
         path = Path(source)
         fh = open_log_file(path)
-        return TextSource(fh.read, filename or path.name, budget, fh.close)
+        return TextSource(
+            fh.read, filename or path.name, budget, fh.close, lambda: open(path, "rb")
+        )
     if isinstance(source, (bytes, bytearray, memoryview)):
         view = memoryview(source)
         pos = 0
@@ -385,7 +412,10 @@ def open_text(source: Any, filename: str | None, budget: Budget) -> TextSource:
             pos += len(out)
             return out
 
-        return TextSource(read_view, filename or "<bytes>", budget)
+        def reopen() -> IO[bytes]:  # a zip reads bytes in place (BytesIO shares them)
+            return io.BytesIO(source if isinstance(source, bytes) else bytes(view))
+
+        return TextSource(read_view, filename or "<bytes>", budget, reopen=reopen)
     read = getattr(source, "read", None)
     if read is None:
         raise InputError(f"cannot read a log from a {type(source).__name__}")

@@ -83,9 +83,9 @@ class Settings:
 
         Derived from the limits: at most ``TEXT_PER_UPLOAD`` times the upload limit (a
         gzipped CSV of the largest upload) and at most ``TEXT_BYTES_PER_ROW`` bytes per
-        accepted sample. A CSV is parsed chunk by chunk, so the limit bounds the time an upload
-        (or a bomb) costs; text held whole (zip members) stops at 1 GiB
-        (``imulab.io.stream.WHOLE_TEXT_BYTES``).
+        accepted sample. A CSV (or the one log of a zip) is parsed chunk by chunk, so the limit
+        bounds the time an upload (or a bomb) costs; text held whole (a phone export's members)
+        stops at 1 GiB (``imulab.io.stream.WHOLE_TEXT_BYTES``).
         """
         return min(
             TEXT_PER_UPLOAD * self.max_upload_bytes,
