@@ -11,6 +11,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from imulab.errors import InputError
+from imulab.io.archive import Inflated
 from imulab.io.loader import load
 
 EPOCH_NS = 1_700_000_000_123_456_789
@@ -116,3 +117,78 @@ def test_zip_bomb_is_refused() -> None:
     with pytest.raises(InputError, match="more than") as info:
         load(_zip({"log.csv": text}), max_rows=100)
     assert info.value.status_code == 413
+
+
+class _Unseekable(io.RawIOBase):
+    """A write-only stream without seek: zipfile then writes sizes in data descriptors."""
+
+    def __init__(self) -> None:
+        self.buf = io.BytesIO()
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, b: bytes) -> int:  # type: ignore[override]
+        return self.buf.write(b)
+
+
+def _members() -> dict[str, bytes]:
+    rng = np.random.default_rng(3)
+    return {
+        "empty.csv": b"",
+        "one.csv": b"x",
+        "text.csv": b"".join(b"%d,%.6f,0,9.81\n" % (i, i / 100) for i in range(200_000)),
+        "noise.csv": rng.integers(0, 256, 1_500_000, dtype=np.uint8).tobytes(),
+    }
+
+
+def _read_all(read: object) -> bytes:
+    out = []
+    while block := read(1 << 20):  # type: ignore[operator]
+        assert len(block) <= 1 << 20
+        out.append(block)
+    return b"".join(out)
+
+
+@pytest.mark.parametrize("layout", ["seekable", "zip64", "data descriptors"])
+def test_inflated_member_equals_zipfiles_read(layout: str) -> None:
+    members = _members()
+    if layout == "data descriptors":
+        sink = _Unseekable()
+        with zipfile.ZipFile(sink, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name, content in members.items():
+                with zf.open(name, "w") as fh:
+                    fh.write(content)
+        data = sink.buf.getvalue()
+    else:
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name, content in members.items():
+                with zf.open(name, "w", force_zip64=layout == "zip64") as fh:
+                    fh.write(content)
+        data = buf.getvalue()
+    fp = io.BytesIO(data)
+    archive = zipfile.ZipFile(fp)
+    for info in archive.infolist():
+        assert (info.flag_bits & 0x8 != 0) == (layout == "data descriptors")
+        ours = _read_all(Inflated(fp, info).read)
+        assert ours == archive.read(info) == members[info.filename]
+
+
+def test_inflated_member_checks_its_crc_and_its_end() -> None:
+    text = _members()["text.csv"]
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("log.csv", text)
+    fp = io.BytesIO(buf.getvalue())
+    info = zipfile.ZipFile(fp).infolist()[0]
+    info.CRC ^= 1
+    with pytest.raises(zipfile.BadZipFile, match="CRC"):
+        _read_all(Inflated(fp, info).read)
+    info.CRC ^= 1
+    info.compress_size -= 100  # the data stops before the deflate stream ends
+    with pytest.raises(EOFError, match="ends inside"):
+        _read_all(Inflated(fp, info).read)
+    info.header_offset += 1
+    with pytest.raises(zipfile.BadZipFile, match="local header"):
+        Inflated(fp, info)

@@ -8,10 +8,11 @@ zip must hold exactly one log.
 
 from __future__ import annotations
 
+import contextlib
 import io
+import struct
 import zipfile
-import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import PurePosixPath
 from typing import IO, Any
 
@@ -19,7 +20,17 @@ from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import formats
 from imulab.io.loader import _decompress, load_csv
-from imulab.io.stream import DECOMPRESS_STEP, WHOLE_TEXT_BYTES, Budget, LineGuard, TextSource
+from imulab.io.stream import (
+    DECOMPRESS_STEP,
+    GUNZIP_INPUT_STEP,
+    INFLATE_ERRORS,
+    WHOLE_TEXT_BYTES,
+    Budget,
+    LineGuard,
+    TextSource,
+    crc32,
+    raw_inflater,
+)
 
 _LOG_SUFFIXES = (".csv", ".csv.gz", ".txt", ".tsv")
 #: Most members a zip may list (a Sensor Logger export has about 15).
@@ -29,9 +40,9 @@ _LISTED = 10
 #: What a member that cannot be extracted raises while it is read (a corrupt deflate stream:
 #: zlib.error; a bad CRC: BadZipFile; an unsupported method or an encrypted member:
 #: NotImplementedError / RuntimeError).
-_EXTRACT_ERRORS = (
+_EXTRACT_ERRORS: tuple[type[BaseException], ...] = (
     zipfile.BadZipFile,
-    zlib.error,
+    *INFLATE_ERRORS,
     EOFError,
     OSError,
     NotImplementedError,
@@ -65,8 +76,9 @@ def load_zip(
         outer layers (InputError 413 beyond it).
     """
     budget = limit if isinstance(limit, Budget) else Budget(limit)
+    fp = io.BytesIO(data) if isinstance(data, bytes) else data
     try:
-        archive = zipfile.ZipFile(io.BytesIO(data) if isinstance(data, bytes) else data)
+        archive = zipfile.ZipFile(fp)
     except zipfile.BadZipFile:
         raise InputError(f"{name}: not a valid zip archive") from None
     infos = archive.infolist()
@@ -104,7 +116,7 @@ def load_zip(
             f"{name}: a zip must hold one log or a Sensor Logger export; CSV files found: {found}"
         )
     (info,) = members.values()
-    return _stream_member(archive, info, name, mapping, max_rows, budget)
+    return _stream_member(archive, fp, info, name, mapping, max_rows, budget)
 
 
 def _claims(
@@ -120,23 +132,80 @@ def _claims(
 
 def _stream_member(
     archive: zipfile.ZipFile,
+    fp: IO[bytes],
     info: zipfile.ZipInfo,
     name: str,
     mapping: Mapping[str, Any] | None,
     max_rows: int | None,
     budget: Budget,
 ) -> ImuLog:
-    """The log of one member, streamed (:func:`imulab.io.loader.load_csv`): inflated in
-    blocks charged to ``budget`` (a gzipped member gunzipped on the way), cut into chunks and
-    parsed as they come."""
+    """The log of one member of the archive read from fp, streamed
+    (:func:`imulab.io.loader.load_csv`): inflated in blocks charged to ``budget`` (a deflated
+    member by :class:`Inflated`, any other by zipfile; a gzipped member gunzipped on the way),
+    cut into chunks and parsed as they come."""
     _check_declared_size(info, f"{name}/{info.filename[:120]}", budget)
+    member = f"{name}/{PurePosixPath(info.filename).name}"
     try:
-        with archive.open(info) as fh:
-            member = f"{name}/{PurePosixPath(info.filename).name}"
-            with TextSource(fh.read, member, budget) as source:
-                return load_csv(source, mapping, max_rows)
+        with contextlib.ExitStack() as stack:
+            read: Callable[[int], bytes]
+            if info.compress_type == zipfile.ZIP_DEFLATED:
+                read = Inflated(fp, info).read
+            else:
+                read = stack.enter_context(archive.open(info)).read
+            source = stack.enter_context(TextSource(read, member, budget))
+            return load_csv(source, mapping, max_rows)
     except _EXTRACT_ERRORS as exc:
         raise InputError(f"{name}/{info.filename[:120]}: cannot be extracted ({exc})") from None
+
+
+#: The fixed part of a zip's local file header: signature, version, flags, method, time, date,
+#: CRC-32, sizes, and the lengths of the name and extra field that follow it.
+_LOCAL_HEADER = struct.Struct("<4s5H3L2H")
+
+
+class Inflated:
+    """``read(n)`` over a deflated member of the zip in fp: its data located from the local
+    header, inflated by zlib-ng (about twice zipfile's zlib on this machine), in blocks of at
+    most ``DECOMPRESS_STEP`` bytes, its CRC-32 and length checked at the end (BadZipFile, as
+    zipfile). b"" once the member is done. fp must not be read by anything else meanwhile."""
+
+    def __init__(self, fp: IO[bytes], info: zipfile.ZipInfo) -> None:
+        fp.seek(info.header_offset)
+        fields = _LOCAL_HEADER.unpack(_read_exactly(fp, _LOCAL_HEADER.size))
+        if fields[0] != b"PK\x03\x04":
+            raise zipfile.BadZipFile(f"bad local header of {info.filename!r}")
+        fp.seek(info.header_offset + _LOCAL_HEADER.size + fields[-2] + fields[-1])
+        self._fp, self._info = fp, info
+        self._left = info.compress_size  # compressed bytes not yet read
+        self._inflate = raw_inflater()
+        self._crc = self._size = 0
+
+    def read(self, n: int = DECOMPRESS_STEP) -> bytes:
+        while not self._inflate.eof:
+            data = self._inflate.unconsumed_tail
+            if not data:
+                data = self._fp.read(min(GUNZIP_INPUT_STEP, self._left))
+                self._left -= len(data)
+                if not data:
+                    raise EOFError(f"{self._info.filename!r} ends inside its deflated data")
+            out = self._inflate.decompress(data, min(n, DECOMPRESS_STEP))
+            if out:
+                self._crc = crc32(out, self._crc)
+                self._size += len(out)
+                return bytes(out)
+        self._check()
+        return b""
+
+    def _check(self) -> None:
+        if self._size != self._info.file_size or self._crc != self._info.CRC:
+            raise zipfile.BadZipFile(f"Bad CRC-32 or size for file {self._info.filename!r}")
+
+
+def _read_exactly(fp: IO[bytes], n: int) -> bytes:
+    data = fp.read(n)
+    if len(data) != n:
+        raise EOFError("the zip ends inside a local header")
+    return data
 
 
 def _check_declared_size(info: zipfile.ZipInfo, member: str, budget: Budget) -> None:

@@ -51,6 +51,16 @@ except ImportError:  # pragma: no cover - a dependency; zlib does the same, slow
 INFLATE_ERRORS: tuple[type[BaseException], ...] = (zlib.error, _inflate.error)
 
 
+def raw_inflater() -> Any:
+    """A decompressor of raw deflate data (a zip member's), zlib-ng's when installed."""
+    return _inflate.decompressobj(wbits=-15)
+
+
+def crc32(data: bytes, value: int = 0) -> int:
+    """CRC-32 of data, continuing from value (zlib-ng's when installed: the same numbers)."""
+    return int(_inflate.crc32(data, value))
+
+
 class Budget:
     """How many decompressed bytes are left for one upload, over every layer of it.
 
