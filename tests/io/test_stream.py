@@ -8,8 +8,10 @@ the budget and the row limit stop it early, and a chunk never ends inside a line
 
 from __future__ import annotations
 
+import bz2
 import gzip
 import io
+import lzma
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator
@@ -17,6 +19,7 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import pyarrow as pa
 import pytest
+import zstandard
 
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
@@ -24,7 +27,7 @@ from imulab.io import archive as archive_module
 from imulab.io import stream
 from imulab.io.export import write_csv
 from imulab.io.formats import text as text_format
-from imulab.io.loader import load
+from imulab.io.loader import header_columns, load
 from imulab.sim import simulate
 
 FIELDS = ("t", "acc", "gyr", "mag", "q_ref", "movement")
@@ -369,3 +372,61 @@ def test_quietest_window_search_stops_once_quiet_enough() -> None:
     assert motion.quietest_std(values, 100.0) == oracle
     early = motion.quietest_std(values, 100.0, enough=10.0)
     assert oracle < early <= 10.0  # the first group's smallest: already "quiet enough"
+
+
+COMPRESSORS: dict[str, Callable[[bytes], bytes]] = {
+    ".gz": gzip.compress,
+    ".xz": lzma.compress,
+    ".bz2": bz2.compress,
+    ".zst": zstandard.ZstdCompressor().compress,
+}
+
+
+@pytest.mark.parametrize("suffix", list(COMPRESSORS))
+def test_every_compression_is_streamed_like_gzip(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: pytest.TempPathFactory, suffix: str
+) -> None:
+    """xz, bzip2 and zstd logs (one stream or several end to end, inside a zip too) give the
+    plain CSV's log chunk by chunk; the file's head gives the mapping editor its columns."""
+    data = _csv(20.0)
+    pack = COMPRESSORS[suffix]
+    plain = load(data, filename="x.csv")
+    cut = len(data) // 3
+    for packed in (pack(data), pack(data[:cut]) + pack(data[cut:])):
+        whole, chunked = _both(monkeypatch, lambda p=packed: load(p, filename="x.csv" + suffix))
+        _assert_same(whole, chunked)
+        _assert_same(plain, chunked)
+    zipped = _zipped({"dir/log.csv" + suffix: pack(data)})
+    _assert_same(plain, load(zipped, filename="up.zip"))
+    path = tmp_path / ("x.csv" + suffix)  # type: ignore[operator]
+    path.write_bytes(pack(data))
+    assert header_columns(path, limit=4096) == header_columns(_write(tmp_path, data), 4096)
+    assert "acc_x" in header_columns(path, limit=4096)
+
+
+def _write(tmp_path: pytest.TempPathFactory, data: bytes) -> object:
+    path = tmp_path / "plain.csv"  # type: ignore[operator]
+    path.write_bytes(data)
+    return path
+
+
+@pytest.mark.parametrize("suffix", list(COMPRESSORS))
+def test_a_broken_compressed_log_is_named_and_a_bomb_stops_at_the_budget(suffix: str) -> None:
+    kind = {".gz": "gzip", ".xz": "xz", ".bz2": "bzip2", ".zst": "zstd"}[suffix]
+    packed = COMPRESSORS[suffix](_csv(5.0))
+    with pytest.raises(InputError, match=f"x.csv{suffix}: {kind} data is truncated"):
+        load(packed[:-40], filename="x.csv" + suffix)
+    with pytest.raises(InputError, match=rf"the name ends in \{suffix} but the content is not"):
+        load(_csv(5.0), filename="x.csv" + suffix)
+    bomb = COMPRESSORS[suffix](b"t,acc_x,acc_y,acc_z\n" + b"0,0,0,0\n" * 3_000_000)  # 24 MB
+    with pytest.raises(InputError, match="more than 2000000 bytes") as info:
+        load(bomb, filename="bomb.csv" + suffix, max_bytes=2_000_000)
+    assert info.value.status_code == 413
+
+
+@pytest.mark.parametrize("suffix", [".xz", ".bz2"])
+def test_corrupt_xz_and_bzip2_data_is_named(suffix: str) -> None:
+    packed = bytearray(COMPRESSORS[suffix](_csv(5.0)))
+    packed[len(packed) // 2 : len(packed) // 2 + 16] = b"\x00" * 16
+    with pytest.raises(InputError, match="data is corrupt"):
+        load(bytes(packed), filename="x.csv" + suffix)

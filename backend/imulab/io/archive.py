@@ -21,6 +21,7 @@ from imulab.errors import InputError
 from imulab.io import formats
 from imulab.io.loader import _decompress, load_csv
 from imulab.io.stream import (
+    COMPRESSIONS,
     DECOMPRESS_STEP,
     GUNZIP_INPUT_STEP,
     INFLATE_ERRORS,
@@ -28,11 +29,12 @@ from imulab.io.stream import (
     Budget,
     LineGuard,
     TextSource,
+    compression_of,
     crc32,
     raw_inflater,
 )
 
-_LOG_SUFFIXES = (".csv", ".csv.gz", ".txt", ".tsv")
+_LOG_SUFFIXES = (".csv", ".txt", ".tsv", *(".csv" + c[2] for c in COMPRESSIONS))
 #: Most members a zip may list (a Sensor Logger export has about 15).
 MAX_MEMBERS = 1000
 #: File names listed in a message at most.
@@ -222,8 +224,9 @@ def _check_declared_size(info: zipfile.ZipInfo, member: str, budget: Budget) -> 
 def _read_member(
     archive: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, budget: Budget
 ) -> bytes:
-    """One member's text, read in steps charged to ``budget`` (a gzip member is unpacked on
-    the same budget), with the line-length limit checked while it is read."""
+    """One member's text, read in steps charged to ``budget`` (a compressed member, gzip or
+    another of ``COMPRESSIONS``, is unpacked on the same budget), with the line-length limit
+    checked while it is read."""
     member = f"{name}/{info.filename[:120]}"
     _check_declared_size(info, member, budget)
     parts: list[bytes] = []
@@ -233,7 +236,7 @@ def _read_member(
         with archive.open(info) as fh:
             while chunk := fh.read(DECOMPRESS_STEP):
                 budget.charge(len(chunk), member)
-                gzipped = gzipped or (not parts and chunk[:2] == b"\x1f\x8b")
+                gzipped = gzipped or (not parts and compression_of(chunk) is not None)
                 if not gzipped:
                     guard.feed(chunk)
                 parts.append(chunk)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -41,8 +40,11 @@ from imulab.io.stream import (  # noqa: F401  (re-exported: the loader's limits 
     Budget,
     LineGuard,
     TextSource,
+    compression_of,
+    decompressed_head,
     open_log_file,
     open_text,
+    refuse_compressed_name,
 )
 
 __all__ = ["MIN_SAMPLES", "MAX_TEXT_BYTES", "load", "load_text", "text_limit"]
@@ -175,20 +177,18 @@ def load_text(
 
 def header_columns(path: str | Path, limit: int = 65536) -> list[str]:
     """The column names the loader reads from the first ``limit`` bytes of a text log (plain or
-    gzip): the header cells, or the names a headerless layout gets. [] for a zip, a binary
-    format or text without a header the loader understands. For the upload page's mapping
-    editor: the same reader as :func:`load`, on the file's head only."""
+    compressed: gzip, xz, bzip2, zstd): the header cells, or the names a headerless layout
+    gets. [] for a zip, a binary format or text without a header the loader understands. For
+    the upload page's mapping editor: the same reader as :func:`load`, on the file's head
+    only."""
     try:
         with open(path, "rb") as fh:
-            raw = fh.read(limit)
+            head = decompressed_head(fh.read, limit)
     except OSError:
         return []
-    name = Path(path).name
-    if raw[:2] == b"\x1f\x8b":
-        try:
-            raw = zlib.decompressobj(wbits=31).decompress(raw, limit)
-        except zlib.error:
-            return []
+    if head is None:
+        return []
+    name, raw = Path(path).name, head
     fmt = formats.detect(raw[:65536], name)
     if raw[:4] == b"PK\x03\x04" or (fmt is not None and not fmt.extra.get("text")):
         return []
@@ -230,7 +230,8 @@ def _read_bytes(source: Source, filename: str | None) -> tuple[bytes, str]:
 
 
 def _decompress(raw: bytes, name: str, limit: int | Budget) -> bytes:
-    """Gunzip ``raw`` (every member) when it starts with the gzip magic, refusing > limit bytes.
+    """Decompress ``raw`` (every member or stream) when it starts with the magic of gzip, xz,
+    bzip2 or zstd, refusing > limit bytes.
 
     The output is produced in steps of at most ``DECOMPRESS_STEP`` bytes, each charged to the
     budget and scanned for line breaks (:func:`imulab.io.stream.text_blocks`), so a bomb stops
@@ -238,9 +239,8 @@ def _decompress(raw: bytes, name: str, limit: int | Budget) -> bytes:
     :class:`Budget` shared with the outer layers of the file. Plain data is returned as it is.
     """
     budget = limit if isinstance(limit, Budget) else Budget(limit)
-    if raw[:2] != GZIP_MAGIC:
-        if name.lower().endswith(".gz"):
-            raise InputError(f"{name}: the name ends in .gz but the content is not gzip")
+    if compression_of(raw) is None:
+        refuse_compressed_name(name)
         return raw
     # BytesIO grows one buffer in place and getvalue() hands it over without a copy (a list of
     # chunks joined at the end would hold the text twice).

@@ -10,7 +10,9 @@ of one endless line at ``MAX_LINE_BYTES``, after work proportional to the limit,
 
 from __future__ import annotations
 
+import bz2
 import io
+import lzma
 import queue
 import threading
 import types
@@ -20,6 +22,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+import zstandard
 
 from imulab.errors import InputError
 
@@ -40,6 +43,13 @@ CHUNK_BYTES = 8 << 20
 WHOLE_TEXT_BYTES = 1 << 30
 GZIP_MAGIC = b"\x1f\x8b"
 ZIP_MAGIC = b"PK\x03\x04"
+#: The compressions a text may come in: (name, magic bytes, file suffix).
+COMPRESSIONS = (
+    ("gzip", GZIP_MAGIC, ".gz"),
+    ("xz", b"\xfd7zXZ\x00", ".xz"),
+    ("bzip2", b"BZh", ".bz2"),
+    ("zstd", b"\x28\xb5\x2f\xfd", ".zst"),
+)
 
 _inflate: types.ModuleType = zlib
 try:  # zlib-ng inflates about twice as fast as zlib, with the same interface and output
@@ -49,6 +59,13 @@ try:  # zlib-ng inflates about twice as fast as zlib, with the same interface an
 except ImportError:  # pragma: no cover - a dependency; zlib does the same, slower
     pass
 INFLATE_ERRORS: tuple[type[BaseException], ...] = (zlib.error, _inflate.error)
+#: What a corrupt xz, bzip2 or zstd stream raises (bz2: OSError "Invalid data stream").
+DECODE_ERRORS: tuple[type[BaseException], ...] = (
+    *INFLATE_ERRORS,
+    lzma.LZMAError,
+    OSError,
+    zstandard.ZstdError,
+)
 
 
 def raw_inflater() -> Any:
@@ -147,25 +164,152 @@ def gunzip_blocks(read: Reader) -> Iterator[bytes]:
             data += read(GUNZIP_INPUT_STEP)
 
 
+def _stream_blocks(read: Reader, magic: bytes, make: Callable[[], Any]) -> Iterator[bytes]:
+    """:func:`gunzip_blocks` for xz or bzip2 (``make()`` an lzma / bz2 decompressor, whose
+    ``decompress(data, max_length)`` bounds each block): every stream of a concatenation, up
+    to the first bytes that do not start another. EOFError when the input ends inside one."""
+    data = read(GUNZIP_INPUT_STEP)
+    while data[: len(magic)] == magic:
+        d = make()
+        while not d.eof:
+            if d.needs_input:
+                if not data:
+                    data = read(GUNZIP_INPUT_STEP)
+                    if not data:
+                        raise EOFError
+                block, data = d.decompress(data, DECOMPRESS_STEP), b""
+            else:  # output held back by max_length
+                block = d.decompress(b"", DECOMPRESS_STEP)
+            if block:
+                yield block
+        data = d.unused_data
+        if len(data) < len(magic):
+            data += read(GUNZIP_INPUT_STEP)
+
+
+#: Compressed bytes fed to zstd at a time: its output per call is not bounded (one call may
+#: inflate 1 KiB of a run of equal bytes to 32 MiB at most), so the input is, and the budget
+#: is charged between calls.
+ZSTD_INPUT_STEP = 1 << 10
+
+
+def _zstd_blocks(read: Reader) -> Iterator[bytes]:
+    """:func:`gunzip_blocks` for zstd: every frame, blocks of about ``DECOMPRESS_STEP`` bytes
+    (the outputs of ``ZSTD_INPUT_STEP`` input bytes at a time gathered). EOFError when the
+    input ends inside a frame (zstandard's readers end there without a word)."""
+    magic = COMPRESSIONS[3][1]
+    data = read(GUNZIP_INPUT_STEP)
+    while data[:4] == magic:
+        d = zstandard.ZstdDecompressor().decompressobj()
+        held: list[bytes] = []
+        size = 0
+        while not d.eof:
+            if not data:
+                data = read(GUNZIP_INPUT_STEP)
+                if not data:
+                    raise EOFError
+            out, data = d.decompress(data[:ZSTD_INPUT_STEP]), data[ZSTD_INPUT_STEP:]
+            if out:
+                held.append(out)
+                size += len(out)
+            if size >= DECOMPRESS_STEP:
+                yield b"".join(held)
+                held, size = [], 0
+        if held:
+            yield b"".join(held)
+        data = d.unused_data + data
+        if len(data) < 4:
+            data += read(GUNZIP_INPUT_STEP)
+
+
+def compression_of(first: bytes) -> tuple[str, str] | None:
+    """(name, suffix) of the compression whose magic ``first`` starts with, or None."""
+    for kind, magic, suffix in COMPRESSIONS:
+        if first[: len(magic)] == magic:
+            return kind, suffix
+    return None
+
+
+def _decoded(read: Reader, kind: str) -> Iterator[bytes]:
+    if kind == "gzip":
+        return gunzip_blocks(read)
+    if kind == "zstd":
+        return _zstd_blocks(read)
+    magic = next(m for k, m, _ in COMPRESSIONS if k == kind)
+    make = lzma.LZMADecompressor if kind == "xz" else bz2.BZ2Decompressor
+    return _stream_blocks(read, magic, make)
+
+
+def refuse_compressed_name(name: str) -> None:
+    """InputError for a file whose content is not compressed although its name ends in a
+    compression's suffix (``.gz``, ``.xz``, ``.bz2``, ``.zst``)."""
+    for kind, _, suffix in COMPRESSIONS:
+        if name.lower().endswith(suffix):
+            raise InputError(f"{name}: the name ends in {suffix} but the content is not {kind}")
+
+
+#: Compressed bytes read at most for a file's head (a bzip2 block is up to 900 kB).
+HEAD_RAW_BYTES = 4 << 20
+
+
+def decompressed_head(read: Reader, limit: int) -> bytes | None:
+    """At most ``limit`` bytes of the text of the file that ``read(n)`` delivers: decompressed
+    when it is compressed by one of ``COMPRESSIONS`` (reading up to ``HEAD_RAW_BYTES`` of it:
+    block compressors give nothing before a whole block), plain as it is; None when it does not
+    decompress. The head only: the rest is not read."""
+    first = read(GUNZIP_INPUT_STEP)
+    found = compression_of(first)
+    if found is None:
+        return (first + read(max(0, limit - len(first))))[:limit]
+    pending = [first]
+    taken = len(first)
+
+    def bounded(n: int) -> bytes:
+        nonlocal taken
+        if pending:
+            return pending.pop()
+        data = read(min(n, max(0, HEAD_RAW_BYTES - taken)))
+        taken += len(data)
+        return data
+
+    out: list[bytes] = []
+    size = 0
+    try:
+        for block in _decoded(bounded, found[0]):
+            out.append(block)
+            size += len(block)
+            if size >= limit:
+                break
+    except EOFError:
+        pass  # the head ends inside the stream
+    except DECODE_ERRORS:
+        return None
+    return b"".join(out)[:limit]
+
+
 def text_blocks(
     read: Reader, name: str, budget: Budget, first: bytes, guard: bool = True
 ) -> Iterator[bytes]:
     """The text of a source whose first bytes are ``first`` (then ``read`` for the rest):
-    gunzipped when it starts with the gzip magic; every block charged to ``budget`` and (with
-    ``guard``; :func:`line_chunks` checks them itself) scanned for over-long lines. InputError
-    for a truncated or corrupt gzip and for a ``.gz`` name whose content is not gzip."""
+    decompressed when it starts with the magic of one of ``COMPRESSIONS`` (gzip, xz, bzip2,
+    zstd); every block charged to ``budget`` and (with ``guard``; :func:`line_chunks` checks
+    them itself) scanned for over-long lines. InputError for truncated or corrupt data and for
+    a name whose suffix (``.gz``, ``.xz``, ...) its content does not match."""
     lines = LineGuard(name) if guard else None
     pending = [first]
 
     def again(n: int) -> bytes:
         return pending.pop() if pending else read(n)
 
-    if first[:2] != GZIP_MAGIC:
-        if name.lower().endswith(".gz"):
-            raise InputError(f"{name}: the name ends in .gz but the content is not gzip")
+    found = compression_of(first)
+    if found is None:
+        refuse_compressed_name(name)
         blocks: Iterator[bytes] = iter(lambda: again(DECOMPRESS_STEP), b"")
+        kind = "text"
     else:
-        blocks = gunzip_blocks(again)
+        kind = found[0]
+        blocks = _decoded(again, kind)
+    errors = DECODE_ERRORS if found is not None else ()  # a plain file's read errors pass
     try:
         for block in blocks:
             budget.charge(len(block), name)
@@ -173,9 +317,9 @@ def text_blocks(
                 lines.feed(block)
             yield block
     except EOFError:
-        raise InputError(f"{name}: gzip data is truncated") from None
-    except INFLATE_ERRORS as exc:
-        raise InputError(f"{name}: gzip data is corrupt ({exc})") from None
+        raise InputError(f"{name}: {kind} data is truncated") from None
+    except errors as exc:
+        raise InputError(f"{name}: {kind} data is corrupt ({exc})") from None
 
 
 def line_chunks(

@@ -43,7 +43,19 @@ if TYPE_CHECKING:  # pandas (40 MB) is imported where a frame is made, not at st
     import pandas as pd
 
 #: File endings a directory is searched for.
-LOG_SUFFIXES = (".csv", ".csv.gz", ".txt", ".tsv", ".zip", ".bag", ".mcap", ".ulg")
+LOG_SUFFIXES = (
+    ".csv",
+    ".csv.gz",
+    ".csv.xz",
+    ".csv.bz2",
+    ".csv.zst",
+    ".txt",
+    ".tsv",
+    ".zip",
+    ".bag",
+    ".mcap",
+    ".ulg",
+)
 #: Sensors characterized, with the SI unit of their samples.
 SENSOR_UNITS = {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}
 _AXES = ("x", "y", "z")
