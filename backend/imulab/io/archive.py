@@ -12,7 +12,7 @@ import contextlib
 import io
 import struct
 import zipfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import PurePosixPath
 from typing import IO, Any
 
@@ -145,19 +145,33 @@ def _stream_member(
     (:func:`imulab.io.loader.load_csv`): inflated in blocks charged to ``budget`` (a deflated
     member by :class:`Inflated`, any other by zipfile; a gzipped member gunzipped on the way),
     cut into chunks and parsed as they come."""
-    _check_declared_size(info, f"{name}/{info.filename[:120]}", budget)
-    member = f"{name}/{PurePosixPath(info.filename).name}"
-    try:
-        with contextlib.ExitStack() as stack:
-            read: Callable[[int], bytes]
+    where = f"{name}/{info.filename[:120]}"
+    _check_declared_size(info, where, budget)
+    with contextlib.ExitStack() as stack:
+        read: Callable[[int], bytes]
+        with _extracting(where):
             if info.compress_type == zipfile.ZIP_DEFLATED:
                 read = Inflated(fp, info).read
             else:
                 read = stack.enter_context(archive.open(info)).read
-            source = stack.enter_context(TextSource(read, member, budget))
-            return load_csv(source, mapping, max_rows)
+
+        def extract(n: int) -> bytes:
+            with _extracting(where):
+                return read(n)
+
+        member = f"{name}/{PurePosixPath(info.filename).name}"
+        source = stack.enter_context(TextSource(extract, member, budget))
+        return load_csv(source, mapping, max_rows)
+
+
+@contextlib.contextmanager
+def _extracting(where: str) -> Iterator[None]:
+    """What reading a member raises (``_EXTRACT_ERRORS``) as an InputError naming it; the
+    parse's own errors pass."""
+    try:
+        yield
     except _EXTRACT_ERRORS as exc:
-        raise InputError(f"{name}/{info.filename[:120]}: cannot be extracted ({exc})") from None
+        raise InputError(f"{where}: cannot be extracted ({exc})") from None
 
 
 #: The fixed part of a zip's local file header: signature, version, flags, method, time, date,
