@@ -1,4 +1,5 @@
-"""Uploading a ROS bag and a PX4 ULog through the HTTP API: stored with the right samples."""
+"""Uploading a ROS bag, a PX4 ULog and a Parquet table through the HTTP API: stored with the
+right samples."""
 
 from __future__ import annotations
 
@@ -68,3 +69,17 @@ def test_the_web_kalibr_file_names_the_bags_imu_topic() -> None:
     assert plain and "rostopic: /imu0" in plain.splitlines()
     bag = replace(log, mapping={**log.mapping, "rostopic": "/imu/data"})
     assert "rostopic: /imu/data" in allan_summary(bag)["kalibr_yaml"].splitlines()
+
+
+def test_upload_a_parquet_table(client: TestClient, tmp_path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    sim = simulate(duration=3.0, rate=100.0, profile="static", seed=4).log
+    cols = {"t": sim.t} | {f"gyr_{a}": sim.gyr[:, i] for i, a in enumerate("xyz")}
+    cols |= {f"acc_{a}": sim.acc[:, i] for i, a in enumerate("xyz")}
+    pq.write_table(pa.table(cols), tmp_path / "log.parquet")
+    meta = upload(client, (tmp_path / "log.parquet").read_bytes(), "log.parquet")["dataset"]
+    assert meta["n"] == sim.n and meta["rate"] == pytest.approx(100.0, rel=1e-9)
+    r = client.post("/api/v1/datasets", files={"file": ("bad.parquet", b"PAR1broken", "x")})
+    assert r.status_code == 400 and "not a readable Parquet file" in r.json()["detail"]

@@ -113,4 +113,4 @@ def detect(head: bytes, name: str) -> LogFormat | None:
 
 
 # The binary formats register at import (robotics branch).
-from imulab.io.formats import rosbag, ulog  # noqa: E402, F401
+from imulab.io.formats import parquet, rosbag, ulog  # noqa: E402, F401
