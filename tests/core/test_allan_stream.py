@@ -215,8 +215,17 @@ def test_cli_parquet_single_channel_rate_sources_and_messages(
     assert np.array_equal(np.array(doc["sensors"]["gyr"]["adev"][0]), allan_deviation(y, 50.0).adev)
     other = tmp_path / "other.parquet"
     write_parquet(other, {"wx": y}, row_group=3_000, rate=50.0)
-    assert main(["allan", str(other)]) == 2
-    assert "expected acc_x..acc_z" in capsys.readouterr().err
+    assert main(["allan", str(other)]) == 2  # not imulab's columns: the loader's reading
+    assert "found one column ('wx', line 1)" in capsys.readouterr().err
+    named = tmp_path / "named.parquet"  # as a CSV header names them: read as that CSV is
+    deg = np.stack([y, 0.5 * y, 2.0 * y], axis=1)
+    cols = {"t": np.arange(y.size) / 50.0}
+    cols |= {f"Gyroscope {a} (deg/s)": deg[:, i] for i, a in enumerate("XYZ")}
+    write_parquet(named, cols, 3_000, None)
+    assert main(["allan", str(named), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    want = allan_deviation(np.deg2rad(deg), doc["rate"]).adev
+    np.testing.assert_allclose(np.array(doc["sensors"]["gyr"]["adev"]).T, want, rtol=1e-12)
 
 
 def test_parquet_without_progress_equals_in_memory(tmp_path: Path) -> None:

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
-from imulab.cli.loadopts import add_load_options, load_log
+from imulab.cli.loadopts import add_load_options, load_log, mapping_from_args
 from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.allan import AllanResult, allan_deviation
 from imulab.core.allan_stream import ChunkSource, allan_deviation_chunked
@@ -335,15 +335,26 @@ def plot_allan(log: Any, taus: str | np.ndarray, path: str, title: str) -> None:
     save_figure(allan_figure(allan_summary(log, taus), title=title), path)
 
 
+def _streamed(args: argparse.Namespace) -> bool:
+    """True for a Parquet log read column by column in bounded memory: SI columns named
+    ``acc_x`` .. ``gyr_z`` (what imulab writes), no mapping or unit options (``--rate`` is
+    the stream's own) and no plot. Any
+    other Parquet log goes through the loader, as its CSV would (in memory)."""
+    options = {k: v for k, v in (mapping_from_args(args) or {}).items() if k != "rate"}
+    if not is_parquet(args.file) or args.plot or options:
+        return False
+    try:
+        names = pq.ParquetFile(args.file).schema_arrow.names
+    except (OSError, ValueError):
+        return True  # open_parquet names the problem
+    return any(f"{s}_{a}" in names for s in ("acc", "gyr") for a in _AXES)
+
+
 def run(args: argparse.Namespace) -> int:
     """Load the log, print the tables (or JSON), write the Kalibr file when asked."""
     taus = parse_taus(args.taus)
     log: Any
-    if is_parquet(args.file):
-        if args.plot:
-            raise InputError(
-                "--plot: draws CSV and other in-memory logs; a Parquet log is streamed"
-            )
+    if _streamed(args):
         log = open_parquet(args.file, float(args.rate) if args.rate else None)
         sensors = analyse_parquet(log, taus, wanted(args))
     else:

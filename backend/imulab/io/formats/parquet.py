@@ -74,11 +74,21 @@ def _kept(schema: pa.Schema) -> tuple[list[str], list[str]]:
 
 
 def _csv(batch: pa.RecordBatch, header: bool) -> bytes:
+    """The batch as CSV text, with its header line first when asked (names quoted only when
+    they must be, as a person writes a CSV: pyarrow's writer quotes every name)."""
     columns = [_as_text_column(c) for c in batch.columns]
     table = pa.table(columns, names=batch.schema.names)
     buf = io.BytesIO()
-    pacsv.write_csv(table, buf, pacsv.WriteOptions(include_header=header))
+    if header:
+        buf.write((",".join(_header_cell(n) for n in batch.schema.names) + "\n").encode())
+    pacsv.write_csv(table, buf, pacsv.WriteOptions(include_header=False))
     return buf.getvalue()
+
+
+def _header_cell(name: str) -> str:
+    if any(c in name for c in ',"\r\n'):
+        return '"' + name.replace('"', '""') + '"'
+    return name
 
 
 def _chunks(pf: pq.ParquetFile, columns: list[str]) -> Iterator[tuple[bytes, int, bool]]:
