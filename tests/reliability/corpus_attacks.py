@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import gzip
 import io
+import lzma
 import zipfile
 
 import numpy as np
+import zstandard
 from corpus import HEADER, Case, _csv, _rows
 
 
@@ -61,6 +63,23 @@ def cr_only() -> bytes:
 def nested_zip_gzip(text: bytes) -> bytes:
     """gzip(zip(stored member ``log.csv`` = text)): two layers that each hold the whole text."""
     return gzip.compress(_zip({"log.csv": text}, stored=True))
+
+
+def corrupt_zip_member(text: bytes) -> bytes:
+    """A zip whose deflated member has 16 bytes overwritten in its middle."""
+    data = bytearray(_zip({"log.csv": text}))
+    mid = len(data) // 3
+    data[mid : mid + 16] = b"\xff" * 16
+    return bytes(data)
+
+
+def encrypted_zip(text: bytes) -> bytes:
+    """A zip whose member claims to be encrypted (flag bit 0, local and central headers)."""
+    data = bytearray(_zip({"log.csv": text}))
+    data[6] |= 1
+    central = data.find(b"PK\x01\x02")
+    data[central + 8] |= 1
+    return bytes(data)
 
 
 def cases() -> list[Case]:
@@ -123,6 +142,46 @@ def cases() -> list[Case]:
             nested_zip_gzip(valid),
             "accept",
             (),
+        ),
+        Case(
+            "corrupt-zip-member",
+            "a zip whose deflated log is corrupt",
+            "broken.zip",
+            corrupt_zip_member(valid * 20),
+            "reject",
+            ("cannot be extracted",),
+        ),
+        Case(
+            "encrypted-zip",
+            "a password-protected zip",
+            "locked.zip",
+            encrypted_zip(valid),
+            "reject",
+            ("encrypted",),
+        ),
+        Case(
+            "truncated-xz",
+            "an xz log cut short",
+            "cut.csv.xz",
+            lzma.compress(valid * 20)[:-64],
+            "reject",
+            ("xz data is truncated",),
+        ),
+        Case(
+            "truncated-zstd",
+            "a zstd log cut short (zstd's readers end there silently)",
+            "cut.csv.zst",
+            zstandard.ZstdCompressor().compress(valid * 20)[:-64],
+            "reject",
+            ("zstd data is truncated",),
+        ),
+        Case(
+            "broken-parquet",
+            "the Parquet magic and nothing readable",
+            "bad.parquet",
+            b"PAR1" + b"\x00" * 200 + b"PAR1",
+            "reject",
+            ("not a readable Parquet file",),
         ),
         Case(
             "nan-row-times",

@@ -33,6 +33,11 @@ MAGIC = b"PAR1"
 BATCH_ROWS = 1 << 16
 
 
+def _one_line(exc: BaseException) -> str:
+    """pyarrow's message on one line (some end in a line break)."""
+    return " ".join(str(exc).split())
+
+
 def _sniff(head: bytes, name: str) -> bool:
     return head[:4] == MAGIC
 
@@ -41,7 +46,7 @@ def _open(path: Path) -> pq.ParquetFile:
     try:
         return pq.ParquetFile(path, buffer_size=BATCH_ROWS * 8, pre_buffer=False)
     except (OSError, ValueError, pa.ArrowException) as exc:
-        raise InputError(f"{path.name}: not a readable Parquet file ({exc})") from None
+        raise InputError(f"{path.name}: not a readable Parquet file ({_one_line(exc)})") from None
 
 
 def _as_text_column(column: pa.Array) -> pa.Array | None:
@@ -129,7 +134,7 @@ def read(path: Path, options: LoadOptions) -> ImuLog:
         else:
             log = read_text_chunks(head, chunks, name, options.mapping, options.max_rows)[0]
     except (OSError, pa.ArrowException) as exc:
-        raise InputError(f"{name}: cannot be read ({exc})") from None
+        raise InputError(f"{name}: cannot be read ({_one_line(exc)})") from None
     finally:
         chunks.close()
     if dropped:
