@@ -202,13 +202,14 @@ def _zstd_blocks(read: Reader) -> Iterator[bytes]:
     while data[:4] == magic:
         d = zstandard.ZstdDecompressor().decompressobj()
         held: list[bytes] = []
-        size = 0
+        size = at = 0  # at: the first byte of data not fed yet
         while not d.eof:
-            if not data:
-                data = read(GUNZIP_INPUT_STEP)
+            if at >= len(data):
+                data, at = read(GUNZIP_INPUT_STEP), 0
                 if not data:
                     raise EOFError
-            out, data = d.decompress(data[:ZSTD_INPUT_STEP]), data[ZSTD_INPUT_STEP:]
+            out = d.decompress(memoryview(data)[at : at + ZSTD_INPUT_STEP])
+            at += ZSTD_INPUT_STEP
             if out:
                 held.append(out)
                 size += len(out)
@@ -217,7 +218,7 @@ def _zstd_blocks(read: Reader) -> Iterator[bytes]:
                 held, size = [], 0
         if held:
             yield b"".join(held)
-        data = d.unused_data + data
+        data = d.unused_data + data[at:]
         if len(data) < 4:
             data += read(GUNZIP_INPUT_STEP)
 
