@@ -265,6 +265,26 @@ def test_time_unit_guessed_from_step(tmp_path: Path) -> None:
     assert any("no unit: read as ms from its median step 10" in w for w in log.warnings)
 
 
+@pytest.mark.parametrize(("step", "precision"), [(10_000, "us"), (1_000_000, "s"), (100_037, "ns")])
+def test_iso_date_times_are_read_as_epoch_ns(step: int, precision: str) -> None:
+    """ISO 8601 times (with or without fractions, with a Z or a space) are date-times: their
+    unit is known (ns since the epoch), whatever the step; the times are exact differences."""
+    n = 600
+    start = np.datetime64("2024-03-01T12:00:00", "ns")
+    # step: us between rows (ns when the stamps are written to the ns)
+    steps = np.arange(n, dtype=np.int64) * (step * 1000 if precision != "ns" else step)
+    stamps = np.datetime_as_string(start + steps.astype("timedelta64[ns]"), unit=precision)
+    for style in ("T", "TZ", " "):
+        text = np.char.replace(stamps, "T", " ") if style == " " else stamps
+        text = np.char.add(text, "Z") if style == "TZ" else text
+        rows = "".join(f"{a},0.01,0.0,9.81\n" for a in text)
+        log = load(("time,acc_x,acc_y,acc_z\n" + rows).encode(), filename="iso.csv")
+        assert log.units["t"] == "ns"
+        assert_array_equal(log.t, steps * 1e-9)
+        assert any("holds date-times: read as ns since the epoch" in w for w in log.warnings)
+        assert not any("no unit" in w for w in log.warnings)
+
+
 def test_quaternion_spellings(tmp_path: Path) -> None:
     tr = _truth(9)
     for names in (["q0", "q1", "q2", "q3"], ["quat_w", "quat_x", "quat_y", "quat_z"]):

@@ -25,21 +25,24 @@ MAX_RATE_HZ = 1e6
 
 def time_column(
     text: Text, holder: Parsed, name: str
-) -> tuple[np.ndarray | None, bool, np.ndarray]:
-    """(values relative to the first, integer?, raw float values) from the parsed column,
-    which leaves ``holder``. Decimal times give None for the relative values: :func:`read_time`
-    makes them from the raw values in place once it has checked those (one (n,) array)."""
+) -> tuple[np.ndarray | None, bool, np.ndarray, bool]:
+    """(values relative to the first, integer?, raw float values, date-times?) from the parsed
+    column, which leaves ``holder``. Decimal times give None for the relative values:
+    :func:`read_time` makes them from the raw values in place once it has checked those (one
+    (n,) array). Date-times (ISO 8601 text, which the parser reads as timestamps) come as int64
+    ns since the epoch, whatever their precision."""
     column = holder.table.column(name)
     holder.drop([name])
+    if pa.types.is_timestamp(column.type):
+        column = column.cast(pa.timestamp("ns", tz=column.type.tz))
+        return (*_integer_times(column), True)
     if pa.types.is_floating(column.type):
         floats = parsed_columns.float_column(pa.table({name: column}), name)
         del column  # the parsed column goes before anything else comes
         PARSE_POOL.release_unused()
-        return None, False, floats
+        return None, False, floats, False
     try:
-        ints = column.cast(pa.int64()).to_numpy()
-        rel = (ints - ints[0]).astype(np.float64)
-        return rel, True, ints.astype(np.float64)
+        return (*_integer_times(column), False)
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
         pass
     try:
@@ -54,7 +57,15 @@ def time_column(
                     f"{line_of(text, row)}"
                 ) from None
         raise  # pragma: no cover
-    return None, False, floats
+    return None, False, floats, False
+
+
+def _integer_times(column: pa.ChunkedArray) -> tuple[np.ndarray, bool, np.ndarray]:
+    """(values relative to the first, True, raw values) of an integer or timestamp column, the
+    differences taken in int64 (exact for epoch nanoseconds)."""
+    ints = column.cast(pa.int64()).to_numpy()
+    rel = (ints - ints[0]).astype(np.float64)
+    return rel, True, ints.astype(np.float64)
 
 
 #: Steps a median's candidate is taken from (spread over the log).
@@ -119,8 +130,8 @@ def drop_repeats(src: BuildInput) -> list[Any]:
     is left for :func:`read_time` to refuse (with the options that fix it). Returns the time
     column (:func:`time_column`, of the rows kept); the parsed time column leaves the table."""
     holder = src.holder
-    rel, is_int, raw = time_column(src.text, holder, src.column("t"))
-    column: list[Any] = [rel, is_int, raw]
+    rel, is_int, raw, dated = time_column(src.text, holder, src.column("t"))
+    column: list[Any] = [rel, is_int, raw, dated]
     del rel
     if raw.size < 2 or not np.all(np.isfinite(raw)):
         return column
@@ -143,27 +154,31 @@ def drop_repeats(src: BuildInput) -> list[Any]:
     holder.keep_rows(keep)
     # the first row is never a repeat: rel stays relative to it
     rel = column[0]
-    return [None if rel is None else rel[keep], is_int, raw[keep]]
+    return [None if rel is None else rel[keep], is_int, raw[keep], dated]
 
 
 def read_time(
     src: BuildInput, column: list[Any] | None = None
 ) -> tuple[np.ndarray, str, float, float]:
     """(t (n,) s from 0, source unit, first timestamp in s as written, median step of t in s,
-    the rate's); ``column`` is the time column already read, [rel, is_int, raw]
+    the rate's); ``column`` is the time column already read, [rel, is_int, raw, dated]
     (:func:`time_column`): emptied here, so the raw values are freed as soon as they are
     checked."""
     text, holder, channels, warnings = src.text, src.holder, src.channels, src.warnings
     if "t" not in channels:
         return _time_from_rate(text, holder.num_rows, src.mapping, warnings)
     name = src.column("t")
-    rel, _is_int, raw = column if column is not None else time_column(text, holder, name)
+    rel, _is_int, raw, dated = column if column is not None else time_column(text, holder, name)
     if column is not None:
         column.clear()  # the caller's reference: raw goes once checked
     raw0 = float(raw[0])
     rel = _checked_relative(text, name, rel, raw)
     del raw
-    unit, median_step = _time_unit(text, channels, name, rel, src.units.get("t"), warnings)
+    given = src.units.get("t")
+    if dated and given is None:
+        given = "ns"
+        warnings.append(f"time column {name!r} holds date-times: read as ns since the epoch")
+    unit, median_step = _time_unit(text, channels, name, rel, given, warnings)
     scale = UNIT_SCALE["t"][unit]
     t = rel * scale if scale != 1.0 else rel
     del rel
