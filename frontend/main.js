@@ -619,11 +619,22 @@ async function requestPreview() {
 
 // ----------------------------------------------------------------------------- start
 
+/**
+ * Let the file chooser offer every file ending the server reads (GET /api/v1/meta), so a
+ * format added to the registry needs no edit here.
+ * @param {string[] | undefined} suffixes
+ */
+function offerFormats(suffixes) {
+  const input = /** @type {HTMLInputElement | null} */ (document.getElementById("upload-input"));
+  if (input && suffixes && suffixes.length) input.accept = [...suffixes, "text/csv"].join(",");
+}
+
 async function start() {
   await status.track("connecting", async () => {
     const [health, meta] = await Promise.all([api("/health"), api("/meta")]);
     state.health = health;
     tuning.setMeta(meta);
+    offerFormats(meta.upload_suffixes);
     const list = await refreshList();
     const want = page.view; // from the URL: a copied link, a reload, the Fleet page's links
     const first = list.find((/** @type {any} */ d) => d.id === want.dataset) || list[0];

@@ -26,6 +26,10 @@ def test_meta_lists_every_registered_estimator_preset_and_format(client) -> None
     assert by_name["vqf"]["available"] is (importlib.util.find_spec("vqf") is not None)
     best = next(p for p in body["presets"] if p["name"] == "best-for-attitude")
     assert best["needs_reference"] and best["search"]
+    offered = body["upload_suffixes"]
+    for suffix in (".csv", ".gz", ".zst", ".zip", ".parquet", ".bag", ".mcap", ".ulg"):
+        assert suffix in offered
+    assert len(offered) == len(set(offered))
 
 
 def test_meta_is_described_in_the_openapi_schema(client) -> None:

@@ -66,6 +66,8 @@ def page(browser, server, tmp_path_factory):
 
 def test_upload_fills_every_panel(page) -> None:
     assert page.text_content('[data-testid="status"]') == "ready"
+    offered = page.get_attribute('[data-testid="upload-input"]', "accept") or ""
+    assert ".parquet" in offered and ".ulg" in offered  # from the registry (GET /meta)
     assert "yaw_sweep.csv" in page.text_content('[data-testid="dataset-list"]')
     allan = page.evaluate("document.getElementById('allan-plot').data.length")
     assert allan >= 9  # 3 sensors x 3 axes, plus bands and model lines

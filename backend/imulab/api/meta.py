@@ -15,6 +15,7 @@ from imulab.core import estimators
 from imulab.core.kalman import DEFAULT_PRESET, FILTER_PRESETS
 from imulab.io import loader  # noqa: F401  (the loader imports, so registers, every format)
 from imulab.io.formats import formats
+from imulab.io.stream import COMPRESSIONS
 
 router = APIRouter(tags=["meta"])
 
@@ -58,6 +59,10 @@ class Meta(BaseModel):
     default_estimator: str
     default_preset: str
     formats: list[FormatInfo]
+    upload_suffixes: list[str] = Field(
+        description="file endings the upload accepts: text (plain or compressed), zip, and "
+        "every registered format's (the page's file chooser offers them)"
+    )
 
 
 def meta() -> Meta:
@@ -85,7 +90,15 @@ def meta() -> Meta:
             )
             for f in formats()
         ],
+        upload_suffixes=upload_suffixes(),
     )
+
+
+def upload_suffixes() -> list[str]:
+    """The file endings an upload may have: text logs (plain or in one of the compressions),
+    zips, and the registered formats' own."""
+    text = [".csv", ".txt", ".tsv", ".zip", *(suffix for _, _, suffix in COMPRESSIONS)]
+    return list(dict.fromkeys([*text, *(s for f in formats() for s in f.suffixes)]))
 
 
 @router.get(
