@@ -122,8 +122,33 @@ def test_bad_parquet_inputs_get_the_csv_messages(tmp_path: Path) -> None:
     acc = table["acc_x"].to_numpy().copy()
     acc[123] = np.nan
     holed = table.set_column(table.schema.get_field_index("acc_x"), "acc_x", pa.array(acc))
-    with pytest.raises(InputError, match="acc_x"):
+    with pytest.raises(InputError, match="acc_x") as nan:
         load(_write(tmp_path, holed, "nan.parquet"))
+    as_text = holed.set_column(
+        holed.schema.get_field_index("movement"),
+        "movement",
+        pa.array(holed["movement"].to_numpy().astype(np.int8)),
+    )
+    with pytest.raises(InputError) as nan_csv:
+        load(_csv_of(as_text), filename="nan.csv")
+    assert str(nan.value) == str(nan_csv.value).replace("nan.csv", "nan.parquet")  # same line
     with pytest.raises(InputError) as over:
         load(_write(tmp_path, table, "long.parquet"), max_rows=100)
     assert over.value.status_code == 413
+
+
+def test_float32_columns_keep_their_values(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """float32 samples (a logger's own) arrive widened exactly, in every batch."""
+    monkeypatch.setattr(parquet, "BATCH_ROWS", 512)
+    table = _table(10.0)
+    cols = {n: table[n] for n in table.column_names if n != "movement"}
+    for group in ("acc", "gyr"):
+        for axis in "xyz":
+            cols[f"{group}_{axis}"] = pa.array(
+                table[f"{group}_{axis}"].to_numpy().astype(np.float32)
+            )
+    log = load(_write(tmp_path, pa.table(cols)))
+    assert log.acc is not None and log.gyr is not None
+    for group, got in (("acc", log.acc), ("gyr", log.gyr)):
+        want = np.stack([cols[f"{group}_{a}"].to_numpy().astype(np.float64) for a in "xyz"], 1)
+        np.testing.assert_array_equal(got, want)

@@ -72,6 +72,12 @@ class RowLines:
         else:
             self._runs.append(data_lines(text)[:rows])
 
+    def add_run(self, first_row: int, first_line: int) -> None:
+        """Data rows from ``first_row`` on, one a line from line ``first_line`` (rows that
+        come without text: a table's)."""
+        self._starts.append(first_row)
+        self._runs.append(first_line)
+
     def line(self, row: int) -> int | None:
         """The line of data row ``row`` (from 0), or None beyond the rows added."""
         k = int(np.searchsorted(self._starts, row, side="right")) - 1

@@ -1,19 +1,22 @@
 """Parquet logs: a table whose columns are named as a CSV header would be (``t, acc_x, ...``,
 ``Gyroscope X (deg/s)``, a mapping's names).
 
-The table is read a batch of rows at a time and each batch written as CSV text with pyarrow
-(the shortest decimal that parses back to the same double, so values arrive bit for bit), and
-that text goes through the chunked CSV reader (:func:`imulab.io.formats.text.read_text_chunks`):
-column detection, the mapping object, unit decisions and every check are the CSV's, and memory
-is a batch, never the whole table in text. Timestamp columns become int64 ns since the epoch
-(as the DataFrame reader does), booleans 0 / 1; columns of any other type (strings, lists) are
-left out, with a warning.
+The header and the first rows are written as CSV text for the CSV reader's layout, column and
+unit detection (:func:`imulab.io.textread.locate`); then every row comes straight from the
+table, a batch at a time, its columns cast to what the CSV parser would give
+(:func:`imulab.io.formats.text.read_tables`): the same mapping object, unit decisions, checks
+and messages as the CSV of the same columns, the same values for float64 and integer columns,
+float32 ones widened exactly (the text's shortest decimal would give the nearest double
+instead), and memory of one batch beside the log. Timestamp columns are date-times (ns since
+the epoch); columns of any other type than numbers, booleans and timestamps (strings, lists)
+are left out, with a warning.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import io
+import itertools
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -28,9 +31,11 @@ from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.stream import Prefetch
 
 MAGIC = b"PAR1"
-#: Rows per batch written as text: about 4 to 8 MiB of CSV for an IMU log's 10 to 20 columns
-#: (read through a buffered stream, a page at a time: a row group is never decoded whole).
+#: Rows per batch (read through a buffered stream, a page at a time: a row group is never
+#: decoded whole).
 BATCH_ROWS = 1 << 16
+#: Rows written as CSV text with the header, for the layout and column detection only.
+HEAD_ROWS = 1000
 
 
 def _one_line(exc: BaseException) -> str:
@@ -78,15 +83,15 @@ def _kept(schema: pa.Schema) -> tuple[list[str], list[str]]:
     return kept, dropped
 
 
-def _csv(batch: pa.RecordBatch, header: bool) -> bytes:
-    """The batch as CSV text, with its header line first when asked (names quoted only when
-    they must be, as a person writes a CSV: pyarrow's writer quotes every name)."""
-    columns = [_as_text_column(c) for c in batch.columns]
-    table = pa.table(columns, names=batch.schema.names)
+def _csv(batch: pa.RecordBatch | None, table: pa.Table) -> bytes:
+    """The header of ``table`` and the rows of ``batch`` (if any) as CSV text (names quoted
+    only when they must be, as a person writes a CSV: pyarrow's writer quotes every name)."""
     buf = io.BytesIO()
-    if header:
-        buf.write((",".join(_header_cell(n) for n in batch.schema.names) + "\n").encode())
-    pacsv.write_csv(table, buf, pacsv.WriteOptions(include_header=False))
+    buf.write((",".join(_header_cell(n) for n in table.schema.names) + "\n").encode())
+    if batch is not None:
+        columns = [_as_text_column(c) for c in batch.columns]
+        rows = pa.table(columns, names=batch.schema.names)
+        pacsv.write_csv(rows, buf, pacsv.WriteOptions(include_header=False))
     return buf.getvalue()
 
 
@@ -96,47 +101,35 @@ def _header_cell(name: str) -> str:
     return name
 
 
-def _chunks(pf: pq.ParquetFile, columns: list[str]) -> Iterator[tuple[bytes, int, bool]]:
-    """(CSV text, its line breaks, is it the last) of each batch of rows, the header in the
-    first; one chunk of only the header for a table without rows."""
-    batches = pf.iter_batches(batch_size=BATCH_ROWS, columns=columns, use_threads=False)
-    first = True
-    pending: tuple[bytes, int] | None = None
-    for batch in batches:
-        text = _csv(batch, header=first)
-        if pending is not None:
-            yield pending[0], pending[1], False
-        pending = (text, batch.num_rows + (1 if first else 0))
-        first = False
-    if pending is None:
-        schema = pa.schema([pf.schema_arrow.field(c) for c in columns])
-        header = _csv(pa.RecordBatch.from_pylist([], schema=schema), True)
-        pending = (header, 1)
-    yield pending[0], pending[1], True
+def _tables(pf: pq.ParquetFile, columns: list[str]) -> Iterator[pa.Table]:
+    """The columns' rows, a batch of BATCH_ROWS at a time, as tables."""
+    for batch in pf.iter_batches(batch_size=BATCH_ROWS, columns=columns, use_threads=False):
+        yield pa.Table.from_batches([batch])
 
 
 def read(path: Path, options: LoadOptions) -> ImuLog:
     """The log of a Parquet file (see the module docstring); InputError naming what is wrong."""
     # lazy: the text format calls back into the loader
-    from imulab.io.formats.text import read_text_chunks
-    from imulab.io.loader import load_text
+    from imulab.io.formats.text import read_tables
 
     name = options.filename or path.name
     pf = _open(path)
     columns, dropped = _kept(pf.schema_arrow)
     if not columns:
         raise InputError(f"{name}: no numeric column (columns: {', '.join(dropped[:12])})")
-    chunks = Prefetch(_chunks(pf, columns))  # text written in a thread while chunks are parsed
+    batches = Prefetch(_tables(pf, columns))  # decoded in a thread while the last is copied
     try:
-        head, _, last = next(chunks)
-        if last:
-            log = load_text(head, name, options.mapping, options.max_rows)[0]
-        else:
-            log = read_text_chunks(head, chunks, name, options.mapping, options.max_rows)[0]
+        first = next(batches, None)
+        if first is None:
+            schema = pa.schema([pf.schema_arrow.field(c) for c in columns])
+            first = schema.empty_table()
+        head = _csv(first.slice(0, HEAD_ROWS).to_batches()[0] if first.num_rows else None, first)
+        rest = itertools.chain([first] if first.num_rows else [], batches)
+        log = read_tables(head, rest, name, options.mapping, options.max_rows)
     except (OSError, pa.ArrowException) as exc:
         raise InputError(f"{name}: cannot be read ({_one_line(exc)})") from None
     finally:
-        chunks.close()
+        batches.close()
     if dropped:
         shown = ", ".join(dropped[:8]) + (", ..." if len(dropped) > 8 else "")
         note = f"Parquet columns of a non-numeric type left out: {shown}"

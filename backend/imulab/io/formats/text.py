@@ -81,6 +81,55 @@ def read_text_chunks(
     return build(found, parsed, channels, units, mapping, warnings)
 
 
+def read_tables(
+    head: bytes,
+    tables: Iterator[pa.Table],
+    name: str,
+    mapping: Mapping[str, Any] | None = None,
+    max_rows: int | None = None,
+) -> ImuLog:
+    """:func:`read_text_chunks` for rows that come as tables (a Parquet file's batches), not
+    text: the layout, columns and units come from ``head`` (the CSV text of the header and a
+    few rows, as :func:`locate` reads any CSV); every row comes from ``tables``, whose columns
+    are the header's in order, cast to what the CSV parser gives (sensor columns float64,
+    movement as text, the time as it is: integers int64, decimals float64, date-times
+    timestamps); row i is line i + 2 in messages, as in the CSV. Then the same checks and
+    conversions as a CSV (:func:`build`)."""
+    text = locate(head, name, mapping)
+    warnings: list[str] = list(text.notes)
+    channels, units = choose_columns(text, mapping, warnings)
+    stacks = Stacks(_groups(text, channels), max_rows)
+    names = unique(text.names)
+    used = sorted(set(channels.values()))
+    kept: list[pa.Table] = []
+    lines = RowLines()
+    rows = 0
+    for table in tables:
+        part = pa.table({names[i]: _as_parsed(table.column(i), i, channels) for i in used})
+        lines.add_run(rows, text.line_offset + text.header_line + 1 + rows)
+        rows += part.num_rows
+        if max_rows is not None and rows > max_rows:
+            raise InputError(f"{name}: more than {max_rows} rows (the limit)", status_code=413)
+        kept.append(stacks.add(part))
+    found = replace(text, row_lines=lines)
+    parsed = Parsed(_join(kept, found), stacks.finish())
+    return build(found, parsed, channels, units, mapping, warnings)[0]
+
+
+def _as_parsed(column: Any, index: int, channels: dict[str, int]) -> Any:
+    """Column ``index`` of a table as :func:`parse` would give it from text."""
+    if index == channels.get("movement"):
+        return column.cast(pa.string())
+    if index != channels.get("t"):
+        return column.cast(pa.float64())
+    kind = column.type
+    if pa.types.is_timestamp(kind):
+        return column
+    if pa.types.is_integer(kind) or pa.types.is_boolean(kind):
+        return column.cast(pa.int64())
+    return column.cast(pa.float64())
+
+
 def _groups(text: Text, channels: dict[str, int]) -> list[tuple[str, ...]]:
     """The columns of each sensor triad and of the quaternion as :func:`build` takes them,
     where no other channel reads them too."""
