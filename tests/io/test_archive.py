@@ -9,6 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from zipfiles import zip_bytes
 
 from imulab.errors import InputError
 from imulab.io.archive import Inflated
@@ -26,14 +27,6 @@ def _sensor_file(t_s: np.ndarray, xyz: np.ndarray) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _zip(files: dict[str, str | bytes]) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name, content in files.items():
-            zf.writestr(name, content)
-    return buf.getvalue()
-
-
 def _linear(
     t: np.ndarray, slope: tuple[float, float, float], offset: tuple[float, ...]
 ) -> np.ndarray:
@@ -48,7 +41,7 @@ def test_sensor_logger_export_is_merged_on_the_gyroscope_time_base() -> None:
     gyr = _linear(t_gyr, (0.1, -0.2, 0.3), (0.0, 0.01, -0.02))
     acc_slope, acc_off = (0.5, 0.0, -0.5), (0.1, 0.2, 9.81)
     mag_slope, mag_off = (1.0, 2.0, -3.0), (20.0, 0.0, -40.0)
-    archive = _zip(
+    archive = zip_bytes(
         {
             "rec/Gyroscope.csv": _sensor_file(t_gyr, gyr),
             "rec/TotalAcceleration.csv": _sensor_file(t_acc, _linear(t_acc, acc_slope, acc_off)),
@@ -78,7 +71,7 @@ def test_sensor_logger_export_is_merged_on_the_gyroscope_time_base() -> None:
 
 def test_ios_style_export_without_total_acceleration_leaves_acc_out() -> None:
     t = np.arange(50) / 50.0
-    archive = _zip(
+    archive = zip_bytes(
         {
             "Gyroscope.csv": _sensor_file(t, np.ones((50, 3))),
             "Accelerometer.csv": _sensor_file(t, np.zeros((50, 3))),
@@ -92,17 +85,17 @@ def test_ios_style_export_without_total_acceleration_leaves_acc_out() -> None:
 def test_zip_with_one_log_and_refusals() -> None:
     text = "t,acc_x,acc_y,acc_z\n" + "".join(f"{i / 100},{i},0,9.8\n" for i in range(20))
     for member in ({"log.csv": text}, {"dir/log.csv.gz": gzip.compress(text.encode())}):
-        log = load(_zip(member), filename="up.zip")
+        log = load(zip_bytes(member), filename="up.zip")
         assert log.n == 20 and log.source.startswith("up.zip/log.csv")
     with pytest.raises(InputError, match=r"up.zip: a zip must hold one log .* found: a.csv, b.csv"):
-        load(_zip({"a.csv": text, "b.csv": text}), filename="up.zip")
+        load(zip_bytes({"a.csv": text, "b.csv": text}), filename="up.zip")
     with pytest.raises(InputError, match="not a valid zip archive"):
         load(b"PK\x03\x04garbage", filename="bad.zip")
     with pytest.raises(InputError, match="mapping cannot be applied"):
         sl = _sensor_file(np.arange(20) / 10.0, np.ones((20, 3)))
-        load(_zip({"Gyroscope.csv": sl}), mapping={"gyr_x": "x"})
+        load(zip_bytes({"Gyroscope.csv": sl}), mapping={"gyr_x": "x"})
     t = np.arange(20) / 10.0
-    apart = _zip(
+    apart = zip_bytes(
         {
             "Gyroscope.csv": _sensor_file(t, np.ones((20, 3))),
             "Magnetometer.csv": _sensor_file(t + 100.0, np.ones((20, 3))),
@@ -115,7 +108,7 @@ def test_zip_with_one_log_and_refusals() -> None:
 def test_zip_bomb_is_refused() -> None:
     text = "t,acc_x,acc_y,acc_z\n" + "0,0,0,0\n" * 200_000
     with pytest.raises(InputError, match="more than") as info:
-        load(_zip({"log.csv": text}), max_rows=100)
+        load(zip_bytes({"log.csv": text}), max_rows=100)
     assert info.value.status_code == 413
 
 

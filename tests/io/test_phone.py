@@ -3,12 +3,11 @@ awesome-sensor-logger UNITS.md and COORDINATES.md) and phyphox (CSV and zip)."""
 
 from __future__ import annotations
 
-import io
 import math
-import zipfile
 
 import numpy as np
 from numpy.testing import assert_allclose
+from zipfiles import zip_bytes
 
 from imulab.core.frames import Q_ENU_FROM_NWU
 from imulab.core.quaternion import from_axis_angle, qmul, qrotate
@@ -54,17 +53,9 @@ def _meta(platform: str) -> str:
     )
 
 
-def _zip(files: dict[str, str]) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name, content in files.items():
-            zf.writestr(name, content)
-    return buf.getvalue()
-
-
 def test_android_specific_force_is_user_acceleration_plus_gravity() -> None:
     t, f, g, u, gyr, _ = _motion()
-    data = _zip(
+    data = zip_bytes(
         {
             "rec/Accelerometer.csv": _sl(t, u),
             "rec/Gravity.csv": _sl(t, g),
@@ -82,7 +73,7 @@ def test_android_specific_force_is_user_acceleration_plus_gravity() -> None:
 def test_ios_prefers_the_uncalibrated_streams_in_g_with_the_opposite_sign() -> None:
     t, f, g, u, gyr, q = _motion()
     bias = np.array([0.01, -0.02, 0.005])
-    data = _zip(
+    data = zip_bytes(
         {
             "Accelerometer.csv": _sl(t, -u),  # iOS: inertial-force sign
             "Gravity.csv": _sl(t, -g),
@@ -117,7 +108,7 @@ def _phyphox(t: np.ndarray, quantity: str, unit: str, xyz: np.ndarray) -> str:
 
 def test_phyphox_zip_uses_acceleration_with_g_and_skips_linear_acceleration() -> None:
     t, f, g, u, gyr, _ = _motion()
-    data = _zip(
+    data = zip_bytes(
         {
             "Accelerometer.csv": _phyphox(t, "Acceleration", "m/s^2", f),
             "Linear Accelerometer.csv": _phyphox(t + 0.002, "Linear Acceleration", "m/s^2", u),

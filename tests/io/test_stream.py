@@ -12,7 +12,6 @@ import bz2
 import gzip
 import io
 import lzma
-import zipfile
 import zlib
 from collections.abc import Callable, Iterator
 
@@ -20,6 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import zstandard
+from zipfiles import zip_bytes
 
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
@@ -302,14 +302,6 @@ def test_a_path_is_streamed_from_the_file(
     _assert_same(load(data, filename="x.csv"), chunked)
 
 
-def _zipped(files: dict[str, bytes]) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name, content in files.items():
-            zf.writestr(name, content)
-    return buf.getvalue()
-
-
 @pytest.mark.parametrize("member", ["log.csv", "dir/log.csv.gz"])
 def test_a_zipped_log_is_streamed_like_a_csv(
     monkeypatch: pytest.MonkeyPatch, tmp_path: pytest.TempPathFactory, member: str
@@ -318,7 +310,7 @@ def test_a_zipped_log_is_streamed_like_a_csv(
     chunk by chunk: the plain CSV's log, with no limit but the budget on its text."""
     data = _csv(20.0)
     content = gzip.compress(data) if member.endswith(".gz") else data
-    archive = _zipped({member: content})
+    archive = zip_bytes({member: content})
     path = tmp_path / "up.zip"  # type: ignore[operator]
     path.write_bytes(archive)
     plain = load(data, filename="log.csv")
@@ -331,7 +323,7 @@ def test_a_zipped_log_is_streamed_like_a_csv(
     monkeypatch.setattr(stream, "WHOLE_TEXT_BYTES", 64 << 10)
     monkeypatch.setattr(archive_module, "WHOLE_TEXT_BYTES", 64 << 10)
     _assert_same(plain, load(path, filename="up.zip"))
-    export = _zipped({"Gyroscope.csv": b"time,seconds_elapsed,z,y,x\n" + b"1,0.0,0,0,0\n" * 9000})
+    export = zip_bytes({"Gyroscope.csv": b"time,seconds_elapsed,z,y,x\n" + b"1,0.0,0,0,0\n" * 9000})
     with pytest.raises(InputError, match="more than 65536 bytes") as info:
         load(export, filename="phone.zip")
     assert info.value.status_code == 413
@@ -340,9 +332,9 @@ def test_a_zipped_log_is_streamed_like_a_csv(
 def test_a_zipped_log_stops_at_the_budget_and_names_a_broken_member() -> None:
     text = b"t,acc_x,acc_y,acc_z\n" + b"0.01,0,0,9.8\n" * 300_000  # 4.2 MB, 0.02 MB deflated
     with pytest.raises(InputError, match="more than 1000000 bytes") as info:
-        load(_zipped({"log.csv": text}), filename="bomb.zip", max_bytes=1_000_000)
+        load(zip_bytes({"log.csv": text}), filename="bomb.zip", max_bytes=1_000_000)
     assert info.value.status_code == 413
-    good = _zipped({"log.csv": _csv(5.0)})
+    good = zip_bytes({"log.csv": _csv(5.0)})
     corrupt = bytearray(good)
     corrupt[len(good) // 3] ^= 0xFF  # inside the deflated member
     with pytest.raises(InputError, match="cannot be extracted"):
@@ -396,7 +388,7 @@ def test_every_compression_is_streamed_like_gzip(
         whole, chunked = _both(monkeypatch, lambda p=packed: load(p, filename="x.csv" + suffix))
         _assert_same(whole, chunked)
         _assert_same(plain, chunked)
-    zipped = _zipped({"dir/log.csv" + suffix: pack(data)})
+    zipped = zip_bytes({"dir/log.csv" + suffix: pack(data)})
     _assert_same(plain, load(zipped, filename="up.zip"))
     path = tmp_path / ("x.csv" + suffix)  # type: ignore[operator]
     path.write_bytes(pack(data))
