@@ -25,6 +25,7 @@ from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import archive as archive_module
 from imulab.io import stream
+from imulab.io.compression import compression_of
 from imulab.io.export import write_csv
 from imulab.io.formats import text as text_format
 from imulab.io.loader import header_columns, load
@@ -414,6 +415,15 @@ def test_a_broken_compressed_log_is_named_and_a_bomb_stops_at_the_budget(suffix:
     with pytest.raises(InputError, match="more than 2000000 bytes") as info:
         load(bomb, filename="bomb.csv" + suffix, max_bytes=2_000_000)
     assert info.value.status_code == 413
+
+
+def test_a_text_that_starts_like_a_magic_is_text() -> None:
+    data = b"BZh_x,t,acc_x,acc_y,acc_z\n" + b"".join(
+        b"1,%g,0,0,9.8\n" % (i / 100) for i in range(50)
+    )
+    assert compression_of(data) is None and compression_of(bz2.compress(data)) == ("bzip2", ".bz2")
+    log = load(data, filename="x.csv", mapping={"t": "t"})
+    assert log.n == 50
 
 
 @pytest.mark.parametrize("suffix", [".xz", ".bz2"])

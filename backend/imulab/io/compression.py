@@ -149,9 +149,12 @@ def _zstd_blocks(read: Reader) -> Iterator[bytes]:
 
 
 def compression_of(first: bytes) -> tuple[str, str] | None:
-    """(name, suffix) of the compression whose magic ``first`` starts with, or None."""
+    """(name, suffix) of the compression whose magic ``first`` starts with, or None (bzip2's
+    three letters must be followed by its block size, a digit 1 to 9: a text may start "BZh")."""
     for kind, magic, suffix in COMPRESSIONS:
         if first[: len(magic)] == magic:
+            if kind == "bzip2" and not (len(first) > 3 and 0x31 <= first[3] <= 0x39):
+                continue
             return kind, suffix
     return None
 
