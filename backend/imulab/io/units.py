@@ -25,6 +25,7 @@ import numpy as np
 
 from imulab.core.rows import row_norms
 from imulab.core.units import GRAVITY
+from imulab.io.timebase import median_step_of
 
 #: Seconds per window when looking for the stillest part of a log.
 STILL_WINDOW_S = 0.5
@@ -132,17 +133,18 @@ def tilt_predictions(
     (averaged over 0.05 s). Returns ([(P, 3) unit vectors per scale], (P, 3) measured at the end,
     (P, 3) unit vectors measured at the start). Spans are spread over the whole log.
     """
-    rate = 1.0 / float(np.median(np.diff(t)))
+    rate = 1.0 / median_step_of(t)  # np.median(np.diff(t)), without the (n - 1,) copies
     span = int(round(span_s * rate))
     avg = max(1, int(round(0.05 * rate)))
     empty = np.zeros((0, 3))
     if span < 4 or acc.shape[0] < span + avg + 1:
         return [empty for _ in scales], empty, empty
     kernel = np.ones(avg) / avg
-    smooth = np.column_stack([np.convolve(acc[:, i], kernel, mode="same") for i in range(3)])
-    quiet = np.abs(np.linalg.norm(smooth, axis=1) - GRAVITY) < 0.05 * GRAVITY
+    smooth = np.empty((acc.shape[0], 3))
+    for i in range(3):  # a column at a time: one (n,) temporary, not three and a stack
+        smooth[:, i] = np.convolve(acc[:, i], kernel, mode="same")
     starts = np.arange(0, acc.shape[0] - span - 1, max(1, span // 4))
-    starts = starts[quiet[starts] & quiet[starts + span]]
+    starts = starts[_quiet(smooth, starts) & _quiet(smooth, starts + span)]
     if starts.size > 400:
         starts = starts[np.linspace(0, starts.size - 1, 400).astype(int)]
     if starts.size == 0:
@@ -156,6 +158,13 @@ def tilt_predictions(
             v = _rotate(v, gyr[i] * scale, t[i + 1] - t[i])
         out.append(v)
     return out, smooth[starts + span], v0
+
+
+def _quiet(smooth: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Whether |smooth| is within 5 % of g at the rows ``at`` (m,) of smooth (n, 3) m/s^2: the
+    norms of those rows alone (each row's the same as over the whole array), not an (n, 3)
+    temporary for a few thousand rows."""
+    return np.abs(np.linalg.norm(smooth[at], axis=1) - GRAVITY) < 0.05 * GRAVITY
 
 
 def decide_gyr(
