@@ -24,7 +24,7 @@ from zipfiles import zip_bytes
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import archive as archive_module
-from imulab.io import stream
+from imulab.io import compression, stream
 from imulab.io.compression import compression_of
 from imulab.io.export import write_csv
 from imulab.io.formats import text as text_format
@@ -256,7 +256,7 @@ def test_gunzip_blocks_read_every_member_and_stop_at_garbage() -> None:
         pos += len(out)
         return out
 
-    blocks = list(stream.gunzip_blocks(read))
+    blocks = list(compression.gunzip_blocks(read))
     assert b"".join(blocks) == b"".join(parts)
     assert max(len(b) for b in blocks) <= stream.DECOMPRESS_STEP
     truncated = gzip.compress(parts[1])[:-20]

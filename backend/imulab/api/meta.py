@@ -14,8 +14,8 @@ from pydantic import BaseModel, Field
 from imulab.core import estimators
 from imulab.core.kalman import DEFAULT_PRESET, FILTER_PRESETS
 from imulab.io import loader  # noqa: F401  (the loader imports, so registers, every format)
+from imulab.io.compression import COMPRESSIONS
 from imulab.io.formats import formats
-from imulab.io.stream import COMPRESSIONS
 
 router = APIRouter(tags=["meta"])
 

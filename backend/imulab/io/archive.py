@@ -19,22 +19,18 @@ from typing import IO, Any
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import formats
-from imulab.io.loader import _decompress, load_csv
-from imulab.io.stream import (
-    COMPRESSIONS,
+from imulab.io.compression import (
     DECOMPRESS_STEP,
     GUNZIP_INPUT_STEP,
     INFLATE_ERRORS,
-    WHOLE_TEXT_BYTES,
-    Budget,
-    LineGuard,
-    TextSource,
+    TEXT_LOG_SUFFIXES,
     compression_of,
     crc32,
     raw_inflater,
 )
+from imulab.io.loader import _decompress, load_csv
+from imulab.io.stream import WHOLE_TEXT_BYTES, Budget, LineGuard, TextSource
 
-_LOG_SUFFIXES = (".csv", ".txt", ".tsv", *(".csv" + c[2] for c in COMPRESSIONS))
 #: Most members a zip may list (a Sensor Logger export has about 15).
 MAX_MEMBERS = 1000
 #: File names listed in a message at most.
@@ -94,7 +90,7 @@ def load_zip(
         path = PurePosixPath(info.filename)
         if info.is_dir() or "__MACOSX" in path.parts or path.name.startswith("."):
             continue
-        if path.name.lower().endswith(_LOG_SUFFIXES):
+        if path.name.lower().endswith(TEXT_LOG_SUFFIXES):
             if info.flag_bits & 0x1:
                 raise InputError(
                     f"{name}/{info.filename[:120]}: the member is encrypted (a password-"

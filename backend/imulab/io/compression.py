@@ -36,6 +36,9 @@ COMPRESSIONS = (
     ("bzip2", b"BZh", ".bz2"),
     ("zstd", b"\x28\xb5\x2f\xfd", ".zst"),
 )
+_MAGIC = {kind: magic for kind, magic, _ in COMPRESSIONS}
+#: File endings of a text log: plain, or compressed by one of COMPRESSIONS.
+TEXT_LOG_SUFFIXES = (".csv", ".txt", ".tsv", *(".csv" + suffix for _, _, suffix in COMPRESSIONS))
 
 _inflate: types.ModuleType = zlib
 try:  # zlib-ng inflates about twice as fast as zlib, with the same interface and output
@@ -122,7 +125,7 @@ def _zstd_blocks(read: Reader) -> Iterator[bytes]:
     """:func:`gunzip_blocks` for zstd: every frame, blocks of about ``DECOMPRESS_STEP`` bytes
     (the outputs of ``ZSTD_INPUT_STEP`` input bytes at a time gathered). EOFError when the
     input ends inside a frame (zstandard's readers end there without a word)."""
-    magic = COMPRESSIONS[3][1]
+    magic = _MAGIC["zstd"]
     data = read(GUNZIP_INPUT_STEP)
     while data[:4] == magic:
         d = zstandard.ZstdDecompressor().decompressobj()
@@ -165,7 +168,7 @@ def decoded(read: Reader, kind: str) -> Iterator[bytes]:
         return gunzip_blocks(read)
     if kind == "zstd":
         return _zstd_blocks(read)
-    magic = next(m for k, m, _ in COMPRESSIONS if k == kind)
+    magic = _MAGIC[kind]
     make = lzma.LZMADecompressor if kind == "xz" else bz2.BZ2Decompressor
     return _stream_blocks(read, magic, make)
 

@@ -22,6 +22,7 @@ from typing import IO, Any
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import formats
+from imulab.io.compression import compression_of, decompressed_head, refuse_compressed_name
 from imulab.io.formats import (  # noqa: F401  (the imports register the formats)
     LoadOptions,
     phyphox,
@@ -40,11 +41,8 @@ from imulab.io.stream import (  # noqa: F401  (re-exported: the loader's limits 
     Budget,
     LineGuard,
     TextSource,
-    compression_of,
-    decompressed_head,
     open_log_file,
     open_text,
-    refuse_compressed_name,
 )
 
 __all__ = ["MIN_SAMPLES", "MAX_TEXT_BYTES", "load", "load_text", "text_limit"]

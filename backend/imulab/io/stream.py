@@ -21,21 +21,15 @@ from typing import IO, Any
 import numpy as np
 
 from imulab.errors import InputError
-from imulab.io.compression import (  # noqa: F401  (re-exported: the loader's and archive's names)
-    COMPRESSIONS,
+from imulab.io.compression import (  # noqa: F401  (the step sizes re-exported: the loader's limits)
     DECODE_ERRORS,
     DECOMPRESS_STEP,
     GUNZIP_INPUT_STEP,
     GZIP_MAGIC,
-    INFLATE_ERRORS,
     ZIP_MAGIC,
     Reader,
     compression_of,
-    crc32,
     decoded,
-    decompressed_head,
-    gunzip_blocks,
-    raw_inflater,
     refuse_compressed_name,
 )
 

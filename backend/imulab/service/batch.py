@@ -37,25 +37,14 @@ from imulab.core.noise_floor import MOTION_INDEX_LIMIT, motion_index
 from imulab.core.spec import Limit, load_spec, parse_spec
 from imulab.errors import InputError
 from imulab.eval.metrics import attitude_errors
+from imulab.io.compression import TEXT_LOG_SUFFIXES
 from imulab.io.loader import load
 
 if TYPE_CHECKING:  # pandas (40 MB) is imported where a frame is made, not at start-up
     import pandas as pd
 
 #: File endings a directory is searched for.
-LOG_SUFFIXES = (
-    ".csv",
-    ".csv.gz",
-    ".csv.xz",
-    ".csv.bz2",
-    ".csv.zst",
-    ".txt",
-    ".tsv",
-    ".zip",
-    ".bag",
-    ".mcap",
-    ".ulg",
-)
+LOG_SUFFIXES = (*TEXT_LOG_SUFFIXES, ".zip", ".bag", ".mcap", ".ulg")
 #: Sensors characterized, with the SI unit of their samples.
 SENSOR_UNITS = {"acc": "m/s^2", "gyr": "rad/s", "mag": "uT"}
 _AXES = ("x", "y", "z")

@@ -54,33 +54,31 @@ def _open(path: Path) -> pq.ParquetFile:
         raise InputError(f"{path.name}: not a readable Parquet file ({_one_line(exc)})") from None
 
 
-def _as_text_column(column: pa.Array) -> pa.Array | None:
-    """The column as a CSV writer should see it: numbers as they are, timestamps as int64 ns,
-    booleans as int8; None for any other type."""
+def _readable(kind: pa.DataType) -> bool:
+    """A column type read: numbers, booleans, timestamps."""
+    return bool(
+        pa.types.is_floating(kind)
+        or pa.types.is_integer(kind)
+        or pa.types.is_boolean(kind)
+        or pa.types.is_timestamp(kind)
+    )
+
+
+def _as_text_column(column: pa.Array) -> pa.Array:
+    """A readable column as a CSV writer should see it: numbers as they are, timestamps as
+    int64 ns, booleans as int8."""
     kind = column.type
-    if pa.types.is_floating(kind) or pa.types.is_integer(kind):
-        return column
     if pa.types.is_timestamp(kind):
         return pc.cast(pc.cast(column, pa.timestamp("ns", tz=kind.tz)), pa.int64())
     if pa.types.is_boolean(kind):
         return pc.cast(column, pa.int8())
-    return None
+    return column
 
 
 def _kept(schema: pa.Schema) -> tuple[list[str], list[str]]:
     """(columns read, columns left out) by type."""
-    kept: list[str] = []
-    dropped: list[str] = []
-    for field in schema:
-        t = field.type
-        usable = (
-            pa.types.is_floating(t)
-            or pa.types.is_integer(t)
-            or pa.types.is_timestamp(t)
-            or pa.types.is_boolean(t)
-        )
-        (kept if usable else dropped).append(field.name)
-    return kept, dropped
+    kept = [f.name for f in schema if _readable(f.type)]
+    return kept, [f.name for f in schema if not _readable(f.type)]
 
 
 def _csv(batch: pa.RecordBatch | None, table: pa.Table) -> bytes:

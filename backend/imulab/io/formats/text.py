@@ -109,11 +109,16 @@ def read_tables(
         lines.add_run(rows, text.line_offset + text.header_line + 1 + rows)
         rows += part.num_rows
         if max_rows is not None and rows > max_rows:
-            raise InputError(f"{name}: more than {max_rows} rows (the limit)", status_code=413)
+            raise _too_many_rows(name, max_rows)
         kept.append(stacks.add(part))
     found = replace(text, row_lines=lines)
     parsed = Parsed(_join(kept, found), stacks.finish())
     return build(found, parsed, channels, units, mapping, warnings)[0]
+
+
+def _too_many_rows(name: str, max_rows: int) -> InputError:
+    """The 413 of a log read in chunks or tables once its rows pass ``max_rows``."""
+    return InputError(f"{name}: more than {max_rows} rows (the limit)", status_code=413)
 
 
 def _as_parsed(column: Any, index: int, channels: dict[str, int]) -> Any:
@@ -252,9 +257,7 @@ def _parse_chunks(
             if max_rows is not None and rows > max_rows:
                 for ahead in queue:
                     ahead[2].cancel()
-                raise InputError(
-                    f"{first.name}: more than {max_rows} rows (the limit)", status_code=413
-                )
+                raise _too_many_rows(first.name, max_rows)
             del text, future
         if failed is not None:
             raise failed
