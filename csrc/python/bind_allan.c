@@ -621,91 +621,167 @@ out:
 
 static int get_cursor(PyObject *obj, Py_buffer *view);
 
-/* The phase of column c of y (n samples, k columns) into x (n + 1,); when early is not NULL,
- * first the samples up to the first group boundary at or past early_at (a phase point index),
- * then *early = that boundary (release order: the points x[0 .. boundary] are built), then the
- * rest. Runs without the GIL. */
-static imu_status phase_column(const imu_py_array *y, size_t c, double *x, int64_t *early,
-                               size_t early_at) {
-  size_t n = y->rows, k = y->cols;
-  double mean, carry[2] = {0.0, 0.0};
-  imu_status st = imu_allan_phase_mean(y->data + c, n, k, &mean);
-  size_t cut =
-      (early_at + IMU_ALLAN_PHASE_GROUP - 1) / IMU_ALLAN_PHASE_GROUP * IMU_ALLAN_PHASE_GROUP;
-  if (st == IMU_OK && early != NULL && cut < n) {
-    st = imu_allan_phase_range(y->data + c, n, k, mean, 0, cut, carry, x);
-    if (st == IMU_OK) {
-      __atomic_store_n(early, (int64_t)cut, __ATOMIC_RELEASE);
-    }
+/* ValueError for a phase build's bad sample, or the status error; always NULL. */
+static PyObject *phase_error(imu_status st) {
+  if (st == IMU_ERR_NONFINITE || st == IMU_ERR_VALUE) {
+    PyErr_SetString(PyExc_ValueError, "y: contains NaN, infinite or out-of-range samples");
   } else {
-    cut = 0;
+    imu_py_status_error(st, "imu_allan_phase");
   }
-  return st != IMU_OK ? st : imu_allan_phase_range(y->data + c, n, k, mean, cut, n, carry, x);
+  return NULL;
 }
 
-/* allan_phase(y, out_phase, column=-1, early=None, early_at=0): the phase of every column of y
- * (imu_allan_phase), or of the one column given into out_phase (1, n + 1), with early (a (1,)
- * int64 flag) set to the index of the last phase point built once those up to early_at are
- * (phase_column: another thread may read them while the rest is built); GIL released. */
+/* y (n,) or (n, k) float64 with n >= 3 and column (-1: every column, allowed when every_ok)
+ * checked; -1 with a Python error set otherwise. */
+static int get_samples(PyObject *y_obj, Py_ssize_t column, int every_ok, imu_py_array *y) {
+  if (imu_py_get_array(y_obj, "y", 1, 2, 0, y) != 0) {
+    return -1;
+  }
+  if (y->rows < 3 || y->cols < 1) {
+    PyErr_Format(PyExc_ValueError, "y: expected at least 3 samples and 1 column, got %zu x %zu",
+                 y->rows, y->cols);
+  } else if (column < (every_ok ? -1 : 0) || (column >= 0 && (size_t)column >= y->cols)) {
+    PyErr_Format(PyExc_ValueError, "column: %zd is not a column of y (%zu columns)", column,
+                 y->cols);
+  } else {
+    return 0;
+  }
+  imu_py_release(y);
+  return -1;
+}
+
+/* allan_phase(y, out_phase, column=-1): the phase of every column of y (imu_allan_phase), or of
+ * the one column given, into out_phase (k or 1, n + 1); GIL released. */
 static PyObject *py_allan_phase(PyObject *self, PyObject *args, PyObject *kwargs) {
-  static char *kwlist[] = {"y", "out_phase", "column", "early", "early_at", NULL};
-  PyObject *y_obj, *phase_obj, *early_obj = Py_None;
-  Py_ssize_t column = -1, early_at = 0;
+  static char *kwlist[] = {"y", "out_phase", "column", NULL};
+  PyObject *y_obj, *phase_obj;
+  Py_ssize_t column = -1;
   (void)self;
-  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OO|nOn:allan_phase", kwlist, &y_obj, &phase_obj,
-                                   &column, &early_obj, &early_at)) {
+  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OO|n:allan_phase", kwlist, &y_obj, &phase_obj,
+                                   &column)) {
     return NULL;
   }
   imu_py_array y, phase;
-  phase.held = 0;
-  Py_buffer early;
-  early.obj = NULL;
-  PyObject *ret = NULL;
-  if (imu_py_get_array(y_obj, "y", 1, 2, 0, &y) != 0) {
+  if (get_samples(y_obj, column, 1, &y) != 0) {
     return NULL;
   }
   size_t n = y.rows, k = y.cols;
-  if (column >= 0 && (size_t)column >= k) {
-    PyErr_Format(PyExc_ValueError, "column: %zd is not a column of y (%zu columns)", column, k);
-    goto out;
-  }
-  if (early_obj != Py_None && (column < 0 || early_at < 1)) {
-    PyErr_SetString(PyExc_ValueError, "early: needs a column and early_at >= 1");
-    goto out;
-  }
-  if (early_obj != Py_None && get_cursor(early_obj, &early) != 0) {
-    goto out;
-  }
   size_t c0 = column >= 0 ? (size_t)column : 0, c1 = column >= 0 ? c0 + 1 : k;
+  PyObject *ret = NULL;
+  phase.held = 0;
   if (imu_py_get_array(phase_obj, "out_phase", 2, 2, 1, &phase) != 0 ||
       imu_py_check_shape(&phase, "out_phase", c1 - c0, n + 1) != 0) {
     goto out;
   }
-  if (n < 3 || k < 1) {
-    PyErr_Format(PyExc_ValueError, "y: expected at least 3 samples and 1 column, got %zu x %zu", n,
-                 k);
-    goto out;
-  }
   imu_status st = IMU_OK;
-  int64_t *flag = early.obj != NULL ? early.buf : NULL;
   Py_BEGIN_ALLOW_THREADS;
   for (size_t c = c0; c < c1 && st == IMU_OK; ++c) {
-    st = phase_column(&y, c, phase.data + (c - c0) * (n + 1), flag, (size_t)early_at);
+    st = imu_allan_phase(y.data + c, n, k, phase.data + (c - c0) * (n + 1));
   }
   Py_END_ALLOW_THREADS;
-  if (st == IMU_ERR_NONFINITE || st == IMU_ERR_VALUE) {
-    PyErr_SetString(PyExc_ValueError, "y: contains NaN, infinite or out-of-range samples");
-    goto out;
-  }
   if (st != IMU_OK) {
-    imu_py_status_error(st, "imu_allan_phase");
+    phase_error(st);
     goto out;
   }
   ret = Py_None;
   Py_INCREF(ret);
 out:
-  if (early.obj != NULL) {
-    PyBuffer_Release(&early);
+  imu_py_release(&phase);
+  imu_py_release(&y);
+  return ret;
+}
+
+/* allan_phase_mean(y, column) -> float: pass 1 of the phase of one column (its checks and the
+ * mean; imu_allan_phase_mean), GIL released. */
+static PyObject *py_allan_phase_mean(PyObject *self, PyObject *args) {
+  PyObject *y_obj;
+  Py_ssize_t column;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "On:allan_phase_mean", &y_obj, &column)) {
+    return NULL;
+  }
+  imu_py_array y;
+  if (get_samples(y_obj, column, 0, &y) != 0) {
+    return NULL;
+  }
+  double mean = 0.0;
+  imu_status st;
+  Py_BEGIN_ALLOW_THREADS;
+  st = imu_allan_phase_mean(y.data + column, y.rows, y.cols, &mean);
+  Py_END_ALLOW_THREADS;
+  imu_py_release(&y);
+  return st != IMU_OK ? phase_error(st) : PyFloat_FromDouble(mean);
+}
+
+/* allan_phase_range(y, out_phase, column, mean, i0, i1, claim=None) -> bool: the phase points
+ * X[i0 + 1 .. i1] of one column (and X[0] at i0 = 0) into out_phase (1, n + 1), from the carry
+ * of [0, i0) (imu_allan_phase_carry) and the column's mean from allan_phase_mean; with claim
+ * ((1,) int64), only if this call is the first to turn it from 0 to 1 (False: another thread
+ * claimed the range). GIL released. */
+static PyObject *py_allan_phase_range(PyObject *self, PyObject *args, PyObject *kwargs) {
+  static char *kwlist[] = {"y", "out_phase", "column", "mean", "i0", "i1", "claim", NULL};
+  PyObject *y_obj, *phase_obj, *claim_obj = Py_None;
+  Py_ssize_t column, i0, i1;
+  double mean;
+  (void)self;
+  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOndnn|O:allan_phase_range", kwlist, &y_obj,
+                                   &phase_obj, &column, &mean, &i0, &i1, &claim_obj)) {
+    return NULL;
+  }
+  imu_py_array y, phase;
+  if (get_samples(y_obj, column, 0, &y) != 0) {
+    return NULL;
+  }
+  size_t n = y.rows, k = y.cols;
+  PyObject *ret = NULL;
+  phase.held = 0;
+  Py_buffer claim;
+  claim.obj = NULL;
+  if (imu_py_get_array(phase_obj, "out_phase", 2, 2, 1, &phase) != 0 ||
+      imu_py_check_shape(&phase, "out_phase", 1, n + 1) != 0) {
+    goto out;
+  }
+  if (i0 < 0 || i1 < i0 || (size_t)i1 > n) {
+    PyErr_Format(PyExc_ValueError, "range: [%zd, %zd) is not a range of %zu samples", i0, i1, n);
+    goto out;
+  }
+  if (claim_obj != Py_None) {
+    if (get_cursor(claim_obj, &claim) != 0) {
+      goto out;
+    }
+    int64_t expected = 0;
+    if (!__atomic_compare_exchange_n((int64_t *)claim.buf, &expected, 1, 0, __ATOMIC_ACQ_REL,
+                                     __ATOMIC_ACQUIRE)) {
+      ret = Py_False; /* claimed by another thread */
+      Py_INCREF(ret);
+      goto out;
+    }
+  }
+  const double *yc = y.data + column;
+  double carry[2] = {0.0, 0.0};
+  imu_status st;
+  Py_BEGIN_ALLOW_THREADS;
+  st = imu_allan_phase_carry(yc, n, k, mean, 0, (size_t)i0, carry);
+  if (st == IMU_OK) {
+    st = imu_allan_phase_range(yc, n, k, mean, (size_t)i0, (size_t)i1, carry, phase.data);
+  }
+  Py_END_ALLOW_THREADS;
+  if (st == IMU_ERR_SIZE) {
+    PyErr_Format(PyExc_ValueError,
+                 "range: [%zd, %zd) must start on a multiple of %u samples and end on one or at "
+                 "n = %zu",
+                 i0, i1, (unsigned)IMU_ALLAN_PHASE_GROUP, n);
+    goto out;
+  }
+  if (st != IMU_OK) {
+    phase_error(st);
+    goto out;
+  }
+  ret = Py_True;
+  Py_INCREF(ret);
+out:
+  if (claim.obj != NULL) {
+    PyBuffer_Release(&claim);
   }
   imu_py_release(&phase);
   imu_py_release(&y);
@@ -880,17 +956,18 @@ static PyObject *py_flag_set(PyObject *self, PyObject *args) {
  * write disjoint parts of out_avar: together the bits of one allan_from_phase call. Returns
  * how many cluster sizes this call summed. */
 static PyObject *py_allan_from_phase_shared(PyObject *self, PyObject *args) {
-  PyObject *x_obj, *m_obj, *avar_obj, *cursor_obj;
+  PyObject *x_obj, *m_obj, *avar_obj, *cursor_obj, *done_obj = Py_None;
   int from_end;
   (void)self;
-  if (!PyArg_ParseTuple(args, "OOOOp:allan_from_phase_shared", &x_obj, &m_obj, &avar_obj,
-                        &cursor_obj, &from_end)) {
+  if (!PyArg_ParseTuple(args, "OOOOp|O:allan_from_phase_shared", &x_obj, &m_obj, &avar_obj,
+                        &cursor_obj, &from_end, &done_obj)) {
     return NULL;
   }
   imu_py_array x, avar;
   avar.held = 0;
-  Py_buffer cursor;
+  Py_buffer cursor, done_flag;
   cursor.obj = NULL;
+  done_flag.obj = NULL;
   size_t *m = NULL, n_m = 0, done = 0;
   PyObject *ret = NULL;
   if (imu_py_get_array(x_obj, "x", 1, 1, 0, &x) != 0) {
@@ -898,7 +975,8 @@ static PyObject *py_allan_from_phase_shared(PyObject *self, PyObject *args) {
   }
   if (get_cluster_sizes(m_obj, &m, &n_m) != 0 ||
       imu_py_get_array(avar_obj, "out_avar", 1, 1, 1, &avar) != 0 ||
-      imu_py_check_shape(&avar, "out_avar", n_m, 0) != 0 || get_cursor(cursor_obj, &cursor) != 0) {
+      imu_py_check_shape(&avar, "out_avar", n_m, 0) != 0 || get_cursor(cursor_obj, &cursor) != 0 ||
+      (done_obj != Py_None && get_cursor(done_obj, &done_flag) != 0)) {
     goto out;
   }
   if (x.rows < 4) {
@@ -928,6 +1006,9 @@ static PyObject *py_allan_from_phase_shared(PyObject *self, PyObject *args) {
     st = imu_allan_from_phase_blocked(x.data, n, m + j0, g, avar.data + j0, NULL);
     done += g;
   }
+  if (done_flag.obj != NULL) { /* this thread's sums are written (or failed) */
+    __atomic_store_n((int64_t *)done_flag.buf, st == IMU_OK ? 1 : -1, __ATOMIC_RELEASE);
+  }
   Py_END_ALLOW_THREADS;
   if (st != IMU_OK) {
     imu_py_status_error(st, "imu_allan_from_phase_blocked");
@@ -937,6 +1018,9 @@ static PyObject *py_allan_from_phase_shared(PyObject *self, PyObject *args) {
 out:
   if (cursor.obj != NULL) {
     PyBuffer_Release(&cursor);
+  }
+  if (done_flag.obj != NULL) {
+    PyBuffer_Release(&done_flag);
   }
   PyMem_RawFree(m);
   imu_py_release(&avar);
@@ -1017,23 +1101,35 @@ static PyMethodDef allan_methods[] = {
      "X_k = sum_{i<k} (y_i - mean) of each column [unit of y times samples].\n"
      "The GIL is released while C runs."},
     {"allan_phase", (PyCFunction)(void (*)(void))py_allan_phase, METH_VARARGS | METH_KEYWORDS,
-     "allan_phase(y, out_phase, column=-1, early=None, early_at=0): the phase\n"
-     "X_k = sum_{i<k} (y_i - mean) of every column of y (n,) or (n, k) float64 into out_phase\n"
-     "(k, n + 1) float64 [unit of y times samples], or of column ``column`` only into out_phase\n"
-     "(1, n + 1); with early ((1,) int64) and a column, early is set to i >= early_at once\n"
-     "X_0..X_i are built (another thread may read them while the rest is; the same bits).\n"
-     "ValueError on a NaN, inf or out-of-range sample. The GIL is released while C runs."},
+     "allan_phase(y, out_phase, column=-1): the phase X_k = sum_{i<k} (y_i - mean) of every\n"
+     "column of y (n,) or (n, k) float64 into out_phase (k, n + 1) float64 [unit of y times\n"
+     "samples], or of column ``column`` only into out_phase (1, n + 1). ValueError on a NaN,\n"
+     "inf or out-of-range sample. The GIL is released while C runs."},
+    {"allan_phase_mean", py_allan_phase_mean, METH_VARARGS,
+     "allan_phase_mean(y, column) -> float: the mean of one column of y and the checks of\n"
+     "allan_phase (ValueError on a bad sample): step 1 of a phase built in ranges."},
+    {"allan_phase_range", (PyCFunction)(void (*)(void))py_allan_phase_range,
+     METH_VARARGS | METH_KEYWORDS,
+     "allan_phase_range(y, out_phase, column, mean, i0, i1, claim=None) -> bool: the phase\n"
+     "points X[i0 + 1 .. i1] of one column (X[0] too at i0 = 0) into out_phase (1, n + 1),\n"
+     "from the mean of allan_phase_mean and the running total of [0, i0) (computed here, not\n"
+     "read from out_phase: two threads may build two ranges at once); i0 a multiple of 1024,\n"
+     "i1 too or n. Ranges covering [0, n) give the bits of allan_phase. With claim ((1,)\n"
+     "int64) it builds only if it turns claim from 0 to 1 first (returns False otherwise).\n"
+     "The GIL is released while C runs."},
     {"allan_from_phase", (PyCFunction)(void (*)(void))py_allan_from_phase,
      METH_VARARGS | METH_KEYWORDS,
      "allan_from_phase(x, m, out_avar, blocked=True): overlapping AVAR (n_m,) [unit of y\n"
      "squared] of one phase x (n + 1,) from allan_phase at the cluster sizes m (as for\n"
      "allan_overlapping; same bits for any subset of m). The GIL is released while C runs."},
     {"allan_from_phase_shared", py_allan_from_phase_shared, METH_VARARGS,
-     "allan_from_phase_shared(x, m, out_avar, cursor, from_end) -> int: allan_from_phase of\n"
-     "the cluster sizes this call claims, four at a time, from the front (or the back) of the\n"
-     "range left in cursor ((1,) int64, front | back << 32; n_m << 32 at first), until none is\n"
-     "left: two threads with one cursor share the sums of m, each writing its own part of\n"
-     "out_avar. Returns how many cluster sizes it summed. The GIL is released while C runs."},
+     "allan_from_phase_shared(x, m, out_avar, cursor, from_end, done=None) -> int:\n"
+     "allan_from_phase of the cluster sizes this call claims, four at a time, from the front\n"
+     "(or the back) of the range left in cursor ((1,) int64, front | back << 32; n_m << 32 at\n"
+     "first), until none is left: two threads with one cursor share the sums of m, each\n"
+     "writing its own part of out_avar; done ((1,) int64) is set to 1 once this call's sums\n"
+     "are written (-1 if they failed), before the GIL is taken back. Returns how many cluster\n"
+     "sizes it summed. The GIL is released while C runs."},
     {"flag_wait", py_flag_wait, METH_VARARGS,
      "flag_wait(flag) -> int: wait (GIL released, spinning ~1 ms, then polling every 20 us)\n"
      "until the int64 in flag ((1,) int64) is nonzero; returns it."},

@@ -51,13 +51,13 @@ size_t imu_allan_terms(size_t n, size_t m) {
 
 /* Add the locals of blocks b0 .. b1 (IMU_ALLAN_PHASE_BLOCK samples each, block b at o + b B,
  * local[b] the block's total) to the carried total, in block order: o[i] = carried + o[i], then
- * the block's total carried on with Neumaier compensation. */
+ * the block's total carried on with Neumaier compensation (o NULL: the totals only). */
 static void phase_finish_blocks(double *o, const double *local, size_t b0, size_t b1, double *sum,
                                 double *comp) {
   const size_t B = IMU_ALLAN_PHASE_BLOCK;
   for (size_t b = b0; b < b1; ++b) {
     double base = *sum + *comp;
-    for (size_t i = 0; i < B; ++i) {
+    for (size_t i = 0; o != NULL && i < B; ++i) {
       o[b * B + i] = base + o[b * B + i];
     }
     neumaier_add(sum, comp, local[b]);
@@ -65,18 +65,21 @@ static void phase_finish_blocks(double *o, const double *local, size_t b0, size_
 }
 
 /* Pass 2 of imu_allan_phase over the whole groups of four blocks from sample i0: out_x[i + 1]
- * for i below the returned index, and the carried total (*sum, *comp) of those blocks. */
+ * for i below the returned index (out_x NULL: nothing written), and the carried total (*sum,
+ * *comp) of those blocks. */
 static size_t phase_four_blocks(const double *y, size_t n, size_t stride, double c, double *out_x,
                                 size_t i0, double *sum, double *comp) {
   const size_t B = IMU_ALLAN_PHASE_BLOCK;
   for (; i0 + 4 * B <= n; i0 += 4 * B) {
-    double *o = out_x + i0 + 1;
+    double *o = out_x != NULL ? out_x + i0 + 1 : NULL;
     const double *y0 = y + i0 * stride;
     double local[4] = {0.0, 0.0, 0.0, 0.0};
     for (size_t i = 0; i < B; ++i) { /* o holds the locals for now */
       for (size_t b = 0; b < 4; ++b) {
         local[b] += y0[(b * B + i) * stride] - c;
-        o[b * B + i] = local[b];
+        if (o != NULL) {
+          o[b * B + i] = local[b];
+        }
       }
     }
     phase_finish_blocks(o, local, 0, 4, sum, comp);
@@ -98,7 +101,8 @@ __attribute__((target("avx2,fma"))) static void transpose4(__m256d r[4]) {
 /* phase_four_blocks for contiguous samples (stride 1), sixteen blocks side by side: lane l of
  * vector g runs block 4 g + l, four samples of four blocks at a time loaded as rows and
  * transposed, so each block's running sum is the scalar code's (the same operations on the
- * same operands, in the same order: the same bits). Returns the first sample not done. */
+ * same operands, in the same order: the same bits). Returns the first sample not done; out_x
+ * NULL: the carried total only. */
 __attribute__((target("avx2,fma"))) static size_t
 phase_sixteen_blocks_avx2(const double *y, size_t n, double c, double *out_x, double *sum,
                           double *comp) {
@@ -106,7 +110,7 @@ phase_sixteen_blocks_avx2(const double *y, size_t n, double c, double *out_x, do
   const __m256d vc = _mm256_set1_pd(c);
   size_t i0 = 0;
   for (; i0 + 16 * B <= n; i0 += 16 * B) {
-    double *o = out_x + i0 + 1;
+    double *o = out_x != NULL ? out_x + i0 + 1 : NULL;
     const double *y0 = y + i0;
     __m256d acc[4];
     for (int g = 0; g < 4; ++g) {
@@ -122,6 +126,9 @@ phase_sixteen_blocks_avx2(const double *y, size_t n, double c, double *out_x, do
         for (int j = 0; j < 4; ++j) {
           acc[g] = _mm256_add_pd(acc[g], _mm256_sub_pd(r[j], vc));
           r[j] = acc[g];
+        }
+        if (o == NULL) {
+          continue;
         }
         transpose4(r);
         for (size_t l = 0; l < 4; ++l) {
@@ -212,15 +219,9 @@ imu_status imu_allan_phase_mean(const double *y, size_t n, size_t stride, double
   return IMU_OK;
 }
 
-imu_status imu_allan_phase_range(const double *y, size_t n, size_t stride, double c, size_t i0,
-                                 size_t i1, double carry[2], double *out_x) {
-  if (y == NULL || carry == NULL || out_x == NULL) {
-    return IMU_ERR_NULL;
-  }
-  if (n < 3 || stride == 0 || i0 > i1 || i1 > n || i0 % IMU_ALLAN_PHASE_GROUP != 0 ||
-      (i1 != n && i1 % IMU_ALLAN_PHASE_GROUP != 0)) {
-    return IMU_ERR_SIZE;
-  }
+/* imu_allan_phase_range's pass over [i0, i1) (arguments checked), out_x NULL: the carry only. */
+static void phase_range(const double *y, size_t stride, double c, size_t i0, size_t i1,
+                        double carry[2], double *out_x) {
   /* The running sum of y - c. Within a block of IMU_ALLAN_PHASE_BLOCK samples it is a plain
    * running sum from the block's start (short, so its rounding stays far below one ulp of X);
    * the block totals are carried with Neumaier compensation, and X = carried + local. The
@@ -229,10 +230,10 @@ imu_status imu_allan_phase_range(const double *y, size_t n, size_t stride, doubl
    * finished in block order: the same operations on the same operands as one block at a time.
    * A range starts on a group of sixteen blocks, so any cut gives the bits of one call. */
   const double *yr = y + i0 * stride;
-  double *xr = out_x + i0;
+  double *xr = out_x != NULL ? out_x + i0 : NULL;
   size_t len = i1 - i0, k = 0;
   double sum = carry[0], comp = carry[1];
-  if (i0 == 0) {
+  if (i0 == 0 && out_x != NULL) {
     out_x[0] = 0.0;
   }
 #if defined(IMU_ALLAN_HAVE_AVX2)
@@ -246,13 +247,47 @@ imu_status imu_allan_phase_range(const double *y, size_t n, size_t stride, doubl
     double base = sum + comp, local = 0.0;
     for (size_t i = k; i < k1; ++i) {
       local += yr[i * stride] - c;
-      xr[i + 1] = base + local;
+      if (xr != NULL) {
+        xr[i + 1] = base + local;
+      }
     }
     neumaier_add(&sum, &comp, local);
   }
   carry[0] = sum;
   carry[1] = comp;
+}
+
+/* IMU_ERR_SIZE unless [i0, i1) is a range of imu_allan_phase_range on n samples. */
+static imu_status check_range(size_t n, size_t stride, size_t i0, size_t i1) {
+  if (n < 3 || stride == 0 || i0 > i1 || i1 > n || i0 % IMU_ALLAN_PHASE_GROUP != 0 ||
+      (i1 != n && i1 % IMU_ALLAN_PHASE_GROUP != 0)) {
+    return IMU_ERR_SIZE;
+  }
   return IMU_OK;
+}
+
+imu_status imu_allan_phase_range(const double *y, size_t n, size_t stride, double c, size_t i0,
+                                 size_t i1, double carry[2], double *out_x) {
+  if (y == NULL || carry == NULL || out_x == NULL) {
+    return IMU_ERR_NULL;
+  }
+  imu_status st = check_range(n, stride, i0, i1);
+  if (st == IMU_OK) {
+    phase_range(y, stride, c, i0, i1, carry, out_x);
+  }
+  return st;
+}
+
+imu_status imu_allan_phase_carry(const double *y, size_t n, size_t stride, double c, size_t i0,
+                                 size_t i1, double carry[2]) {
+  if (y == NULL || carry == NULL) {
+    return IMU_ERR_NULL;
+  }
+  imu_status st = check_range(n, stride, i0, i1);
+  if (st == IMU_OK) {
+    phase_range(y, stride, c, i0, i1, carry, NULL);
+  }
+  return st;
 }
 
 imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out_x) {

@@ -311,7 +311,28 @@ static void test_phase_in_ranges(void) {
     ok &= memcmp(whole, parts, (n + 1) * sizeof(double)) == 0;
     check(ok, "phase in ranges equals one call bit for bit");
   }
+  /* two threads' way: the later range [cut, n) built first, from imu_allan_phase_carry of
+   * [0, cut), then [0, cut): the same bits, and the same carry as the range's */
+  for (size_t stride = 1; stride <= 3; stride += 2) {
+    const double *y = stride == 1 ? ybig : ybig + 1;
+    const size_t cut = 122 * G; /* ~5/8 of NBIG */
+    double c, at_cut[2] = {0.0, 0.0}, front[2] = {0.0, 0.0};
+    memset(parts, 0, sizeof parts);
+    check(imu_allan_phase(y, NBIG, stride, whole) == IMU_OK, "phase ok");
+    check(imu_allan_phase_mean(y, NBIG, stride, &c) == IMU_OK, "mean ok");
+    check(imu_allan_phase_carry(y, NBIG, stride, c, 0, cut, at_cut) == IMU_OK, "carry ok");
+    check(imu_allan_phase_range(y, NBIG, stride, c, cut, NBIG, at_cut, parts) == IMU_OK, "back");
+    check(imu_allan_phase_range(y, NBIG, stride, c, 0, cut, front, parts) == IMU_OK, "front");
+    check(memcmp(whole, parts, (NBIG + 1) * sizeof(double)) == 0,
+          "back range from the carry, then the front: one call's bits");
+    double again[2] = {0.0, 0.0};
+    check(imu_allan_phase_carry(y, NBIG, stride, c, 0, cut, again) == IMU_OK &&
+              memcmp(again, front, sizeof again) == 0,
+          "the carry of [0, cut) is the range's");
+  }
   double c = 0.0, carry[2] = {0.0, 0.0};
+  check(imu_allan_phase_carry(ybig, NBIG, 1, c, 1, G, carry) == IMU_ERR_SIZE, "carry i0 off");
+  check(imu_allan_phase_carry(ybig, NBIG, 1, c, 0, G, NULL) == IMU_ERR_NULL, "carry NULL");
   check(imu_allan_phase_range(ybig, NBIG, 1, c, 1, G, carry, parts) == IMU_ERR_SIZE, "i0 off");
   check(imu_allan_phase_range(ybig, NBIG, 1, c, 0, G + 1, carry, parts) == IMU_ERR_SIZE, "i1 off");
   check(imu_allan_phase_range(ybig, NBIG, 1, c, 2 * G, G, carry, parts) == IMU_ERR_SIZE, "i0 > i1");

@@ -1,6 +1,7 @@
-"""The public Allan call on two cores: the helper thread's share (the short taus' noise
-identification, the sums it claims) gives the same bits as one thread doing everything, on every
-path (1-d, several axes, a busy helper, bad samples, calls from many threads at once)."""
+"""The public Allan call on two cores: the helper thread's share (the front of the phase, the
+short taus' noise identification, the edf and bounds, the sums it claims) gives the same bits as
+one thread doing everything, on every path (1-d, several axes, any cut, a busy or late helper,
+bad samples, calls from many threads at once)."""
 
 from __future__ import annotations
 
@@ -61,7 +62,7 @@ def test_the_identification_is_cut_in_halves(taus: str) -> None:
     j = allan_parallel.noise_cut(n, m)
     assert j is not None and 0 < j < m.size
     points = np.minimum(-(-(n + 1) // m), allan_ci.NOISE_ID_MAX_POINTS)
-    noise = allan_parallel.NOISE_POINT_COST * points + allan_parallel.EDF_TAU_COST
+    noise = np.where(points >= allan_ci.NOISE_ID_MIN_POINTS, points, 0)
     half = noise.sum() / 2
     assert noise[:j].sum() >= half > noise[: j - 1].sum()  # the first j with the helper's half
     # short logs stay on one thread: the hand-off would cost more than it saves
@@ -69,18 +70,28 @@ def test_the_identification_is_cut_in_halves(taus: str) -> None:
     assert allan_parallel.noise_cut(n, m) == j  # cached per grid, the same answer
 
 
-def test_this_threads_identification_starts_at_an_identified_tau() -> None:
+def _column(y: np.ndarray, c: int = 0) -> tuple[allan_parallel.Column, np.ndarray]:
+    phase = np.empty((1, y.shape[0] + 1))
+    return allan_parallel.Column(y, c, phase, lambda: _core.allan_phase_mean(y, c)), phase
+
+
+def test_any_cut_of_the_identification_gives_the_bits_of_one_thread() -> None:
     # long taus with fewer than NOISE_ID_MIN_POINTS points take the alpha of the last tau
-    # identified: that tau must be in the same share, whichever thread has it
+    # identified, wherever the cut puts it: the helper carries alphas over all taus at once
     n = 190_001
     long_taus = np.arange(7_000, 90_000, 2_000)  # 28 .. 3 points each: none identified
-    m = np.concatenate([[2, 4], long_taus])
-    # the helper's half would end after m[1], the last identified tau: cut before it
-    assert allan_parallel.noise_cut(n, m) == 1
+    m = np.concatenate([[1, 2, 4], long_taus])
     y = red_noise(n, 1, seed=5)
-    got, want = allan_deviation(y, 1.0, m.astype(float)), serial(y, 1.0, m.astype(float))
-    assert_same(got, want)
-    assert (got.alpha[2:] == got.alpha[1]).all() and any("carried over" in t for t in got.notes)
+    want = serial(y, 1.0, m.astype(float))
+    assert (want.alpha[3:] == want.alpha[2]).all() and any("carried over" in t for t in want.notes)
+    for j in (0, 1, 3, 10, m.size):
+        col, _ = _column(y)
+        out = np.empty(m.size)
+        alpha, edf, factors, notes = allan_parallel.axis_shared(col, m, j, n, out)
+        np.testing.assert_array_equal(alpha, want.alpha, err_msg=f"j = {j}")
+        np.testing.assert_array_equal(edf, want.edf, err_msg=f"j = {j}")
+        np.testing.assert_array_equal(np.sqrt(out), want.adev, err_msg=f"j = {j}")
+        assert tuple(notes) == want.notes
 
 
 def test_bad_sample_found_by_the_phase_build_names_the_row() -> None:
@@ -208,103 +219,148 @@ def test_a_flag_releases_a_waiting_thread_with_its_value() -> None:
 
 
 def test_a_failed_phase_build_releases_the_waiting_helper() -> None:
-    # the helper is woken before the phase is built and waits for it: a build that raises
+    # the helper is woken before the mean is known and waits for it: a mean that raises
     # must release it (and the call must not return before the helper is done)
     m = tau_grid(190_001, 1.0, "octave")
-    phase, out = np.empty(190_002), np.empty(m.size)
+    y, out = red_noise(190_001, 1, seed=2), np.empty(m.size)
 
-    def build(early: np.ndarray, early_at: int) -> None:
+    def bad_mean() -> float:
         raise InputError("samples: row 7 is NaN")
 
+    col = allan_parallel.Column(y, 0, np.empty((1, 190_002)), bad_mean)
     with pytest.raises(InputError, match="row 7"):
-        allan_parallel.axis_shared(build, phase, m, 2, 190_001, out)
+        allan_parallel.axis_shared(col, m, 2, 190_001, out)
     assert allan_parallel._helper_pool().submit(lambda: 1).result(timeout=10) == 1  # free
 
 
 def test_a_raise_after_the_build_waits_for_the_helper(monkeypatch: pytest.MonkeyPatch) -> None:
-    # the caller fails after the phase is built (here: in its noise share) while the helper is
-    # still at work on the caller's phase buffer: the call must not return before it is done
+    # the caller fails after the phase is built (here: in its noise identification) while the
+    # helper is still at work on the caller's phase buffer: the call must not return before
+    # the helper is done with it
     m = tau_grid(190_001, 1.0, "octave")
     y = red_noise(190_001, 1, seed=9)
-    phase, out = np.empty((1, 190_002)), np.empty(m.size)
+    out = np.empty(m.size)
     main = threading.current_thread()
     helper_started = threading.Event()
     helper_done: list[float] = []
-    real = allan_parallel.noise_share
+    real = allan_parallel.raw_noise_id
 
-    def share(ph: np.ndarray, mm: np.ndarray, n: int, raw: np.ndarray | None = None) -> tuple:
+    def raw(ph: np.ndarray, mm: np.ndarray) -> np.ndarray:
         if threading.current_thread() is main:
             assert helper_started.wait(10)
             raise KeyboardInterrupt
         helper_started.set()
         time.sleep(0.2)
-        result = real(ph, mm, n, raw)
+        result = real(ph, mm)
         helper_done.append(time.perf_counter())
         return result
 
-    def build(early: np.ndarray, early_at: int) -> None:
-        _core.allan_phase(y, phase, column=0, early=early, early_at=early_at)
-
-    monkeypatch.setattr(allan_parallel, "noise_share", share)
+    monkeypatch.setattr(allan_parallel, "raw_noise_id", raw)
+    col, _ = _column(y)
     with pytest.raises(KeyboardInterrupt):
-        allan_parallel.axis_shared(build, phase[0], m, 2, 190_001, out)
+        allan_parallel.axis_shared(col, m, 2, 190_001, out)
     raised = time.perf_counter()
-    assert helper_done and helper_done[0] <= raised  # the helper had finished
+    assert helper_done and helper_done[-1] <= raised  # the helper had finished
 
 
-def test_the_early_flag_marks_the_points_built_and_changes_no_bit() -> None:
+def test_the_phase_in_two_ranges_in_either_order_has_the_bits_of_one_call() -> None:
     y = red_noise(190_001, 3, seed=4)
-    whole, parts = np.empty((1, 190_002)), np.empty((1, 190_002))
+    whole, parts = np.empty((1, 190_002)), np.full((1, 190_002), np.nan)
     _core.allan_phase(y, whole, column=1)
-    early = np.zeros(1, dtype=np.int64)
-    _core.allan_phase(y, parts, column=1, early=early, early_at=99_999)
-    assert 99_999 <= early[0] < 190_001  # set before the last points were built
-    assert early[0] % 1024 == 0  # the end of a group of sixteen blocks
+    mean = _core.allan_phase_mean(y, 1)
+    cut = allan_parallel.front_cut(190_001)
+    assert cut % 1024 == 0 and 0.6 < cut / 190_001 < 0.65
+    assert _core.allan_phase_range(y, parts, 1, mean, cut, 190_001) is True  # the back first
+    assert np.isnan(parts[0, : cut + 1]).all()  # nothing of the front written
+    assert _core.allan_phase_range(y, parts, 1, mean, 0, cut) is True
     np.testing.assert_array_equal(parts, whole)
-    unset = np.zeros(1, dtype=np.int64)
-    _core.allan_phase(y, parts, column=1, early=unset, early_at=190_001)
-    assert unset[0] == 0  # nothing built early: the whole phase is one range
-    np.testing.assert_array_equal(parts, whole)
-    with pytest.raises(ValueError, match="early"):
-        _core.allan_phase(y, parts, early=early, early_at=5)  # every column: no flag
+    # a claimed range is built once: the second claimant is told and writes nothing
+    claim, again = np.zeros(1, dtype=np.int64), np.full((1, 190_002), np.nan)
+    assert _core.allan_phase_range(y, again, 1, mean, 0, cut, claim) is True
+    assert claim[0] == 1
+    assert _core.allan_phase_range(y, again, 1, mean, cut, 190_001, claim) is False
+    assert np.isnan(again[0, cut + 1 :]).all()
+    with pytest.raises(ValueError, match="multiple of 1024"):
+        _core.allan_phase_range(y, parts, 1, mean, 1000, 190_001)
+    with pytest.raises(ValueError, match="not a range"):
+        _core.allan_phase_range(y, parts, 1, mean, 2048, 1024)
+    with pytest.raises(ValueError, match="column"):
+        _core.allan_phase_mean(y, 3)
     with pytest.raises(ValueError, match="cursor"):
-        _core.allan_phase(y, parts, column=0, early=np.zeros(2, np.int64), early_at=5)
+        _core.allan_phase_range(y, parts, 0, mean, 0, cut, np.zeros(2, np.int64))
     bad = y.copy()
     bad[150_000, 1] = np.nan
-    failed = np.zeros(1, dtype=np.int64)
     with pytest.raises(ValueError, match="NaN"):
-        _core.allan_phase(bad, parts, column=1, early=failed, early_at=99_999)
-    assert failed[0] == 0  # pass 1 finds it before any point is built
+        _core.allan_phase_mean(bad, 1)
 
 
-def test_the_helper_identifies_its_first_tau_while_the_phase_is_built(
+class _SlowBack(allan_parallel.Column):
+    """A column whose back range waits until the helper has started identifying the noise."""
+
+    front_noise: threading.Event
+
+    def build(self, mean: float, i0: int, i1: int, claim: np.ndarray | None = None) -> bool:
+        if i0 > 0:  # the back, on the calling thread
+            assert self.front_noise.wait(10)
+        return super().build(mean, i0, i1, claim)
+
+
+def test_the_helper_identifies_the_fronts_taus_while_the_back_is_built(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    # m = 1 reads the first NOISE_ID_MAX_POINTS phase points, about half of 190,001: the
-    # helper starts on them before the build returns (here the build waits for it to)
+    # m = 1 reads the first NOISE_ID_MAX_POINTS phase points, within the front the helper
+    # builds: it starts on them before the back is built (here the back waits for it to)
     n = 190_001
     y = red_noise(n, 1, seed=6)
     m = tau_grid(n, 1.0, "octave")
-    phase, out = np.empty((1, n + 1)), np.empty(m.size)
-    first_tau_started = threading.Event()
+    assert allan_ci.noise_id_last_point(n + 1, 1) <= allan_parallel.front_cut(n)
+    front_noise = threading.Event()
     real = allan_parallel.raw_noise_id
 
     def raw(ph: np.ndarray, mm: np.ndarray) -> np.ndarray:
-        if mm.size == 1 and mm[0] == 1 and threading.current_thread() is not main:
-            first_tau_started.set()
+        if mm.size and mm[0] == 1 and threading.current_thread() is not main:
+            front_noise.set()
         return real(ph, mm)
-
-    def build(early: np.ndarray, early_at: int) -> None:
-        assert early_at == allan_ci.NOISE_ID_MAX_POINTS - 1
-        _core.allan_phase(y, phase, column=0, early=early, early_at=early_at)
-        assert first_tau_started.wait(10)  # before the ready flag is set
 
     main = threading.current_thread()
     monkeypatch.setattr(allan_parallel, "raw_noise_id", raw)
-    shares = allan_parallel.axis_shared(build, phase[0], m, 2, n, out)
+    col = _SlowBack(y, 0, np.empty((1, n + 1)), lambda: _core.allan_phase_mean(y, 0))
+    object.__setattr__(col, "front_noise", front_noise)
+    out = np.empty(m.size)
+    alpha, edf, _, _ = allan_parallel.axis_shared(col, m, 2, n, out)
     ref = serial(y, 1.0, "octave")
-    np.testing.assert_array_equal(np.concatenate([s[0] for s in shares]), ref.alpha)
-    np.testing.assert_array_equal(np.concatenate([s[1] for s in shares]), ref.edf)
+    np.testing.assert_array_equal(alpha, ref.alpha)
+    np.testing.assert_array_equal(edf, ref.edf)
+    np.testing.assert_array_equal(np.sqrt(out), ref.adev)
+
+
+class _LateHelper(allan_parallel.Column):
+    """A column whose helper reaches the front only after the caller has built the back."""
+
+    builders: list[str]
+
+    def build(self, mean: float, i0: int, i1: int, claim: np.ndarray | None = None) -> bool:
+        helper = threading.current_thread() is not threading.main_thread()
+        if helper:
+            time.sleep(0.2)
+        built = super().build(mean, i0, i1, claim)
+        if built:
+            self.builders.append(f"{'helper' if helper else 'caller'} {i0}")
+        return built
+
+
+def test_a_helper_late_to_the_front_finds_it_built_by_the_caller() -> None:
+    n = 190_001
+    y = red_noise(n, 1, seed=8)
+    m = tau_grid(n, 1.0, "dense")
+    col = _LateHelper(y, 0, np.empty((1, n + 1)), lambda: _core.allan_phase_mean(y, 0))
+    object.__setattr__(col, "builders", [])
+    out = np.empty(m.size)
+    alpha, edf, _, _ = allan_parallel.axis_shared(col, m, 5, n, out)
+    assert col.builders == [f"caller {allan_parallel.front_cut(n)}", "caller 0"]
+    ref = serial(y, 1.0, "dense")
+    np.testing.assert_array_equal(alpha, ref.alpha)
+    np.testing.assert_array_equal(edf, ref.edf)
     np.testing.assert_array_equal(np.sqrt(out), ref.adev)
 
 

@@ -109,6 +109,15 @@ def _check_fs(fs: object) -> float:
 def _as_samples(samples: object) -> np.ndarray:
     """samples as a C-contiguous float64 (n,) or (n, k) array (shape and dtype checked only;
     NaN, inf and huge values are found by the C phase build, see :func:`_find_bad_sample`)."""
+    if (
+        type(samples) is np.ndarray
+        and samples.dtype == np.float64
+        and samples.ndim in (1, 2)
+        and samples.flags.c_contiguous
+        and samples.shape[0] >= MIN_SAMPLES
+        and samples.size >= samples.shape[0]  # no (n, 0) array
+    ):
+        return samples  # the common case, without the checks' ~5 us
     arr = np.asarray(samples)
     if arr.dtype == object or not (
         np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
@@ -270,33 +279,33 @@ def _avar_alpha_edf(
         for c in range(k):
             col = np.empty(m.size)
             if j is not None:
-                build = functools.partial(_axis_phase, y, c, phase)
-                shares = allan_parallel.axis_shared(build, phase[0], m, j, n, col)
+                column = allan_parallel.Column(y, c, phase, functools.partial(_axis_mean, y, c))
+                share = allan_parallel.axis_shared(column, m, j, n, col)
             else:  # alone, this thread does every tau
                 _axis_phase(y, c, phase)
                 _core.allan_from_phase(phase[0], m.astype(np.float64), col)
-                shares = [allan_parallel.noise_share(phase[0], m, n)]
-            lo, axis_notes = 0, []
-            for share in shares:  # in tau order: the helper's m[:j] first
-                hi = lo + share[0].size
-                alpha[lo:hi, c], edf[lo:hi, c], factors[:, lo:hi, c] = share[:3]
-                axis_notes += share[3]
-                lo = hi
+                share = allan_parallel.noise_share(phase[0], m, n)
+            alpha[:, c], edf[:, c], factors[:, :, c] = share[:3]
             avar[:, c] = col
-            _axis_notes(notes, axis_notes, c, k)
+            _axis_notes(notes, share[3], c, k)
     finally:
         if j is not None:
             helper.release()
     return avar, (n - 2 * m + 1).astype(np.int64), alpha, edf, factors, notes
 
 
-def _axis_phase(
-    y: np.ndarray, c: int, out: np.ndarray, early: np.ndarray | None = None, early_at: int = 0
-) -> None:
-    """The phase of column c of y into out (1, n + 1), setting the flag early ((1,) int64) once
-    the points up to index early_at are built (when given); InputError on a bad sample."""
+def _axis_phase(y: np.ndarray, c: int, out: np.ndarray) -> None:
+    """The phase of column c of y into out (1, n + 1); InputError on a bad sample."""
     try:
-        _core.allan_phase(y, out, column=c, early=early, early_at=early_at)
+        _core.allan_phase(y, out, column=c)
+    except ValueError as exc:
+        raise _find_bad_sample(y) or InputError(f"samples: {exc}") from None
+
+
+def _axis_mean(y: np.ndarray, c: int) -> float:
+    """The mean of column c of y, pass 1 of its phase; InputError on a bad sample."""
+    try:
+        return float(_core.allan_phase_mean(y, c))
     except ValueError as exc:
         raise _find_bad_sample(y) or InputError(f"samples: {exc}") from None
 

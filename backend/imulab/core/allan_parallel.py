@@ -11,6 +11,7 @@ import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,7 +32,7 @@ PARALLEL_MIN_WORK = 4e6
 #: Cost of one decimated point of the noise identification and of one tau's edf and bounds
 #: factors, in second differences of the kernel (~9 to 12 and 17,000 to 30,000 measured alone
 #: on 190,001 samples; more beside the sums): what halves the identification between the two
-#: threads and decides whether a call is worth two.
+#: threads (the points) and decides whether a call is worth two (all).
 NOISE_POINT_COST = 14.0
 EDF_TAU_COST = 27_000.0
 
@@ -39,12 +40,19 @@ _helper: ThreadPoolExecutor | None = None
 helper_free = threading.Lock()  # held while the helper thread runs a call's share (see fork)
 
 
+_cores: int | None = None
+
+
 def cores() -> int:
-    """CPUs this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
+    """CPUs this process may run on (asked once: the system call costs ~3 us a call; a fork
+    asks again)."""
+    global _cores
+    if _cores is None:
+        try:
+            _cores = len(os.sched_getaffinity(0))
+        except AttributeError:  # not Linux
+            _cores = os.cpu_count() or 1
+    return _cores
 
 
 #: Grids of at most this many taus have their plan cached (the key is the grid's bytes; an
@@ -52,34 +60,27 @@ def cores() -> int:
 PLAN_CACHE_TAUS = 4096
 
 
-def _tau_costs(n: int, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """Per tau (n_tau,): the sums' work (second differences), the noise share's work (points
-    identified, edf and bounds factors, in the same unit) and how many taus lead with enough
-    points to be identified (with m increasing, the rest take their alpha from the last of
-    those)."""
+def _tau_costs(n: int, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per tau (n_tau,): the sums' work (second differences), the identification's (decimated
+    points) and the edf's and bounds', in the same unit."""
     sums = (n - 2 * m + 1).astype(np.float64)
-    points = np.minimum(-(-(n + 1) // m), NOISE_ID_MAX_POINTS)
-    noise = NOISE_POINT_COST * points.astype(np.float64) + EDF_TAU_COST
-    ok = points >= NOISE_ID_MIN_POINTS
-    return sums, noise, m.size if ok.all() else int(np.argmin(ok))
+    points = np.minimum(-(-(n + 1) // m), NOISE_ID_MAX_POINTS).astype(np.float64)
+    points[points < NOISE_ID_MIN_POINTS] = 0.0  # not identified: its alpha is carried over
+    return sums, NOISE_POINT_COST * points, np.full(m.size, EDF_TAU_COST)
 
 
 def plan(n: int, m: np.ndarray) -> int | None:
     """Where the taus m (n_tau,) int64 on n samples are cut for two cores: the helper
-    identifies the noise of m[:j], this thread that of m[j:] (about half the work each, the
-    cut within the leading identified taus, so each share starts at an identified tau and
-    carries its own alphas over); the sums are then claimed four taus at a time by whichever
-    thread is free (:func:`axis_shared`). None when one core is enough (short logs: the
-    hand-off would cost more than it saves).
+    identifies the noise of m[:j], this thread that of m[j:] (about half the points each); the
+    helper then finds the edf and bounds of every tau while this thread sums, and the sums are
+    claimed four taus at a time by whichever thread is free (:func:`axis_shared`). None when
+    one core is enough (short logs: the hand-off would cost more than it saves).
     """
-    sums, noise, identified = _tau_costs(n, m)
-    half = 0.5 * float(noise.sum())
-    if float(sums.sum()) + 2.0 * half < PARALLEL_MIN_WORK:
+    sums, noise, edf = _tau_costs(n, m)
+    if float(sums.sum() + noise.sum() + edf.sum()) < PARALLEL_MIN_WORK:
         return None
-    if identified < 2:  # no identified tau to start this thread's share: the helper's all
-        return m.size
-    j = int(np.searchsorted(np.cumsum(noise), half)) + 1  # first j with the helper's >= half
-    return min(j, identified - 1)
+    half = 0.5 * float(noise.sum())
+    return min(int(np.searchsorted(np.cumsum(noise), half)) + 1, m.size)  # helper's >= half
 
 
 @functools.lru_cache(maxsize=64)
@@ -107,90 +108,169 @@ def noise_share(
     return alpha, edf, chi2_factors(edf), notes
 
 
-#: Values of the ready flag: the phase is built / its build failed (flag_wait waits for
-#: either; 0 is "not yet"). The early flag holds the index of the last phase point built (or
-#: BUILD_FAILED).
+#: Values of the build's flags: done / failed (flag_wait waits for either; 0 is "not yet").
 PHASE_BUILT, BUILD_FAILED = 1, -1
+#: The flags of one axis, indices into a (6,) int64 array: the mean is known (its value in a
+#: (1,) float64 beside it), the front range [0, cut) is claimed (by the first thread to turn it
+#: to 1), the front is built, the back [cut, n) is built, the caller's raw alphas are known, the
+#: helper's sums are written (the caller waits for that spinning, not for the helper's return:
+#: a wake-up from sleep costs 0.03 to 0.2 ms on a VM).
+MEAN, FRONT_CLAIMED, FRONT, BACK, RAW, DONE = FLAGS = range(6)
+#: Share of the samples in the front range: the helper builds [0, cut) while this thread adds
+#: up the running total of [0, cut) (imu_allan_phase_carry, ~0.4 of a build's cost a sample,
+#: measured) and builds [cut, n), so both end together: cut = n / (2 - 0.4).
+FRONT_SHARE = 0.625
 
 Share = tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]
 
 
+@dataclass(frozen=True)
+class Column:
+    """Column c of the rate samples y ((n,) or (n, k) float64) and its phase buffer phase
+    (1, n + 1) float64; checked_mean() is the phase build's pass 1 (the column's mean, or the
+    InputError naming a bad sample)."""
+
+    y: np.ndarray
+    c: int
+    phase: np.ndarray
+    checked_mean: Callable[[], float]
+
+    def build(self, mean: float, i0: int, i1: int, claim: np.ndarray | None = None) -> bool:
+        """The phase points of the samples [i0, i1) (:func:`imulab._core.allan_phase_range`);
+        with claim, only if this thread claims the range first (False: another did)."""
+        return bool(_core.allan_phase_range(self.y, self.phase, self.c, mean, i0, i1, claim))
+
+
+def front_cut(n: int) -> int:
+    """Where the phase of n samples is cut for two threads: FRONT_SHARE of it, on a group
+    boundary (imu_allan_phase_range's ranges start on multiples of 1,024 samples)."""
+    group = 1024
+    return int(n * FRONT_SHARE) // group * group
+
+
+def _flag(flags: np.ndarray, which: int) -> np.ndarray:
+    return flags[which : which + 1]
+
+
 def _helper_share(
-    flags: tuple[np.ndarray, np.ndarray],
-    phase: np.ndarray,
+    col: Column,
+    flags: np.ndarray,
+    mean: np.ndarray,
     m: np.ndarray,
     mf: np.ndarray,
     j: int,
     n: int,
     out_avar: np.ndarray,
     cursor: np.ndarray,
+    box: list,
 ) -> Share | None:
-    """The helper's share of one axis (None if the phase's build failed): :func:`noise_share`
-    of m[:j], its first tau identified as soon as the early flag says the points it reads are
-    built (while the rest of the phase is), the others once the ready flag says all are; then
-    the sums of the longest taus still unclaimed in cursor, into out_avar (n_tau,); mf is m as
+    """The helper's work on one axis (None if the phase's build failed): the front of the phase
+    (unless the caller is found building it) and at once the noise of the taus of m[:j] that
+    read only the front, then, once the back is built too, that of the rest of m[:j]; then,
+    with the caller's raw alphas of m[j:] (put in box), the :func:`noise_share` of every tau
+    (all the Python of the call's middle here, while the caller sums in C); then the sums of
+    the longest taus still unclaimed in cursor, into out_avar (n_tau,), flags[DONE] set when
+    they are written (BUILD_FAILED when anything failed: the caller waits for it); mf is m as
     float64."""
-    early, ready = flags
-    built = _core.flag_wait(early)
-    if built == BUILD_FAILED:
-        return None
-    head = 1 if built >= noise_id_last_point(n + 1, int(m[0])) else 0
-    first = raw_noise_id(phase, m[:head])
-    if _core.flag_wait(ready) == BUILD_FAILED:
-        return None
-    raw = np.concatenate((first, raw_noise_id(phase, m[head:j])))
-    share = noise_share(phase, m[:j], n, raw)
-    _core.allan_from_phase_shared(phase, mf, out_avar, cursor, True)
-    return share
+    try:
+        raw = _helper_noise(col, flags, mean, m, j, n)
+        if raw is None or _core.flag_wait(_flag(flags, RAW)) == BUILD_FAILED:
+            return None
+        share = noise_share(col.phase[0], m, n, np.concatenate((raw, box[0])))
+        box.append(share)
+        _core.allan_from_phase_shared(col.phase[0], mf, out_avar, cursor, True, _flag(flags, DONE))
+        return share
+    except BaseException:
+        _core.flag_set(_flag(flags, DONE), BUILD_FAILED)
+        raise
 
 
-def axis_shared(
-    build: Callable[[np.ndarray, int], None],
-    phase: np.ndarray,
-    m: np.ndarray,
-    j: int,
-    n: int,
-    out_avar: np.ndarray,
-) -> list[Share]:
-    """One axis on two threads: build(early, early_at) writes its phase (n + 1,) into phase
-    (setting the early flag once the points up to early_at are), then AVAR (n_tau,) goes into
-    out_avar; returns the noise shares of m[:j] and m[j:] (:func:`noise_share`; empty ones left
-    out). The helper is woken first, so its wake-up (0.1 to 0.2 ms on a VM) passes while the
-    phase is built, and waits for it spinning; it identifies its first tau from the points
-    built early (the first NOISE_ID_MAX_POINTS of m = 1 are half of a 190,001-sample phase),
-    then each thread identifies its share and claims the sums (this one the shortest taus
-    left, the helper the longest). Whatever is raised here (a bad sample, KeyboardInterrupt),
-    the helper is released and waited for before it propagates: it reads the caller's phase
-    buffer."""
+def _helper_noise(
+    col: Column, flags: np.ndarray, mean: np.ndarray, m: np.ndarray, j: int, n: int
+) -> np.ndarray | None:
+    """The helper's part of the build and the raw alphas of m[:j] (:func:`_helper_share`)."""
+    if _core.flag_wait(_flag(flags, MEAN)) == BUILD_FAILED:
+        return None
+    cut = front_cut(n)
+    head = 0
+    try:
+        front = col.build(float(mean[0]), 0, cut, claim=_flag(flags, FRONT_CLAIMED))
+    except BaseException:
+        _core.flag_set(_flag(flags, FRONT), BUILD_FAILED)  # the caller waits for it
+        raise
+    if front:
+        _core.flag_set(_flag(flags, FRONT), PHASE_BUILT)
+        while head < j and noise_id_last_point(n + 1, int(m[head])) <= cut:
+            head += 1
+    elif _core.flag_wait(_flag(flags, FRONT)) == BUILD_FAILED:
+        return None
+    first = raw_noise_id(col.phase[0], m[:head])
+    if _core.flag_wait(_flag(flags, BACK)) == BUILD_FAILED:
+        return None
+    return np.concatenate((first, raw_noise_id(col.phase[0], m[head:j])))
+
+
+def _build_back(col: Column, flags: np.ndarray, mean: np.ndarray, n: int) -> bool:
+    """This thread's part of the build: the mean (handed to the helper), the back of the phase,
+    and the front too if the helper has not claimed it yet (else wait until it is built);
+    False if the helper failed to build it."""
+    mean[0] = col.checked_mean()
+    _core.flag_set(_flag(flags, MEAN), PHASE_BUILT)
+    cut = front_cut(n)
+    col.build(float(mean[0]), cut, n)
+    _core.flag_set(_flag(flags, BACK), PHASE_BUILT)
+    if col.build(float(mean[0]), 0, cut, claim=_flag(flags, FRONT_CLAIMED)):
+        _core.flag_set(_flag(flags, FRONT), PHASE_BUILT)
+        return True
+    return bool(_core.flag_wait(_flag(flags, FRONT)) == PHASE_BUILT)
+
+
+def axis_shared(col: Column, m: np.ndarray, j: int, n: int, out_avar: np.ndarray) -> Share:
+    """One axis on two threads: the phase of col (n + 1,) built in two ranges at once, then
+    AVAR (n_tau,) into out_avar; returns the :func:`noise_share` of m. The helper is woken
+    first, so its wake-up (0.03 to 0.2 ms on a VM) passes while this thread finds the mean; it
+    builds the front of the phase and identifies the noise of the taus that read only the front
+    (m = 1, the largest part) while this thread builds the back; then each identifies its part
+    (the helper m[:j], this thread m[j:]), the helper turns the alphas into edf and bounds while
+    this thread sums, and both claim the sums (this one the shortest taus left, the helper the
+    longest). A helper late to the front finds it built by this thread. Whatever is raised
+    here (a bad sample, KeyboardInterrupt), the helper is released and waited for before it
+    propagates: it reads the caller's phase buffer."""
     mf = m.astype(np.float64)
-    early, ready = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    flags, mean = np.zeros(len(FLAGS), dtype=np.int64), np.zeros(1)
     cursor = np.array([m.size << 32], dtype=np.int64)  # unclaimed taus: front 0, back m.size
+    box: list = []  # the caller's raw alphas of m[j:], then the helper's noise share of m
     future: Future[Share | None] | None = None
     try:
         future = _helper_pool().submit(
-            _helper_share, (early, ready), phase, m, mf, j, n, out_avar, cursor
+            _helper_share, col, flags, mean, m, mf, j, n, out_avar, cursor, box
         )
-        build(early, max(1, noise_id_last_point(n + 1, int(m[0]))))
-        _core.flag_set(early, n)  # every point (the build may not have set it early)
-        _core.flag_set(ready, PHASE_BUILT)
-        mine = noise_share(phase, m[j:], n) if j < m.size else None
-        _core.allan_from_phase_shared(phase, mf, out_avar, cursor, False)
-        theirs = future.result()
+        if not _build_back(col, flags, mean, n):
+            future.result()  # raises what stopped the helper
+            raise RuntimeError("the helper thread failed to build its part of the phase")
+        box.append(raw_noise_id(col.phase[0], m[j:]))
+        _core.flag_set(_flag(flags, RAW), PHASE_BUILT)
+        _core.allan_from_phase_shared(col.phase[0], mf, out_avar, cursor, False)
+        if _core.flag_wait(_flag(flags, DONE)) != PHASE_BUILT:
+            future.result()  # raises what stopped the helper
+            raise RuntimeError("the helper thread failed")
+        return box[1]  # the helper's noise_share of m, put there before its sums
     except BaseException:
-        for flag in (early, ready):
-            _core.flag_set(flag, BUILD_FAILED)  # a helper still waiting gives up
+        for which in (MEAN, FRONT, BACK, RAW):
+            _core.flag_set(_flag(flags, which), BUILD_FAILED)  # a helper still waiting gives up
+        _core.flag_set(_flag(flags, FRONT_CLAIMED), 1)  # and claims no range
         _core.flag_set(cursor, 0)  # one summing claims no more taus
         if future is not None:
             wait([future])
         raise
-    return [share for share in (theirs, mine) if share is not None and share[0].size > 0]
 
 
 def _forget_helper() -> None:
     """In a forked child: the parent's helper thread is not there, and the lock may have been
     held by a thread that is gone; start afresh."""
-    global _helper, helper_free
+    global _helper, helper_free, _cores
     _helper = None
+    _cores = None
     helper_free = threading.Lock()
 
 

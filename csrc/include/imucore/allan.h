@@ -55,9 +55,9 @@ size_t imu_allan_terms(size_t n, size_t m);
  * IMU_ALLAN_MAX_ABS) or IMU_OK; on error out_x is unspecified. */
 imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out_x);
 
-/* imu_allan_phase in two steps, so a caller can hand the phase to another thread as its points
- * are built (the first points of the noise identification before the last ones exist), with the
- * same bits as one call.
+/* imu_allan_phase in steps, so two threads can build one phase (each a range, the later one
+ * from the carry of the earlier, imu_allan_phase_carry) or one can read its first points while
+ * the rest is built, with the same bits as one call.
  * imu_allan_phase_mean: pass 1, the checks of imu_allan_phase (the same status codes) and the
  * mean c of the samples, into *out_c.
  * imu_allan_phase_range: pass 2 over the samples [i0, i1): out_x[i0 + 1 .. i1] (and out_x[0] = 0
@@ -68,6 +68,11 @@ imu_status imu_allan_phase(const double *y, size_t n, size_t stride, double *out
 imu_status imu_allan_phase_mean(const double *y, size_t n, size_t stride, double *out_c);
 imu_status imu_allan_phase_range(const double *y, size_t n, size_t stride, double c, size_t i0,
                                  size_t i1, double carry[2], double *out_x);
+/* imu_allan_phase_carry: the carry imu_allan_phase_range leaves after [i0, i1), without
+ * writing the phase (the same checks): so a second thread can build a later range (from the
+ * carry at its start) while the first builds the earlier one. */
+imu_status imu_allan_phase_carry(const double *y, size_t n, size_t stride, double c, size_t i0,
+                                 size_t i1, double carry[2]);
 
 /* AVAR from a phase array built by imu_allan_phase, one pass over x per cluster size.
  *   x:         (n + 1,) phase from imu_allan_phase
