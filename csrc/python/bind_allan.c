@@ -713,19 +713,20 @@ static PyObject *py_allan_phase_mean(PyObject *self, PyObject *args) {
   return st != IMU_OK ? phase_error(st) : PyFloat_FromDouble(mean);
 }
 
-/* allan_phase_range(y, out_phase, column, mean, i0, i1, claim=None) -> bool: the phase points
- * X[i0 + 1 .. i1] of one column (and X[0] at i0 = 0) into out_phase (1, n + 1), from the carry
- * of [0, i0) (imu_allan_phase_carry) and the column's mean from allan_phase_mean; with claim
- * ((1,) int64), only if this call is the first to turn it from 0 to 1 (False: another thread
- * claimed the range). GIL released. */
+/* allan_phase_range(y, out_phase, column, mean, i0, i1, claim=None, done=None) -> bool: the
+ * phase points X[i0 + 1 .. i1] of one column (and X[0] at i0 = 0) into out_phase (1, n + 1),
+ * from the carry of [0, i0) (imu_allan_phase_carry) and the column's mean from
+ * allan_phase_mean; with claim ((1,) int64), only if this call is the first to turn it from 0
+ * to 1 (False: another thread claimed the range); done ((1,) int64) set to 1 once the points
+ * are written (-1 on failure), before the GIL is taken back. GIL released. */
 static PyObject *py_allan_phase_range(PyObject *self, PyObject *args, PyObject *kwargs) {
-  static char *kwlist[] = {"y", "out_phase", "column", "mean", "i0", "i1", "claim", NULL};
-  PyObject *y_obj, *phase_obj, *claim_obj = Py_None;
+  static char *kwlist[] = {"y", "out_phase", "column", "mean", "i0", "i1", "claim", "done", NULL};
+  PyObject *y_obj, *phase_obj, *claim_obj = Py_None, *done_obj = Py_None;
   Py_ssize_t column, i0, i1;
   double mean;
   (void)self;
-  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOndnn|O:allan_phase_range", kwlist, &y_obj,
-                                   &phase_obj, &column, &mean, &i0, &i1, &claim_obj)) {
+  if (!PyArg_ParseTupleAndKeywords(args, kwargs, "OOndnn|OO:allan_phase_range", kwlist, &y_obj,
+                                   &phase_obj, &column, &mean, &i0, &i1, &claim_obj, &done_obj)) {
     return NULL;
   }
   imu_py_array y, phase;
@@ -735,10 +736,12 @@ static PyObject *py_allan_phase_range(PyObject *self, PyObject *args, PyObject *
   size_t n = y.rows, k = y.cols;
   PyObject *ret = NULL;
   phase.held = 0;
-  Py_buffer claim;
+  Py_buffer claim, done;
   claim.obj = NULL;
+  done.obj = NULL;
   if (imu_py_get_array(phase_obj, "out_phase", 2, 2, 1, &phase) != 0 ||
-      imu_py_check_shape(&phase, "out_phase", 1, n + 1) != 0) {
+      imu_py_check_shape(&phase, "out_phase", 1, n + 1) != 0 ||
+      (done_obj != Py_None && get_cursor(done_obj, &done) != 0)) {
     goto out;
   }
   if (i0 < 0 || i1 < i0 || (size_t)i1 > n) {
@@ -765,6 +768,9 @@ static PyObject *py_allan_phase_range(PyObject *self, PyObject *args, PyObject *
   if (st == IMU_OK) {
     st = imu_allan_phase_range(yc, n, k, mean, (size_t)i0, (size_t)i1, carry, phase.data);
   }
+  if (done.obj != NULL) { /* the points are written (or failed), before the GIL is taken back */
+    __atomic_store_n((int64_t *)done.buf, st == IMU_OK ? 1 : -1, __ATOMIC_RELEASE);
+  }
   Py_END_ALLOW_THREADS;
   if (st == IMU_ERR_SIZE) {
     PyErr_Format(PyExc_ValueError,
@@ -782,6 +788,9 @@ static PyObject *py_allan_phase_range(PyObject *self, PyObject *args, PyObject *
 out:
   if (claim.obj != NULL) {
     PyBuffer_Release(&claim);
+  }
+  if (done.obj != NULL) {
+    PyBuffer_Release(&done);
   }
   imu_py_release(&phase);
   imu_py_release(&y);
@@ -841,10 +850,11 @@ out:
 #define SHARED_GROUP 4u
 
 /* Claim up to SHARED_GROUP of the n_m cluster sizes from the front (or the back, from_end) of
- * the unclaimed range packed in *cursor (front in the low 32 bits, back in the high 32): the
- * count claimed (0 when none is left, or when the word no longer holds a range within n_m),
- * the first index in *j0. Lock-free: a compare-and-swap of the whole word, so two threads
- * never claim the same index. */
+ * the unclaimed range packed in *cursor (front in the low 32 bits, back in the high 32): a
+ * quarter of those left, rounded up (so the last claims are short and the two threads end
+ * together), the count claimed (0 when none is left, or when the word no longer holds a range
+ * within n_m), the first index in *j0. Lock-free: a compare-and-swap of the whole word, so two
+ * threads never claim the same index. Any grouping gives the same bits. */
 static size_t claim_sizes(int64_t *cursor, size_t n_m, int from_end, size_t *j0) {
   uint64_t old = (uint64_t)__atomic_load_n(cursor, __ATOMIC_ACQUIRE);
   for (;;) {
@@ -852,7 +862,8 @@ static size_t claim_sizes(int64_t *cursor, size_t n_m, int from_end, size_t *j0)
     if (front >= back || back > n_m) {
       return 0;
     }
-    size_t g = back - front < SHARED_GROUP ? back - front : SHARED_GROUP;
+    size_t quarter = (back - front + 3) / 4;
+    size_t g = quarter < SHARED_GROUP ? quarter : SHARED_GROUP;
     size_t nf = from_end ? front : front + g, nb = from_end ? back - g : back;
     int64_t next = (int64_t)(((uint64_t)nb << 32) | (uint64_t)nf);
     if (__atomic_compare_exchange_n(cursor, (int64_t *)&old, next, 0, __ATOMIC_ACQ_REL,
@@ -1110,13 +1121,15 @@ static PyMethodDef allan_methods[] = {
      "allan_phase (ValueError on a bad sample): step 1 of a phase built in ranges."},
     {"allan_phase_range", (PyCFunction)(void (*)(void))py_allan_phase_range,
      METH_VARARGS | METH_KEYWORDS,
-     "allan_phase_range(y, out_phase, column, mean, i0, i1, claim=None) -> bool: the phase\n"
-     "points X[i0 + 1 .. i1] of one column (X[0] too at i0 = 0) into out_phase (1, n + 1),\n"
-     "from the mean of allan_phase_mean and the running total of [0, i0) (computed here, not\n"
-     "read from out_phase: two threads may build two ranges at once); i0 a multiple of 1024,\n"
+     "allan_phase_range(y, out_phase, column, mean, i0, i1, claim=None, done=None) ->\n"
+     "bool: the phase points X[i0 + 1 .. i1] of one column (X[0] too at i0 = 0) into\n"
+     "out_phase (1, n + 1), from the mean of allan_phase_mean and the running total of\n"
+     "[0, i0) (computed here, not read from out_phase: two threads may build two ranges at\n"
+     "once); i0 a multiple of 1024,\n"
      "i1 too or n. Ranges covering [0, n) give the bits of allan_phase. With claim ((1,)\n"
-     "int64) it builds only if it turns claim from 0 to 1 first (returns False otherwise).\n"
-     "The GIL is released while C runs."},
+     "int64) it builds only if it turns claim from 0 to 1 first (returns False otherwise);\n"
+     "done ((1,) int64) is set to 1 once the points are written (-1 if the build failed),\n"
+     "before the GIL is taken back. The GIL is released while C runs."},
     {"allan_from_phase", (PyCFunction)(void (*)(void))py_allan_from_phase,
      METH_VARARGS | METH_KEYWORDS,
      "allan_from_phase(x, m, out_avar, blocked=True): overlapping AVAR (n_m,) [unit of y\n"

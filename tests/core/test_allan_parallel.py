@@ -62,7 +62,9 @@ def test_the_identification_is_cut_in_halves(taus: str) -> None:
     j = allan_parallel.noise_cut(n, m)
     assert j is not None and 0 < j < m.size
     points = np.minimum(-(-(n + 1) // m), allan_ci.NOISE_ID_MAX_POINTS)
-    noise = np.where(points >= allan_ci.NOISE_ID_MIN_POINTS, points, 0)
+    noise = np.where(points >= allan_ci.NOISE_ID_MIN_POINTS, points, 0) * allan_parallel.point_cost(
+        m
+    )
     half = noise.sum() / 2
     assert noise[:j].sum() >= half > noise[: j - 1].sum()  # the first j with the helper's half
     # short logs stay on one thread: the hand-off would cost more than it saves
@@ -269,7 +271,7 @@ def test_the_phase_in_two_ranges_in_either_order_has_the_bits_of_one_call() -> N
     _core.allan_phase(y, whole, column=1)
     mean = _core.allan_phase_mean(y, 1)
     cut = allan_parallel.front_cut(190_001)
-    assert cut % 1024 == 0 and 0.6 < cut / 190_001 < 0.65
+    assert cut % 1024 == 0 and 0.53 < cut / 190_001 <= 0.55
     assert _core.allan_phase_range(y, parts, 1, mean, cut, 190_001) is True  # the back first
     assert np.isnan(parts[0, : cut + 1]).all()  # nothing of the front written
     assert _core.allan_phase_range(y, parts, 1, mean, 0, cut) is True
@@ -294,15 +296,18 @@ def test_the_phase_in_two_ranges_in_either_order_has_the_bits_of_one_call() -> N
         _core.allan_phase_mean(bad, 1)
 
 
+Flag = np.ndarray | None
+
+
 class _SlowBack(allan_parallel.Column):
     """A column whose back range waits until the helper has started identifying the noise."""
 
     front_noise: threading.Event
 
-    def build(self, mean: float, i0: int, i1: int, claim: np.ndarray | None = None) -> bool:
+    def build(self, mean: float, i0: int, i1: int, claim: Flag = None, done: Flag = None) -> bool:
         if i0 > 0:  # the back, on the calling thread
             assert self.front_noise.wait(10)
-        return super().build(mean, i0, i1, claim)
+        return super().build(mean, i0, i1, claim, done)
 
 
 def test_the_helper_identifies_the_fronts_taus_while_the_back_is_built(
@@ -339,11 +344,11 @@ class _LateHelper(allan_parallel.Column):
 
     builders: list[str]
 
-    def build(self, mean: float, i0: int, i1: int, claim: np.ndarray | None = None) -> bool:
+    def build(self, mean: float, i0: int, i1: int, claim: Flag = None, done: Flag = None) -> bool:
         helper = threading.current_thread() is not threading.main_thread()
         if helper:
             time.sleep(0.2)
-        built = super().build(mean, i0, i1, claim)
+        built = super().build(mean, i0, i1, claim, done)
         if built:
             self.builders.append(f"{'helper' if helper else 'caller'} {i0}")
         return built

@@ -29,11 +29,11 @@ from imulab.core.allan_ci import (
 #: Work of one axis (in second differences of the kernel, ~0.2 ns each) from which a call uses a
 #: second core: about 1 ms; below it the hand-off would not pay.
 PARALLEL_MIN_WORK = 4e6
-#: Cost of one decimated point of the noise identification and of one tau's edf and bounds
-#: factors, in second differences of the kernel (~9 to 12 and 17,000 to 30,000 measured alone
-#: on 190,001 samples; more beside the sums): what halves the identification between the two
-#: threads (the points) and decides whether a call is worth two (all).
-NOISE_POINT_COST = 14.0
+#: Time of one second difference of the kernel, ns (190,001 samples, 17 octave taus).
+KERNEL_NS = 0.13
+#: Cost of one tau's edf and bounds factors, in second differences (17,000 to 30,000 measured
+#: alone on 190,001 samples): with the sums and the identification's points
+#: (:func:`point_cost`), what decides whether a call is worth two cores.
 EDF_TAU_COST = 27_000.0
 
 _helper: ThreadPoolExecutor | None = None
@@ -60,18 +60,28 @@ def cores() -> int:
 PLAN_CACHE_TAUS = 4096
 
 
+def point_cost(m: np.ndarray) -> np.ndarray:
+    """Cost of one decimated point of the noise identification at the cluster sizes m (n_tau,),
+    in second differences of the kernel: 0.9 ns at m = 1 (the phase read in place), 1.0 +
+    0.27 log2(m) ns gathered (more cache lines a point), at most 2.2 ns (a line a point), as
+    measured on 190,001 samples."""
+    ns = np.where(m == 1, 0.9, np.minimum(1.0 + 0.27 * np.log2(np.maximum(m, 1)), 2.2))
+    return np.asarray(ns / KERNEL_NS)
+
+
 def _tau_costs(n: int, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per tau (n_tau,): the sums' work (second differences), the identification's (decimated
+    """Per tau (n_tau,): the sums' work (second differences), the identification's (its
     points) and the edf's and bounds', in the same unit."""
     sums = (n - 2 * m + 1).astype(np.float64)
     points = np.minimum(-(-(n + 1) // m), NOISE_ID_MAX_POINTS).astype(np.float64)
     points[points < NOISE_ID_MIN_POINTS] = 0.0  # not identified: its alpha is carried over
-    return sums, NOISE_POINT_COST * points, np.full(m.size, EDF_TAU_COST)
+    return sums, point_cost(m) * points, np.full(m.size, EDF_TAU_COST)
 
 
 def plan(n: int, m: np.ndarray) -> int | None:
     """Where the taus m (n_tau,) int64 on n samples are cut for two cores: the helper
-    identifies the noise of m[:j], this thread that of m[j:] (about half the points each); the
+    identifies the noise of m[:j], this thread that of m[j:] (as near half the points' cost
+    each as the taus allow); the
     helper then finds the edf and bounds of every tau while this thread sums, and the sums are
     claimed four taus at a time by whichever thread is free (:func:`axis_shared`). None when
     one core is enough (short logs: the hand-off would cost more than it saves).
@@ -79,8 +89,8 @@ def plan(n: int, m: np.ndarray) -> int | None:
     sums, noise, edf = _tau_costs(n, m)
     if float(sums.sum() + noise.sum() + edf.sum()) < PARALLEL_MIN_WORK:
         return None
-    half = 0.5 * float(noise.sum())
-    return min(int(np.searchsorted(np.cumsum(noise), half)) + 1, m.size)  # helper's >= half
+    helper = np.concatenate(([0.0], np.cumsum(noise)))  # the helper's points with j = 0 .. n_tau
+    return int(np.argmin(np.abs(2.0 * helper - helper[-1])))  # the nearest to half each
 
 
 @functools.lru_cache(maxsize=64)
@@ -117,9 +127,11 @@ PHASE_BUILT, BUILD_FAILED = 1, -1
 #: a wake-up from sleep costs 0.03 to 0.2 ms on a VM).
 MEAN, FRONT_CLAIMED, FRONT, BACK, RAW, DONE = FLAGS = range(6)
 #: Share of the samples in the front range: the helper builds [0, cut) while this thread adds
-#: up the running total of [0, cut) (imu_allan_phase_carry, ~0.4 of a build's cost a sample,
-#: measured) and builds [cut, n), so both end together: cut = n / (2 - 0.4).
-FRONT_SHARE = 0.625
+#: up the running total of [0, cut) (imu_allan_phase_carry, ~0.4 of a build's cost a sample)
+#: and builds [cut, n); both would end together at cut = n / (2 - 0.4), but the helper starts
+#: ~15 us later and this thread waits for the front. 0.55 was the fastest of 0.5, 0.55, 0.6 and
+#: 0.625 (190,001 samples, octave and dense, alternated in one process: 1 to 3 % ahead of 0.6).
+FRONT_SHARE = 0.55
 
 Share = tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]
 
@@ -135,10 +147,18 @@ class Column:
     phase: np.ndarray
     checked_mean: Callable[[], float]
 
-    def build(self, mean: float, i0: int, i1: int, claim: np.ndarray | None = None) -> bool:
+    def build(
+        self,
+        mean: float,
+        i0: int,
+        i1: int,
+        claim: np.ndarray | None = None,
+        done: np.ndarray | None = None,
+    ) -> bool:
         """The phase points of the samples [i0, i1) (:func:`imulab._core.allan_phase_range`);
-        with claim, only if this thread claims the range first (False: another did)."""
-        return bool(_core.allan_phase_range(self.y, self.phase, self.c, mean, i0, i1, claim))
+        with claim, only if this thread claims the range first (False: another did); done set
+        (in C, before the GIL is taken back) once they are written."""
+        return bool(_core.allan_phase_range(self.y, self.phase, self.c, mean, i0, i1, claim, done))
 
 
 def front_cut(n: int) -> int:
@@ -189,21 +209,23 @@ def _helper_noise(
     col: Column, flags: np.ndarray, mean: np.ndarray, m: np.ndarray, j: int, n: int
 ) -> np.ndarray | None:
     """The helper's part of the build and the raw alphas of m[:j] (:func:`_helper_share`)."""
+    cut = front_cut(n)
+    head = 0  # the leading taus that read only the front (found while the caller finds the mean)
+    while head < j and noise_id_last_point(n + 1, int(m[head])) <= cut:
+        head += 1
     if _core.flag_wait(_flag(flags, MEAN)) == BUILD_FAILED:
         return None
-    cut = front_cut(n)
-    head = 0
     try:
-        front = col.build(float(mean[0]), 0, cut, claim=_flag(flags, FRONT_CLAIMED))
+        front = col.build(
+            float(mean[0]), 0, cut, claim=_flag(flags, FRONT_CLAIMED), done=_flag(flags, FRONT)
+        )
     except BaseException:
         _core.flag_set(_flag(flags, FRONT), BUILD_FAILED)  # the caller waits for it
         raise
-    if front:
-        _core.flag_set(_flag(flags, FRONT), PHASE_BUILT)
-        while head < j and noise_id_last_point(n + 1, int(m[head])) <= cut:
-            head += 1
-    elif _core.flag_wait(_flag(flags, FRONT)) == BUILD_FAILED:
-        return None
+    if not front:  # the caller built it, after the back: every point is there
+        if _core.flag_wait(_flag(flags, FRONT)) == BUILD_FAILED:
+            return None
+        head = 0
     first = raw_noise_id(col.phase[0], m[:head])
     if _core.flag_wait(_flag(flags, BACK)) == BUILD_FAILED:
         return None
@@ -219,9 +241,7 @@ def _build_back(col: Column, flags: np.ndarray, mean: np.ndarray, n: int) -> boo
     cut = front_cut(n)
     col.build(float(mean[0]), cut, n)
     _core.flag_set(_flag(flags, BACK), PHASE_BUILT)
-    if col.build(float(mean[0]), 0, cut, claim=_flag(flags, FRONT_CLAIMED)):
-        _core.flag_set(_flag(flags, FRONT), PHASE_BUILT)
-        return True
+    col.build(float(mean[0]), 0, cut, claim=_flag(flags, FRONT_CLAIMED), done=_flag(flags, FRONT))
     return bool(_core.flag_wait(_flag(flags, FRONT)) == PHASE_BUILT)
 
 
