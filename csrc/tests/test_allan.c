@@ -315,7 +315,7 @@ static void test_phase_in_ranges(void) {
    * [0, cut), then [0, cut): the same bits, and the same carry as the range's */
   for (size_t stride = 1; stride <= 3; stride += 2) {
     const double *y = stride == 1 ? ybig : ybig + 1;
-    const size_t cut = 122 * G; /* ~5/8 of NBIG */
+    const size_t cut = 107 * G; /* ~55 % of NBIG, as the Python caller cuts */
     double c, at_cut[2] = {0.0, 0.0}, front[2] = {0.0, 0.0};
     memset(parts, 0, sizeof parts);
     check(imu_allan_phase(y, NBIG, stride, whole) == IMU_OK, "phase ok");

@@ -8,8 +8,9 @@ only adds time, so the minimum is the stable estimate; white noise input):
   1,000,000), octave and dense taus: target >= 10x (quick runs: >= 5x, and >= 2x on 190,001
   samples, as regression guards that hold on a loaded machine); timed with glibc keeping freed
   memory (:func:`freed_memory_kept`: page faults would otherwise time the anchor's temporaries);
-- the C kernel alone (cache-blocked variant, caller-owned phase) against the same anchor, and
-  against the memory-streaming floor: a numpy sum of the array, timed alternately with the
+- the C kernel alone (cache-blocked variant, caller-owned phase, one thread) against the same
+  anchor (informational: what the public call adds to it), and against the memory-streaming
+  floor: a numpy sum of the array, timed alternately with the
   kernel, gives the read bandwidth, the bytes the blocked algorithm must move over it is the
   floor (10,000,000 samples, octave taus, in quick runs too: smaller arrays sit in cache):
   target within 1.5x (quick: 2x);
@@ -162,9 +163,10 @@ def _speed_rows(
             anchor=anchor,
             anchor_s=t_anchor,
             ratio=t_anchor / t_kernel,
-            target=f">= {goal:g}x",
-            ok=t_anchor / t_kernel >= goal,
-            note="cache-blocked, caller-owned phase",
+            target="-",
+            ok=True,
+            note="cache-blocked, caller-owned phase, one thread; informational (the targets are "
+            "the public call's and the kernel's against the memory floor)",
         ),
     ]
     return rows
