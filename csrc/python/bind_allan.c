@@ -748,6 +748,14 @@ static PyObject *py_allan_phase_range(PyObject *self, PyObject *args, PyObject *
     PyErr_Format(PyExc_ValueError, "range: [%zd, %zd) is not a range of %zu samples", i0, i1, n);
     goto out;
   }
+  if ((size_t)i0 % IMU_ALLAN_PHASE_GROUP != 0 ||
+      ((size_t)i1 != n && (size_t)i1 % IMU_ALLAN_PHASE_GROUP != 0)) {
+    PyErr_Format(PyExc_ValueError,
+                 "range: [%zd, %zd) must start on a multiple of %u samples and end on one or at "
+                 "n = %zu",
+                 i0, i1, (unsigned)IMU_ALLAN_PHASE_GROUP, n);
+    goto out; /* before the claim: a refused range claims nothing */
+  }
   if (claim_obj != Py_None) {
     if (get_cursor(claim_obj, &claim) != 0) {
       goto out;
@@ -772,13 +780,6 @@ static PyObject *py_allan_phase_range(PyObject *self, PyObject *args, PyObject *
     __atomic_store_n((int64_t *)done.buf, st == IMU_OK ? 1 : -1, __ATOMIC_RELEASE);
   }
   Py_END_ALLOW_THREADS;
-  if (st == IMU_ERR_SIZE) {
-    PyErr_Format(PyExc_ValueError,
-                 "range: [%zd, %zd) must start on a multiple of %u samples and end on one or at "
-                 "n = %zu",
-                 i0, i1, (unsigned)IMU_ALLAN_PHASE_GROUP, n);
-    goto out;
-  }
   if (st != IMU_OK) {
     phase_error(st);
     goto out;
@@ -960,6 +961,33 @@ static PyObject *py_flag_set(PyObject *self, PyObject *args) {
   Py_RETURN_NONE;
 }
 
+/* flag_set_all(flags, value): flag_set of every int64 of flags (a writable, aligned, 1-d
+ * int64 array): one call, so an interrupt cannot leave some flags unset. */
+static PyObject *py_flag_set_all(PyObject *self, PyObject *args) {
+  PyObject *flags_obj;
+  long long value;
+  (void)self;
+  if (!PyArg_ParseTuple(args, "OL:flag_set_all", &flags_obj, &value)) {
+    return NULL;
+  }
+  Py_buffer flags;
+  if (PyObject_GetBuffer(flags_obj, &flags, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) !=
+      0) {
+    return NULL;
+  }
+  if (flags.len < 8 || flags.len % 8 != 0 || flags.itemsize != 8 ||
+      !is_int64_format(flags.format) || (uintptr_t)flags.buf % 8 != 0) {
+    PyErr_SetString(PyExc_ValueError, "flags: expected a writable, aligned 1-d int64 array");
+    PyBuffer_Release(&flags);
+    return NULL;
+  }
+  for (Py_ssize_t i = 0; i < flags.len / 8; ++i) {
+    __atomic_store_n((int64_t *)flags.buf + i, (int64_t)value, __ATOMIC_RELEASE);
+  }
+  PyBuffer_Release(&flags);
+  Py_RETURN_NONE;
+}
+
 /* allan_from_phase_shared(x, m, out_avar, cursor, from_end) -> int: allan_from_phase of the
  * cluster sizes this thread claims, four at a time, from the front (or the back) of the range
  * left in cursor, until none is left; GIL released. Two threads calling it with the same
@@ -1003,6 +1031,10 @@ static PyObject *py_allan_from_phase_shared(PyObject *self, PyObject *args) {
   if (n_m > 0xffffffffu) {
     PyErr_Format(PyExc_ValueError, "m: %zu cluster sizes, more than a cursor holds (2^32 - 1)",
                  n_m);
+    goto out;
+  }
+  if (start == UINT64_MAX) { /* failed (flag_set_all(flags, -1)): nothing left to claim */
+    ret = PyLong_FromSize_t(0);
     goto out;
   }
   if ((start >> 32) > n_m || (start & 0xffffffffu) > (start >> 32)) {
@@ -1149,6 +1181,8 @@ static PyMethodDef allan_methods[] = {
     {"flag_set", py_flag_set, METH_VARARGS,
      "flag_set(flag, value): store value in flag's int64 (release order: what this thread\n"
      "wrote before is seen by the flag_wait that returns it)."},
+    {"flag_set_all", py_flag_set_all, METH_VARARGS,
+     "flag_set_all(flags, value): flag_set of every int64 of flags (1-d int64), in one call."},
     {"allan_stream_ring_len", py_allan_stream_ring_len, METH_VARARGS,
      "allan_stream_ring_len(n, m_max) -> int: doubles of ring a stream needs."},
     {"allan_stream_init", py_allan_stream_init, METH_VARARGS,

@@ -265,6 +265,71 @@ def test_a_raise_after_the_build_waits_for_the_helper(monkeypatch: pytest.Monkey
     assert helper_done and helper_done[-1] <= raised  # the helper had finished
 
 
+def test_a_failing_helper_raises_in_the_caller(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the helper fails after the build (here: turning alphas into edf): the caller, waiting
+    # for its sums, gets the helper's error instead of waiting for ever
+    m = tau_grid(190_001, 1.0, "octave")
+    y = red_noise(190_001, 1, seed=10)
+    real = allan_parallel.noise_share
+
+    def share(ph: np.ndarray, mm: np.ndarray, n: int, raw: np.ndarray | None = None) -> tuple:
+        if threading.current_thread() is not threading.main_thread():
+            raise MemoryError("helper out of memory")
+        return real(ph, mm, n, raw)
+
+    monkeypatch.setattr(allan_parallel, "noise_share", share)
+    col, _ = _column(y)
+    with pytest.raises(MemoryError, match="helper out of memory"):
+        allan_parallel.axis_shared(col, m, 2, 190_001, np.empty(m.size))
+    assert allan_parallel._helper_pool().submit(lambda: 1).result(timeout=10) == 1  # free
+
+
+class _FailingSums:
+    """_core with the caller's allan_from_phase_shared raising once the helper is summing."""
+
+    def __init__(self, started: threading.Event, done: list[float]) -> None:
+        self.started, self.done = started, done
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(_core, name)
+
+    def allan_from_phase_shared(self, *args: object) -> int:
+        if threading.current_thread() is threading.main_thread():
+            assert self.started.wait(10)
+            raise KeyboardInterrupt
+        self.started.set()
+        summed = int(_core.allan_from_phase_shared(*args))
+        time.sleep(0.2)  # still at work when the caller raises
+        self.done.append(time.perf_counter())
+        return summed
+
+
+def test_a_raise_while_the_helper_sums_waits_for_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the caller fails after its raw alphas are handed over, while the helper sums into the
+    # caller's out_avar: the call returns only once the helper is done writing
+    m = tau_grid(190_001, 1.0, "octave")
+    y = red_noise(190_001, 1, seed=11)
+    started, done = threading.Event(), []
+    monkeypatch.setattr(allan_parallel, "_core", _FailingSums(started, done))
+    col, _ = _column(y)
+    with pytest.raises(KeyboardInterrupt):
+        allan_parallel.axis_shared(col, m, 2, 190_001, np.empty(m.size))
+    raised = time.perf_counter()
+    assert done and done[-1] <= raised
+
+
+def test_one_call_fails_every_flag() -> None:
+    flags = np.zeros(7, dtype=np.int64)
+    _core.flag_set_all(flags, -1)
+    assert (flags == -1).all()
+    with pytest.raises(ValueError, match="int64"):
+        _core.flag_set_all(np.zeros(3), -1)
+    # a failed cursor holds no range: nothing is claimed, nothing written
+    x, m, out = np.zeros(1001), np.array([1.0, 2.0]), np.full(2, np.nan)
+    assert _core.allan_from_phase_shared(x, m, out, flags[6:7], False) == 0
+    assert np.isnan(out).all()
+
+
 def test_the_phase_in_two_ranges_in_either_order_has_the_bits_of_one_call() -> None:
     y = red_noise(190_001, 3, seed=4)
     whole, parts = np.empty((1, 190_002)), np.full((1, 190_002), np.nan)
@@ -282,8 +347,10 @@ def test_the_phase_in_two_ranges_in_either_order_has_the_bits_of_one_call() -> N
     assert claim[0] == 1
     assert _core.allan_phase_range(y, again, 1, mean, cut, 190_001, claim) is False
     assert np.isnan(again[0, cut + 1 :]).all()
+    unclaimed = np.zeros(1, dtype=np.int64)
     with pytest.raises(ValueError, match="multiple of 1024"):
-        _core.allan_phase_range(y, parts, 1, mean, 1000, 190_001)
+        _core.allan_phase_range(y, parts, 1, mean, 1000, 190_001, unclaimed)
+    assert unclaimed[0] == 0  # a refused range claims nothing
     with pytest.raises(ValueError, match="not a range"):
         _core.allan_phase_range(y, parts, 1, mean, 2048, 1024)
     with pytest.raises(ValueError, match="column"):

@@ -87,8 +87,8 @@ def plan(n: int, m: np.ndarray) -> int | None:
     one core is enough (short logs: the hand-off would cost more than it saves).
     """
     sums, noise, edf = _tau_costs(n, m)
-    if float(sums.sum() + noise.sum() + edf.sum()) < PARALLEL_MIN_WORK:
-        return None
+    if float(sums.sum() + noise.sum() + edf.sum()) < PARALLEL_MIN_WORK or front_cut(n) == 0:
+        return None  # (no front to build beside the back below 1,862 samples)
     helper = np.concatenate(([0.0], np.cumsum(noise)))  # the helper's points with j = 0 .. n_tau
     return int(np.argmin(np.abs(2.0 * helper - helper[-1])))  # the nearest to half each
 
@@ -120,12 +120,14 @@ def noise_share(
 
 #: Values of the build's flags: done / failed (flag_wait waits for either; 0 is "not yet").
 PHASE_BUILT, BUILD_FAILED = 1, -1
-#: The flags of one axis, indices into a (6,) int64 array: the mean is known (its value in a
+#: The flags of one axis, indices into a (7,) int64 array: the mean is known (its value in a
 #: (1,) float64 beside it), the front range [0, cut) is claimed (by the first thread to turn it
-#: to 1), the front is built, the back [cut, n) is built, the caller's raw alphas are known, the
-#: helper's sums are written (the caller waits for that spinning, not for the helper's return:
-#: a wake-up from sleep costs 0.03 to 0.2 ms on a VM).
-MEAN, FRONT_CLAIMED, FRONT, BACK, RAW, DONE = FLAGS = range(6)
+#: from 0), the front is built, the back [cut, n) is built, the caller's raw alphas are known,
+#: the helper's sums are written (the caller waits for that spinning, not for the helper's
+#: return: a wake-up from sleep costs 0.03 to 0.2 ms on a VM), and the sums' cursor. One
+#: ``flag_set_all(flags, BUILD_FAILED)`` stops everything: every wait ends, no range or tau is
+#: left to claim (a cursor of -1 holds no range).
+MEAN, FRONT_CLAIMED, FRONT, BACK, RAW, DONE, CURSOR = FLAGS = range(7)
 #: Share of the samples in the front range: the helper builds [0, cut) while this thread adds
 #: up the running total of [0, cut) (imu_allan_phase_carry, ~0.4 of a build's cost a sample)
 #: and builds [cut, n); both would end together at cut = n / (2 - 0.4), but the helper starts
@@ -258,7 +260,8 @@ def axis_shared(col: Column, m: np.ndarray, j: int, n: int, out_avar: np.ndarray
     propagates: it reads the caller's phase buffer."""
     mf = m.astype(np.float64)
     flags, mean = np.zeros(len(FLAGS), dtype=np.int64), np.zeros(1)
-    cursor = np.array([m.size << 32], dtype=np.int64)  # unclaimed taus: front 0, back m.size
+    flags[CURSOR] = m.size << 32  # unclaimed taus: front 0, back m.size
+    cursor = _flag(flags, CURSOR)
     box: list = []  # the caller's raw alphas of m[j:], then the helper's noise share of m
     future: Future[Share | None] | None = None
     try:
@@ -276,13 +279,22 @@ def axis_shared(col: Column, m: np.ndarray, j: int, n: int, out_avar: np.ndarray
             raise RuntimeError("the helper thread failed")
         return box[1]  # the helper's noise_share of m, put there before its sums
     except BaseException:
-        for which in (MEAN, FRONT, BACK, RAW):
-            _core.flag_set(_flag(flags, which), BUILD_FAILED)  # a helper still waiting gives up
-        _core.flag_set(_flag(flags, FRONT_CLAIMED), 1)  # and claims no range
-        _core.flag_set(cursor, 0)  # one summing claims no more taus
+        _core.flag_set_all(flags, BUILD_FAILED)  # the helper stops at its next step
         if future is not None:
-            wait([future])
+            _wait_through_interrupts(future)
         raise
+
+
+def _wait_through_interrupts(future: Future[Share | None]) -> None:
+    """Wait for the helper's task even if interrupted again: until it returns it may still be
+    writing into the caller's buffers (its current C call at most, once the flags are
+    failed)."""
+    while True:
+        try:
+            wait([future])
+            return
+        except BaseException:  # a second Ctrl-C: the buffers come first
+            continue
 
 
 def _forget_helper() -> None:
