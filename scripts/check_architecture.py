@@ -33,6 +33,7 @@ LAYERS = {
     "_core": 0,
     "errors": 0,
     "resources": 0,
+    "cpus": 0,
     "core": 1,
     "io": 2,
     "sim": 2,

@@ -10,7 +10,6 @@ must be equal. Full: 200 one-hour logs (the cluster also writes them, one task p
 from __future__ import annotations
 
 import importlib
-import os
 import resource
 import tempfile
 import time
@@ -19,6 +18,7 @@ from pathlib import Path
 import pandas as pd
 
 from imulab.bench import BenchRow
+from imulab.cpus import usable_cpus
 
 
 def _write_log(path: str, seconds: float, seed: int) -> str:
@@ -42,7 +42,7 @@ def run(quick: bool) -> list[BenchRow]:
     from imulab.service.batch import characterize, rows_table, run_batch
 
     count, seconds = (6, 300.0) if quick else (200, 3600.0)
-    workers = os.cpu_count() or 1
+    workers = usable_cpus()
     with tempfile.TemporaryDirectory(prefix="imulab-bench-fleet-") as tmp:
         paths = [str(Path(tmp) / f"unit{i:03d}.csv") for i in range(count)]
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=":0")

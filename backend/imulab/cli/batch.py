@@ -36,7 +36,12 @@ def register(sub: Any) -> None:
         help="an existing Dask scheduler (default: "
         "a local cluster with one worker process per core)",
     )
-    p.add_argument("--workers", type=int, help="local cluster size (default: the core count)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="local cluster size (default: the CPUs this process may use, within a "
+        "container's CPU quota)",
+    )
     p.add_argument("--spec", metavar="SPEC.yaml", help="datasheet limits: pass/fail columns")
     p.add_argument("--report", action="store_true", help="print a summary table at the end")
     add_progress_option(p)

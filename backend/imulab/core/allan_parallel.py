@@ -25,6 +25,7 @@ from imulab.core.allan_ci import (
     noise_id_last_point,
     raw_noise_id,
 )
+from imulab.cpus import usable_cpus
 
 #: Work of one axis (in second differences of the kernel, ~0.2 ns each) from which a call uses a
 #: second core: about 1 ms; below it the hand-off would not pay.
@@ -44,14 +45,11 @@ _cores: int | None = None
 
 
 def cores() -> int:
-    """CPUs this process may run on (asked once: the system call costs ~3 us a call; a fork
-    asks again)."""
+    """CPUs this process may use (:func:`imulab.cpus.usable_cpus`: the affinity mask capped by
+    a container's CPU quota), asked once: it costs ~3 us a call; a fork asks again."""
     global _cores
     if _cores is None:
-        try:
-            _cores = len(os.sched_getaffinity(0))
-        except AttributeError:  # not Linux
-            _cores = os.cpu_count() or 1
+        _cores = usable_cpus()
     return _cores
 
 

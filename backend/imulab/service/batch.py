@@ -35,6 +35,7 @@ from imulab.core.log import ImuLog
 from imulab.core.noise import TERMS, fit_noise
 from imulab.core.noise_floor import MOTION_INDEX_LIMIT, motion_index
 from imulab.core.spec import Limit, load_spec, parse_spec
+from imulab.cpus import usable_cpus
 from imulab.errors import InputError
 from imulab.eval.metrics import attitude_errors
 from imulab.io.compression import TEXT_LOG_SUFFIXES
@@ -259,12 +260,13 @@ def _previous(out: Path | None) -> pa.Table | None:
 
 def _client(scheduler: str | None, workers: int | None) -> Any:
     """A Dask client: on ``scheduler`` (tcp://HOST:PORT), else on a new local cluster of
-    ``workers`` (default: the core count) single-threaded processes sharing 80 % of RAM."""
+    ``workers`` (default: the CPUs this process may use) single-threaded processes sharing
+    80 % of RAM."""
     from dask.distributed import Client, LocalCluster  # heavy: imported only for a batch
 
     if scheduler:
         return Client(scheduler, timeout="30s")
-    n = workers or os.cpu_count() or 1
+    n = workers or usable_cpus()
     total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     cluster = LocalCluster(
         n_workers=n,
