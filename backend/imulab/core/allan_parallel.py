@@ -1,7 +1,8 @@
-"""Two cores for one Allan call (:func:`imulab.core.allan.allan_deviation`): the noise
-identification of an axis cut in halves between the caller and one helper thread, the sums then
-claimed four taus at a time by whichever thread is free (csrc/python/bind_allan.c,
-``allan_from_phase_shared``). The same C code on disjoint taus: the bits of one thread doing all.
+"""Two cores for one Allan call (:func:`imulab.core.allan.allan_deviation`): the phase of an
+axis built in two ranges at once, the noise identification cut in two between the caller and
+one helper thread, the edf and bounds on the helper while the caller sums, and the sums claimed
+a few taus at a time by whichever thread is free (csrc/python/bind_allan.c). The same C code on
+disjoint parts: the bits of one thread doing all.
 """
 
 from __future__ import annotations
@@ -27,11 +28,11 @@ from imulab.core.allan_ci import (
 )
 from imulab.cpus import usable_cpus
 
-#: Work of one axis (in second differences of the kernel, ~0.2 ns each) from which a call uses a
-#: second core: about 1 ms; below it the hand-off would not pay.
-PARALLEL_MIN_WORK = 4e6
 #: Time of one second difference of the kernel, ns (190,001 samples, 17 octave taus).
 KERNEL_NS = 0.13
+#: Work of one axis (in second differences of the kernel) from which a call uses a second core:
+#: about 0.5 ms; below it the hand-off would not pay.
+PARALLEL_MIN_WORK = 4e6
 #: Cost of one tau's edf and bounds factors, in second differences (17,000 to 30,000 measured
 #: alone on 190,001 samples): with the sums and the identification's points
 #: (:func:`point_cost`), what decides whether a call is worth two cores.
@@ -58,6 +59,21 @@ def cores() -> int:
 PLAN_CACHE_TAUS = 4096
 
 
+#: Share of the samples in the front range: the helper builds [0, cut) while this thread adds
+#: up the running total of [0, cut) (imu_allan_phase_carry, ~0.4 of a build's cost a sample)
+#: and builds [cut, n); both would end together at cut = n / (2 - 0.4), but the helper starts
+#: ~15 us later and this thread waits for the front. 0.55 was the fastest of 0.5, 0.55, 0.6 and
+#: 0.625 (190,001 samples, octave and dense, alternated in one process: 1 to 3 % ahead of 0.6).
+FRONT_SHARE = 0.55
+
+
+def front_cut(n: int) -> int:
+    """Where the phase of n samples is cut for two threads: FRONT_SHARE of it, on a group
+    boundary (imu_allan_phase_range's ranges start on multiples of 1,024 samples)."""
+    group = 1024
+    return int(n * FRONT_SHARE) // group * group
+
+
 def point_cost(m: np.ndarray) -> np.ndarray:
     """Cost of one decimated point of the noise identification at the cluster sizes m (n_tau,),
     in second differences of the kernel: 0.9 ns at m = 1 (the phase read in place), 1.0 +
@@ -79,10 +95,10 @@ def _tau_costs(n: int, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
 def plan(n: int, m: np.ndarray) -> int | None:
     """Where the taus m (n_tau,) int64 on n samples are cut for two cores: the helper
     identifies the noise of m[:j], this thread that of m[j:] (as near half the points' cost
-    each as the taus allow); the
-    helper then finds the edf and bounds of every tau while this thread sums, and the sums are
-    claimed four taus at a time by whichever thread is free (:func:`axis_shared`). None when
-    one core is enough (short logs: the hand-off would cost more than it saves).
+    each as the taus allow); the helper then finds the edf and bounds of every tau while this
+    thread sums, and the sums are claimed a few taus at a time by whichever thread is free
+    (:func:`axis_shared`). None when one core is enough (short logs: the hand-off would cost
+    more than it saves).
     """
     sums, noise, edf = _tau_costs(n, m)
     if float(sums.sum() + noise.sum() + edf.sum()) < PARALLEL_MIN_WORK or front_cut(n) == 0:
@@ -126,13 +142,6 @@ PHASE_BUILT, BUILD_FAILED = 1, -1
 #: ``flag_set_all(flags, BUILD_FAILED)`` stops everything: every wait ends, no range or tau is
 #: left to claim (a cursor of -1 holds no range).
 MEAN, FRONT_CLAIMED, FRONT, BACK, RAW, DONE, CURSOR = FLAGS = range(7)
-#: Share of the samples in the front range: the helper builds [0, cut) while this thread adds
-#: up the running total of [0, cut) (imu_allan_phase_carry, ~0.4 of a build's cost a sample)
-#: and builds [cut, n); both would end together at cut = n / (2 - 0.4), but the helper starts
-#: ~15 us later and this thread waits for the front. 0.55 was the fastest of 0.5, 0.55, 0.6 and
-#: 0.625 (190,001 samples, octave and dense, alternated in one process: 1 to 3 % ahead of 0.6).
-FRONT_SHARE = 0.55
-
 Share = tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]
 
 
@@ -159,13 +168,6 @@ class Column:
         with claim, only if this thread claims the range first (False: another did); done set
         (in C, before the GIL is taken back) once they are written."""
         return bool(_core.allan_phase_range(self.y, self.phase, self.c, mean, i0, i1, claim, done))
-
-
-def front_cut(n: int) -> int:
-    """Where the phase of n samples is cut for two threads: FRONT_SHARE of it, on a group
-    boundary (imu_allan_phase_range's ranges start on multiples of 1,024 samples)."""
-    group = 1024
-    return int(n * FRONT_SHARE) // group * group
 
 
 def _flag(flags: np.ndarray, which: int) -> np.ndarray:
