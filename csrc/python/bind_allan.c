@@ -887,19 +887,26 @@ static int is_int64_format(const char *format) {
   return strcmp(format, "q") == 0 || (strcmp(format, "l") == 0 && sizeof(long) == 8);
 }
 
-/* The cursor of allan_from_phase_shared (or a flag): a writable, aligned buffer of one int64. */
-static int get_cursor(PyObject *obj, Py_buffer *view) {
+/* A writable, aligned, C-contiguous buffer of int64 into view: exactly one (one != 0: the
+ * cursor of allan_from_phase_shared, or a flag) or at least one; -1 with the ValueError error
+ * otherwise. */
+static int get_words(PyObject *obj, Py_buffer *view, int one, const char *error) {
   if (PyObject_GetBuffer(obj, view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) != 0) {
     return -1;
   }
-  if (view->len != 8 || view->itemsize != 8 || !is_int64_format(view->format) ||
-      (uintptr_t)view->buf % 8 != 0) {
-    PyErr_SetString(PyExc_ValueError,
-                    "cursor: expected a writable, aligned (1,) int64 array (8 bytes)");
+  if (view->len < 8 || (one ? view->len != 8 : view->len % 8 != 0) || view->itemsize != 8 ||
+      !is_int64_format(view->format) || (uintptr_t)view->buf % 8 != 0) {
+    PyErr_SetString(PyExc_ValueError, error);
     PyBuffer_Release(view);
     return -1;
   }
   return 0;
+}
+
+#define CURSOR_ERROR "cursor: expected a writable, aligned (1,) int64 array (8 bytes)"
+
+static int get_cursor(PyObject *obj, Py_buffer *view) {
+  return get_words(obj, view, 1, CURSOR_ERROR);
 }
 
 /* Polls of flag_wait between two sleeps once it has spun FLAG_SPINS times (~1 ms). */
@@ -943,49 +950,37 @@ static PyObject *py_flag_wait(PyObject *self, PyObject *args) {
   return PyLong_FromLongLong((long long)v);
 }
 
-/* flag_set(flag, value): store value in the int64 of flag with release order (what this thread
- * wrote before is seen by a flag_wait that returns it). */
-static PyObject *py_flag_set(PyObject *self, PyObject *args) {
-  PyObject *flag_obj;
+/* Store value in every int64 of the object (one: exactly one, a flag) with release order
+ * (what this thread wrote before is seen by a flag_wait that returns it). */
+static PyObject *set_words(PyObject *args, const char *format, int one, const char *error) {
+  PyObject *obj;
   long long value;
-  (void)self;
-  if (!PyArg_ParseTuple(args, "OL:flag_set", &flag_obj, &value)) {
+  if (!PyArg_ParseTuple(args, format, &obj, &value)) {
     return NULL;
   }
-  Py_buffer flag;
-  if (get_cursor(flag_obj, &flag) != 0) {
+  Py_buffer words;
+  if (get_words(obj, &words, one, error) != 0) {
     return NULL;
   }
-  __atomic_store_n((int64_t *)flag.buf, (int64_t)value, __ATOMIC_RELEASE);
-  PyBuffer_Release(&flag);
+  for (Py_ssize_t i = 0; i < words.len / 8; ++i) {
+    __atomic_store_n((int64_t *)words.buf + i, (int64_t)value, __ATOMIC_RELEASE);
+  }
+  PyBuffer_Release(&words);
   Py_RETURN_NONE;
+}
+
+/* flag_set(flag, value): store value in the int64 of flag ((1,) int64, as a cursor). */
+static PyObject *py_flag_set(PyObject *self, PyObject *args) {
+  (void)self;
+  return set_words(args, "OL:flag_set", 1, CURSOR_ERROR);
 }
 
 /* flag_set_all(flags, value): flag_set of every int64 of flags (a writable, aligned, 1-d
  * int64 array): one call, so an interrupt cannot leave some flags unset. */
 static PyObject *py_flag_set_all(PyObject *self, PyObject *args) {
-  PyObject *flags_obj;
-  long long value;
   (void)self;
-  if (!PyArg_ParseTuple(args, "OL:flag_set_all", &flags_obj, &value)) {
-    return NULL;
-  }
-  Py_buffer flags;
-  if (PyObject_GetBuffer(flags_obj, &flags, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) !=
-      0) {
-    return NULL;
-  }
-  if (flags.len < 8 || flags.len % 8 != 0 || flags.itemsize != 8 ||
-      !is_int64_format(flags.format) || (uintptr_t)flags.buf % 8 != 0) {
-    PyErr_SetString(PyExc_ValueError, "flags: expected a writable, aligned 1-d int64 array");
-    PyBuffer_Release(&flags);
-    return NULL;
-  }
-  for (Py_ssize_t i = 0; i < flags.len / 8; ++i) {
-    __atomic_store_n((int64_t *)flags.buf + i, (int64_t)value, __ATOMIC_RELEASE);
-  }
-  PyBuffer_Release(&flags);
-  Py_RETURN_NONE;
+  return set_words(args, "OL:flag_set_all", 0,
+                   "flags: expected a writable, aligned 1-d int64 array");
 }
 
 /* allan_from_phase_shared(x, m, out_avar, cursor, from_end) -> int: allan_from_phase of the

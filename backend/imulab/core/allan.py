@@ -299,7 +299,7 @@ def _axis_phase(y: np.ndarray, c: int, out: np.ndarray) -> None:
     try:
         _core.allan_phase(y, out, column=c)
     except ValueError as exc:
-        raise _find_bad_sample(y) or InputError(f"samples: {exc}") from None
+        raise _refused(y, exc) from None
 
 
 def _axis_mean(y: np.ndarray, c: int) -> float:
@@ -307,7 +307,12 @@ def _axis_mean(y: np.ndarray, c: int) -> float:
     try:
         return float(_core.allan_phase_mean(y, c))
     except ValueError as exc:
-        raise _find_bad_sample(y) or InputError(f"samples: {exc}") from None
+        raise _refused(y, exc) from None
+
+
+def _refused(y: np.ndarray, exc: ValueError) -> InputError:
+    """The InputError of the C phase build's refusal of y: the bad sample it names, if any."""
+    return _find_bad_sample(y) or InputError(f"samples: {exc}")
 
 
 def _result(
