@@ -5,7 +5,7 @@ project(imucore C)
 option(IMU_BUILD_PYTHON "Build the CPython extension imulab._core" OFF)
 option(IMU_BUILD_TESTS "Build the C unit tests (ctest)" ON)
 option(IMU_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
-option(IMU_PORTABLE "Leave out the x86-64 AVX2 paths (to test the SSE2 / scalar ones)" OFF)
+option(IMU_PORTABLE "Leave out the x86-64 AVX2 and x87 paths (to test the portable ones)" OFF)
 
 set(CMAKE_C_STANDARD 99)
 set(CMAKE_C_STANDARD_REQUIRED ON)
@@ -21,7 +21,7 @@ if(IMU_SANITIZE)
 endif()
 
 if(IMU_PORTABLE)
-  add_compile_definitions(IMU_ALLAN_NO_AVX2)
+  add_compile_definitions(IMU_ALLAN_NO_AVX2 IMU_CSV_NO_X87)
 endif()
 
 file(GLOB IMU_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.c)

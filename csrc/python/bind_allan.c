@@ -875,18 +875,6 @@ static size_t claim_sizes(int64_t *cursor, size_t n_m, int from_end, size_t *j0)
   }
 }
 
-/* 1 when a buffer format is a signed 8-byte integer in the host's byte order ('q', or 'l' where
- * long is 8 bytes; no prefix, '@' or '='): what the atomics read. */
-static int is_int64_format(const char *format) {
-  if (format == NULL) {
-    return 0;
-  }
-  if (*format == '@' || *format == '=') {
-    ++format;
-  }
-  return strcmp(format, "q") == 0 || (strcmp(format, "l") == 0 && sizeof(long) == 8);
-}
-
 /* A writable, aligned, C-contiguous buffer of int64 into view: exactly one (one != 0: the
  * cursor of allan_from_phase_shared, or a flag) or at least one; -1 with the ValueError error
  * otherwise. */
@@ -895,7 +883,7 @@ static int get_words(PyObject *obj, Py_buffer *view, int one, const char *error)
     return -1;
   }
   if (view->len < 8 || (one ? view->len != 8 : view->len % 8 != 0) || view->itemsize != 8 ||
-      !is_int64_format(view->format) || (uintptr_t)view->buf % 8 != 0) {
+      !imu_py_is_int64_format(view->format) || (uintptr_t)view->buf % 8 != 0) {
     PyErr_SetString(PyExc_ValueError, error);
     PyBuffer_Release(view);
     return -1;

@@ -6,6 +6,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <stddef.h>
+#include <string.h>
 
 #include "imucore/status.h"
 
@@ -85,6 +86,19 @@ static inline int imu_py_check_shape(const imu_py_array *a, const char *name, si
   return 0;
 }
 
+/* 1 when a buffer format is a signed 8-byte integer in the host's byte order ('q', or 'l' where
+ * long is 8 bytes; no prefix, '@' or '='): what the atomics and
+ * the CSV parse write. */
+static inline int imu_py_is_int64_format(const char *format) {
+  if (format == NULL) {
+    return 0;
+  }
+  if (*format == '@' || *format == '=') {
+    ++format;
+  }
+  return strcmp(format, "q") == 0 || (strcmp(format, "l") == 0 && sizeof(long) == 8);
+}
+
 /* Turn a non-OK status into a ValueError naming the C function. Returns NULL for convenience. */
 static inline PyObject *imu_py_status_error(imu_status st, const char *func) {
   PyErr_Format(PyExc_ValueError, "%s: %s (status %d)", func, imu_status_str(st), (int)st);
@@ -96,5 +110,6 @@ int imu_py_add_allan(PyObject *module);
 int imu_py_add_kf(PyObject *module);
 int imu_py_add_ekf_thesis(PyObject *module);
 int imu_py_add_ahrs(PyObject *module);
+int imu_py_add_csv(PyObject *module);
 
 #endif /* IMU_BIND_COMMON_H */

@@ -19,7 +19,7 @@ PyMODINIT_FUNC PyInit__core(void) {
     return NULL;
   }
   if (imu_py_add_allan(m) != 0 || imu_py_add_kf(m) != 0 || imu_py_add_ekf_thesis(m) != 0 ||
-      imu_py_add_ahrs(m) != 0) {
+      imu_py_add_ahrs(m) != 0 || imu_py_add_csv(m) != 0) {
     Py_DECREF(m);
     return NULL;
   }

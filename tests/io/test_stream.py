@@ -29,6 +29,7 @@ from imulab.io.compression import compression_of
 from imulab.io.export import write_csv
 from imulab.io.formats import text as text_format
 from imulab.io.loader import header_columns, load
+from imulab.io.numeric_csv import Chunk
 from imulab.sim import simulate
 
 FIELDS = ("t", "acc", "gyr", "mag", "q_ref", "movement")
@@ -95,13 +96,19 @@ def test_chunked_log_is_the_whole_text_log(
 
 def test_stacks_grow_to_the_rows_added() -> None:
     """Without a row limit the arrays start at FIRST_ROWS and double: the rows come out in
-    order, cut to the rows added, each array C-contiguous and its own."""
+    order, cut to the rows added, each array C-contiguous and its own; a chunk's group comes as
+    table columns (pyarrow's parse) or as one array (the compiled parse's), alternately here."""
     cols = ("gx", "gy", "gz")
     stacks = text_format.Stacks([cols], None)
     rows = np.arange(3 * 5000, dtype=np.float64).reshape(5000, 3)
-    for lo in range(0, 5000, 700):  # 8 tables, the last short
+    for k, lo in enumerate(range(0, 5000, 700)):  # 8 chunks, the last short
         part = rows[lo : lo + 700]
-        left = stacks.add(pa.table({c: part[:, j] for j, c in enumerate(cols)} | {"t": part[:, 0]}))
+        if k % 2:
+            chunk = Chunk(pa.table({"t": part[:, 0]}), len(part), {cols: part.copy()})
+        else:
+            columns = {c: part[:, j] for j, c in enumerate(cols)} | {"t": part[:, 0]}
+            chunk = Chunk(pa.table(columns), len(part))
+        left = stacks.add(chunk)
         assert left.column_names == ["t"]
     out = stacks.finish()[cols]
     np.testing.assert_array_equal(out, rows)

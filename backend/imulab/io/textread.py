@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import csv
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -21,6 +21,7 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 
 from imulab.errors import InputError
+from imulab.io.numeric_csv import Chunk, compiled_parse
 
 # Strings pyarrow reads as null (NaN) in a float column.
 _NULLS = ("", "nan", "NaN", "NAN", "-nan", "-NaN", "NA", "N/A", "n/a", "null", "NULL", "None")
@@ -423,9 +424,26 @@ def parse(
     warnings: list[str],
     *,
     last: bool = True,
-    chunked: bool = False,
 ) -> pa.Table:
-    """The channels' columns of ``text``'s data rows (sensor columns float64).
+    """The channels' columns of ``text``'s data rows (sensor columns float64): the table of
+    :func:`parse_chunk` without groups."""
+    return parse_chunk(text, channels, max_rows, warnings, last=last).table
+
+
+def parse_chunk(
+    text: Text,
+    channels: dict[str, int],
+    max_rows: int | None,
+    warnings: list[str],
+    *,
+    last: bool = True,
+    chunked: bool = False,
+    groups: Sequence[tuple[str, ...]] = (),
+) -> Chunk:
+    """The channels' columns of ``text``'s data rows (sensor columns float64), those of each
+    group in ``groups`` as one (rows, k) array when the compiled parse reads the text
+    (:func:`~imulab.io.numeric_csv.compiled_parse`: plain decimals), else every column in the
+    chunk's table (pyarrow's parse).
 
     ``chunked``: ``text`` is one of many chunks of a long file, parsed beside others: pyarrow
     parses it in this thread, and the pool's freed pages are left for the next chunk's parse
@@ -438,7 +456,7 @@ def parse(
     body = body_of(text)
     if _blank(body):
         if not last or text.line_offset:
-            return pa.table({})
+            return Chunk(pa.table({}), 0)
         raise no_data(text)
     if max_rows is not None and _count_lines(body) > 2 * max_rows + 1000:
         raise InputError(f"{text.name}: more than {max_rows} rows (the limit)", status_code=413)
@@ -450,6 +468,40 @@ def parse(
     types = {names[i]: pa.float64() for i in used if i != channels.get("t")}
     if "movement" in channels:  # 0/1 or true/false
         types[names[channels["movement"]]] = pa.string()
+    delimiter = "," if text.delimiter == " " else text.delimiter
+    chunk = None
+    if b'"' not in text.data:  # (a quoted field may hold a delimiter: pyarrow's to read)
+        flags = [names[channels["movement"]]] if "movement" in channels else []
+        chunk = compiled_parse(body, delimiter, names, include, types, groups, flags)
+    if chunk is None:
+        table = _parse_with_pyarrow(
+            text, body, names, include, types, channels, warnings, last, chunked
+        )
+        chunk = Chunk(table, table.num_rows)
+    if chunk.num_rows == 0 and not text.line_offset:
+        raise no_data(text)
+    if max_rows is not None and chunk.num_rows > max_rows:
+        raise InputError(
+            f"{text.name}: {chunk.num_rows} rows, more than the limit of {max_rows}",
+            status_code=413,
+        )
+    return chunk
+
+
+def _parse_with_pyarrow(
+    text: Text,
+    body: bytes | memoryview,
+    names: list[str],
+    include: list[str],
+    types: dict[str, pa.DataType],
+    channels: dict[str, int],
+    warnings: list[str],
+    last: bool,
+    chunked: bool,
+) -> pa.Table:
+    """pyarrow's parse of ``body``: a time column that does not fit its inferred type is read
+    again as text; rows of another field count become a warning (an incomplete last row) or
+    an InputError (:func:`report_bad_rows`)."""
     bad_rows: list[str] = []
 
     def read(column_types: dict[str, pa.DataType]) -> pa.Table:
@@ -469,13 +521,6 @@ def parse(
         PARSE_POOL.release_unused()
     if bad_rows:
         report_bad_rows(text, bad_rows, len(names), warnings, last)
-    if table.num_rows == 0 and not text.line_offset:
-        raise no_data(text)
-    if max_rows is not None and table.num_rows > max_rows:
-        raise InputError(
-            f"{text.name}: {table.num_rows} rows, more than the limit of {max_rows}",
-            status_code=413,
-        )
     return table
 
 

@@ -17,6 +17,7 @@ from imulab.errors import InputError
 from imulab.io.channels import choose_columns
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.normalize import build
+from imulab.io.numeric_csv import Chunk
 from imulab.io.parsed_columns import Parsed, fill_columns
 from imulab.io.textread import (
     PARSE_POOL,
@@ -26,6 +27,7 @@ from imulab.io.textread import (
     locate,
     no_data,
     parse,
+    parse_chunk,
     trailing_notes,
     unique,
 )
@@ -110,7 +112,7 @@ def read_tables(
         rows += part.num_rows
         if max_rows is not None and rows > max_rows:
             raise _too_many_rows(name, max_rows)
-        kept.append(stacks.add(part))
+        kept.append(stacks.add(Chunk(part, part.num_rows)))
     found = replace(text, row_lines=lines)
     parsed = Parsed(_join(kept, found), stacks.finish())
     return build(found, parsed, channels, units, mapping, warnings)[0]
@@ -186,14 +188,21 @@ class Stacks:
             arr = self.arrays[cols] = grown
         return arr
 
-    def add(self, table: pa.Table) -> pa.Table:
-        """Copy the groups' columns of ``table`` in; the table without them."""
-        m = table.num_rows
+    def add(self, chunk: Chunk) -> pa.Table:
+        """Copy the groups' columns of ``chunk`` in (a block copy of an array the compiled
+        parse filled, else column by column from its table); its table without them."""
+        m = chunk.num_rows
+        table = chunk.table
         if self.capacity is not None and self.rows + m > self.capacity:
             return table  # over the row limit: the caller refuses the file
         for cols in self.groups:
-            fill_columns(self._room(cols, m), table, cols, self.rows)
-            table = table.drop_columns(list(cols))
+            room = self._room(cols, m)
+            block = chunk.groups.get(cols)
+            if block is not None:
+                room[self.rows : self.rows + m] = block
+            else:
+                fill_columns(room, table, cols, self.rows)
+                table = table.drop_columns(list(cols))
         self.rows += m
         return table
 
@@ -221,17 +230,17 @@ def _parse_chunks(
     of ``stacks``' groups go into it) and where their rows are in the file; InputError 413 as
     soon as the rows pass ``max_rows``.
 
-    A pipeline one chunk deep: a helper thread parses the next chunk (pyarrow, without the
-    GIL) while this one copies the current chunk's columns into the stacks, and the text
-    thread decompresses the one after. Results are taken in file order, so warnings and the
-    first error are those of a sequential read.
+    A pipeline one chunk deep: a helper thread parses the next chunk (the compiled parse or
+    pyarrow, without the GIL) while this one copies the current chunk's columns into the
+    stacks, and the text thread decompresses the one after. Results are taken in file order,
+    so warnings and the first error are those of a sequential read.
     """
     tables: list[pa.Table] = []
     lines = RowLines()
     rows = 0
     breaks0 = first.data.count(b"\n")
     with ThreadPoolExecutor(max_workers=PARSE_AHEAD, thread_name_prefix="imulab-parse") as pool:
-        queue = deque([_submit(pool, first, breaks0, False, [], channels)])
+        queue = deque([_submit(pool, first, breaks0, False, [], channels, stacks.groups)])
         offset, more, failed = first.line_offset + breaks0, True, None
         while queue:
             text, breaks, future, notes = queue.popleft()
@@ -243,17 +252,17 @@ def _parse_chunks(
                 if following is None:
                     more = False
                     break
-                queue.append(_submit(pool, *following, channels))
+                queue.append(_submit(pool, *following, channels, stacks.groups))
                 offset = following[0].line_offset + following[1]
             for note in notes:  # this chunk's layout notes, then its parse's warnings
                 _merge_note(warnings, note)
-            table, parse_warnings = future.result()
+            chunk, parse_warnings = future.result()
             warnings.extend(parse_warnings)
-            if table.num_columns:
-                lines.add(rows, text, table.num_rows, breaks)
-                rows += table.num_rows
-                tables.append(stacks.add(table))
-                del table
+            if chunk.table.num_columns or chunk.groups:
+                lines.add(rows, text, chunk.num_rows, breaks)
+                rows += chunk.num_rows
+                tables.append(stacks.add(chunk))
+            del chunk
             if max_rows is not None and rows > max_rows:
                 for ahead in queue:
                     ahead[2].cancel()
@@ -268,9 +277,9 @@ def _parse_chunks(
 #: Chunks parsed at once (each in its own helper thread, pyarrow single-threaded within it).
 PARSE_AHEAD = 2
 
-#: A chunk being parsed: its text, its line breaks, the parse's future (table, warnings) and
+#: A chunk being parsed: its text, its line breaks, the parse's future (chunk, warnings) and
 #: the chunk's layout notes.
-_Pending = tuple[Text, int, "Future[tuple[pa.Table, list[str]]]", list[str]]
+_Pending = tuple[Text, int, "Future[tuple[Chunk, list[str]]]", list[str]]
 
 
 def _submit(
@@ -280,12 +289,14 @@ def _submit(
     last: bool,
     notes: list[str],
     channels: dict[str, int],
+    groups: list[tuple[str, ...]],
 ) -> _Pending:
-    """Start parsing ``text`` in ``pool``; its warnings are kept apart until it is taken."""
+    """Start parsing ``text`` in ``pool`` (the columns of each of ``groups`` as one array where
+    the compiled parse reads it); its warnings are kept apart until it is taken."""
 
-    def run() -> tuple[pa.Table, list[str]]:
+    def run() -> tuple[Chunk, list[str]]:
         own: list[str] = []
-        return parse(text, channels, None, own, last=last, chunked=True), own
+        return parse_chunk(text, channels, None, own, last=last, chunked=True, groups=groups), own
 
     return text, breaks, pool.submit(run), notes
 

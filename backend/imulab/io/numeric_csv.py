@@ -1,0 +1,111 @@
+"""The compiled parse of a numeric CSV body (``imucore/csvnum.h``, ``_core.csv_numbers``): the
+rows of a sensor log written as plain decimals, read 1.8x as fast as pyarrow's CSV reader and
+straight into each sensor's (n, 3) array, so no column is copied into place afterwards.
+
+It reads only what it can read exactly: every row with the header's field count, every read
+field a decimal in the strict form ``-?[0-9]+(\\.[0-9]+)?([eE][-+]?[0-9]+)?`` (19 significant
+digits at most), each the correctly rounded double (pyarrow's bits; tests/io/test_numeric_csv.py
+checks them against it). A body with anything else (a quote, a NaN or empty field, a row of
+another length, spaces) is left to pyarrow whole, so its values, warnings and messages are
+pyarrow's, as before this path existed.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from imulab import _core
+
+#: Most fields a row may have for the compiled parse (csrc/python/bind_csv.c).
+MAX_FIELDS = 256
+
+#: False sends every body to pyarrow (``IMULAB_COMPILED_CSV=0``; the tests compare both paths).
+ENABLED = os.environ.get("IMULAB_COMPILED_CSV", "1") != "0"
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """The parsed rows of one body: ``table`` holds the columns outside ``groups`` (every
+    column, when pyarrow parsed it), ``groups`` maps a group's column names (a sensor's x, y,
+    z) to its (num_rows, k) float64 array."""
+
+    table: pa.Table
+    num_rows: int
+    groups: dict[tuple[str, ...], np.ndarray] = field(default_factory=dict)
+
+
+def line_breaks(body: bytes | memoryview) -> int:
+    """LF bytes in ``body`` (numpy's count, without the GIL)."""
+    return int(np.count_nonzero(np.frombuffer(body, dtype=np.uint8) == 10))
+
+
+def compiled_parse(
+    body: bytes | memoryview,
+    delimiter: str,
+    names: Sequence[str],
+    include: Sequence[str],
+    types: dict[str, pa.DataType],
+    groups: Sequence[tuple[str, ...]] = (),
+    flags: Sequence[str] = (),
+) -> Chunk | None:
+    """The rows of ``body`` (data rows, no header, no quote character in the text) as pyarrow
+    would parse the ``include`` columns of the fields ``names``: float64 for the columns typed
+    in ``types``, and at most one untyped column (the time) inferred as pyarrow does for
+    numbers: int64 when every value is an integer that fits, float64 otherwise; the string
+    columns of ``flags`` (a movement flag) hold exactly 0 or 1. The columns of each group of
+    ``groups`` (all in ``include``) come as one (rows, k) array.
+
+    None when it does not apply (another type, more than one untyped column, a multi-byte
+    delimiter, too many fields) or a row is not in the strict numeric form: the caller hands
+    the body to pyarrow.
+    """
+    untyped = [c for c in include if c not in types]
+    if (
+        not ENABLED
+        or len(delimiter.encode()) != 1
+        or len(names) > MAX_FIELDS
+        or len(untyped) > 1
+        or any(types[c] != pa.float64() for c in include if c in types and c not in flags)
+        or any(types.get(c) != pa.string() for c in flags)
+    ):
+        return None
+    cap = line_breaks(body) + 1
+    grouped = {c: (g, k) for g in groups for k, c in enumerate(g)}
+    arrays = {g: np.empty((cap, len(g))) for g in groups}
+    single = {c: np.empty(cap) for c in include if c not in grouped}
+    wanted = set(include)
+    targets = tuple(
+        None
+        if c not in wanted
+        else (arrays[grouped[c][0]], grouped[c][1])
+        if c in grouped
+        else (single[c], 0, c in flags)
+        for c in names
+    )
+    time = untyped[0] if untyped else None
+    ints = np.empty(cap, dtype=np.int64) if time is not None else None
+    int_field = list(names).index(time) if time is not None else -1
+    rows, all_int, _, complete = _core.csv_numbers(
+        body, delimiter.encode(), targets, int_field, ints
+    )
+    if not complete:
+        return None
+    exact = ints[:rows] if ints is not None and all_int else None  # the time as int64
+    columns = {
+        c: _column(a[:rows], c in flags, exact if c == time else None) for c, a in single.items()
+    }
+    return Chunk(pa.table(columns), rows, {g: a[:rows] for g, a in arrays.items()})
+
+
+def _column(values: np.ndarray, flag: bool, ints: np.ndarray | None) -> pa.Array:
+    """A parsed column as pyarrow gives it: a flag's 0.0 / 1.0 as the strings "0" / "1", a time
+    of integers as int64 (``ints``), else the float64 values (no copy)."""
+    if flag:
+        return pc.if_else(pa.array(values == 1.0), pa.scalar("1"), pa.scalar("0"))
+    return pa.array(ints if ints is not None else values)

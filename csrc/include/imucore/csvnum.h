@@ -1,0 +1,67 @@
+/* Numeric CSV rows into caller-owned columns: the fast path of a log's text parse.
+ *
+ * A data row is n_fields fields separated by one delimiter byte and ended by LF or CRLF (the
+ * last row may lack it); empty lines are skipped. A read field must be a decimal number in the
+ * strict form  -?[0-9]+(\.[0-9]+)?([eE][-+]?[0-9]+)?  with at most 19 significant digits w and
+ * a value w * 10^e10 with |e10| <= 27 (17 digits down to about 1e-11, more with fewer: what IMUs
+ * and clocks write); a skipped field is any text without the delimiter, CR or LF. Anything
+ * else (a NaN or empty field, spaces, a quote, another field count, a lone CR) stops the parse at
+ * its row, so a caller can hand the text to a general CSV reader instead: nothing is guessed.
+ *
+ * Every number is the correctly rounded double (round half to even) of its decimal value, the
+ * same bits as strtod or any correctly rounding parser: exact double arithmetic where the
+ * mantissa and the power of ten are exact doubles (Clinger's fast path), else the x87's 64-bit
+ * mantissa with its one rounding checked (a result on a midpoint between two doubles is decided
+ * exactly), else exact 128-bit integer arithmetic. A compiler without a 128-bit integer leaves
+ * the numbers the first two cannot decide unparsed (the parse stops there).
+ */
+#ifndef IMUCORE_CSVNUM_H
+#define IMUCORE_CSVNUM_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "imucore/status.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Where the fields of a row go: row i of field j is col[j][i * stride[j]] (stride NULL: every
+ * stride 1; a stride of k writes one column of an (n, k) row-major array), col[j] NULL for a
+ * field that is skipped; field int_field (SIZE_MAX: none) is also read as an integer into ints
+ * (cap int64 entries), for a time column that may hold integer nanoseconds. A flag field holds
+ * the one byte 0 or 1, nothing else. */
+typedef struct imu_csv_columns {
+  double *const *col;        /* n_fields pointers */
+  const size_t *stride;      /* n_fields strides (in doubles, >= 1), or NULL */
+  size_t n_fields;           /* fields in a row, >= 1 */
+  size_t cap;                /* rows each column has room for */
+  size_t int_field;          /* index of the field also read as int64, or SIZE_MAX */
+  int64_t *ints;             /* cap entries when int_field < n_fields, else unused (may be NULL) */
+  const unsigned char *flag; /* n_fields: 1 for a read field that must be exactly 0 or 1 (a
+                                movement flag; read as 0.0 or 1.0), or NULL: none */
+} imu_csv_columns;
+
+/* What a parse read. all_int: every int_field value was an integer (no '.', no exponent) that
+ * fits int64. stop: offset of the row the parse stopped at (len when it read everything). */
+typedef struct imu_csv_result {
+  size_t rows;
+  int all_int;
+  size_t stop;
+} imu_csv_result;
+
+/* Parse text[0, len) into out's columns. IMU_OK when every row was read; IMU_ERR_VALUE when a
+ * row is not in the form above (res->stop is where it starts, res->rows the rows before it);
+ * IMU_ERR_SIZE when there are more than out->cap rows; IMU_ERR_NULL for a NULL pointer. */
+imu_status imu_csv_numbers(const char *text, size_t len, char delimiter, const imu_csv_columns *out,
+                           imu_csv_result *res);
+
+/* The correctly rounded double of the decimal (-1)^negative * w * 10^e10 into *v (the routine
+ * imu_csv_numbers uses). IMU_OK, or IMU_ERR_VALUE when it cannot decide (out of its range). */
+imu_status imu_csv_decimal(uint64_t w, int e10, int negative, double *v);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* IMUCORE_CSVNUM_H */
