@@ -95,11 +95,8 @@ static int decimal_x87(uint64_t w, int e10, double *v) {
 }
 #endif
 
-imu_status imu_csv_decimal(uint64_t w, int e10, int negative, double *v) {
+static imu_status decimal(uint64_t w, int e10, int negative, double *v) {
   double x;
-  if (v == NULL) {
-    return IMU_ERR_NULL;
-  }
   if (w == 0) {
     x = 0.0;
   } else if (w <= ((uint64_t)1 << 53) && e10 >= -22 && e10 <= 22) {
@@ -121,6 +118,10 @@ imu_status imu_csv_decimal(uint64_t w, int e10, int negative, double *v) {
   }
   *v = negative ? -x : x;
   return IMU_OK;
+}
+
+imu_status imu_csv_decimal(uint64_t w, int e10, int negative, double *v) {
+  return v == NULL ? IMU_ERR_NULL : decimal(w, e10, negative, v);
 }
 
 /* One number field at s[*pos] (its end: the delimiter, CR, LF or the end of the text). Returns
@@ -225,7 +226,7 @@ static int read_number(const char *s, size_t len, size_t *pos, number *out) {
     }
     e10 += exp_negative ? -exp : exp;
   }
-  if (imu_csv_decimal(w, e10, negative, &out->value) != IMU_OK) {
+  if (decimal(w, e10, negative, &out->value) != IMU_OK) {
     return 0;
   }
   if (out->is_int) { /* |value| = w < 10^19 < 2^64: fits int64 unless past its range */

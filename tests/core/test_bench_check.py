@@ -42,6 +42,12 @@ def test_check_exit_code_of_a_real_quick_run(capsys) -> None:
     assert "simulate static" in capsys.readouterr().out
 
 
+def test_quick_parse_bench_checks_the_values(capsys) -> None:
+    """The parse area's row is judged by its values too: the compiled parse's equal pyarrow's."""
+    assert main(["bench", "--quick", "--only", "parse", "--check"]) == 0
+    assert "bit for bit pyarrow's" in capsys.readouterr().out
+
+
 #: Run in a fresh interpreter, as `imulab bench` is: how much of a freed 64 MB array goes back
 #: to the kernel inside freed_memory_kept and after it (KiB of RSS). A long-lived process's heap
 #: (the test suite's) holds other blocks whose layout the measurement would depend on.

@@ -173,6 +173,13 @@ def test_movement_flags_are_pyarrows_strings() -> None:
     assert compiled_parse(body, ",", names, include, types) is None  # a string, not a flag
 
 
+def test_a_known_line_count_bounds_the_rows() -> None:
+    body = b"0,1,2,3,x,4\n1,1,2,3,x,4\n2,1,2,3,x,4"
+    got = compiled_parse(body, ",", NAMES, INCLUDE, TYPES, breaks=2)
+    assert got is not None and got.num_rows == 3
+    assert compiled_parse(body, ",", NAMES, INCLUDE, TYPES, breaks=1) is None  # a miscount
+
+
 def test_other_column_types_are_left_to_pyarrow() -> None:
     body = b"0,1,2,3,x,4\n"
     assert compiled_parse(body, ",", NAMES, INCLUDE, {**TYPES, "temp": pa.string()}) is None

@@ -17,7 +17,7 @@ from typing import Any
 
 from imulab.bench import BenchRow, failed_goals
 
-AREAS = ("allan", "kalman", "attitude", "sim", "serve", "bags", "batch")
+AREAS = ("allan", "kalman", "attitude", "sim", "serve", "bags", "batch", "parse")
 
 
 def register(sub: Any) -> None:

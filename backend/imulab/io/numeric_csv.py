@@ -53,13 +53,16 @@ def compiled_parse(
     types: dict[str, pa.DataType],
     groups: Sequence[tuple[str, ...]] = (),
     flags: Sequence[str] = (),
+    breaks: int | None = None,
 ) -> Chunk | None:
     """The rows of ``body`` (data rows, no header, no quote character in the text) as pyarrow
     would parse the ``include`` columns of the fields ``names``: float64 for the columns typed
     in ``types``, and at most one untyped column (the time) inferred as pyarrow does for
     numbers: int64 when every value is an integer that fits, float64 otherwise; the string
     columns of ``flags`` (a movement flag) hold exactly 0 or 1. The columns of each group of
-    ``groups`` (all in ``include``) come as one (rows, k) array.
+    ``groups`` (all in ``include``) come as one (rows, k) array. ``breaks``: the line breaks of
+    the text ``body`` comes from, when the caller has counted them (else counted here): the
+    rows are at most one more.
 
     None when it does not apply (another type, more than one untyped column, a multi-byte
     delimiter, too many fields) or a row is not in the strict numeric form: the caller hands
@@ -75,7 +78,7 @@ def compiled_parse(
         or any(types.get(c) != pa.string() for c in flags)
     ):
         return None
-    cap = line_breaks(body) + 1
+    cap = (line_breaks(body) if breaks is None else breaks) + 1
     grouped = {c: (g, k) for g in groups for k, c in enumerate(g)}
     arrays = {g: np.empty((cap, len(g))) for g in groups}
     single = {c: np.empty(cap) for c in include if c not in grouped}
@@ -91,9 +94,12 @@ def compiled_parse(
     time = untyped[0] if untyped else None
     ints = np.empty(cap, dtype=np.int64) if time is not None else None
     int_field = list(names).index(time) if time is not None else -1
-    rows, all_int, _, complete = _core.csv_numbers(
-        body, delimiter.encode(), targets, int_field, ints
-    )
+    try:
+        rows, all_int, _, complete = _core.csv_numbers(
+            body, delimiter.encode(), targets, int_field, ints
+        )
+    except ValueError:  # more rows than ``breaks`` allows: a miscount is pyarrow's to parse
+        return None
     if not complete:
         return None
     exact = ints[:rows] if ints is not None and all_int else None  # the time as int64

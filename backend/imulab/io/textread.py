@@ -439,6 +439,7 @@ def parse_chunk(
     last: bool = True,
     chunked: bool = False,
     groups: Sequence[tuple[str, ...]] = (),
+    breaks: int | None = None,
 ) -> Chunk:
     """The channels' columns of ``text``'s data rows (sensor columns float64), those of each
     group in ``groups`` as one (rows, k) array when the compiled parse reads the text
@@ -451,7 +452,8 @@ def parse_chunk(
 
     ``last`` is False for a chunk of a long file that more chunks follow: its last row is then
     not the file's (an incomplete last row is dropped only at the end of the file), and a chunk
-    without data rows is an empty table, not an error.
+    without data rows is an empty table, not an error. ``breaks``: the line breaks of
+    ``text.data``, when the caller has counted them.
     """
     body = body_of(text)
     if _blank(body):
@@ -472,7 +474,7 @@ def parse_chunk(
     chunk = None
     if b'"' not in text.data:  # (a quoted field may hold a delimiter: pyarrow's to read)
         flags = [names[channels["movement"]]] if "movement" in channels else []
-        chunk = compiled_parse(body, delimiter, names, include, types, groups, flags)
+        chunk = compiled_parse(body, delimiter, names, include, types, groups, flags, breaks)
     if chunk is None:
         table = _parse_with_pyarrow(
             text, body, names, include, types, channels, warnings, last, chunked

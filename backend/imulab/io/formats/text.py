@@ -296,7 +296,10 @@ def _submit(
 
     def run() -> tuple[Chunk, list[str]]:
         own: list[str] = []
-        return parse_chunk(text, channels, None, own, last=last, chunked=True, groups=groups), own
+        chunk = parse_chunk(
+            text, channels, None, own, last=last, chunked=True, groups=groups, breaks=breaks
+        )
+        return chunk, own
 
     return text, breaks, pool.submit(run), notes
 
