@@ -54,6 +54,7 @@ def compiled_parse(
     groups: Sequence[tuple[str, ...]] = (),
     flags: Sequence[str] = (),
     breaks: int | None = None,
+    pool: pa.MemoryPool | None = None,
 ) -> Chunk | None:
     """The rows of ``body`` (data rows, no header, no quote character in the text) as pyarrow
     would parse the ``include`` columns of the fields ``names``: float64 for the columns typed
@@ -62,7 +63,7 @@ def compiled_parse(
     columns of ``flags`` (a movement flag) hold exactly 0 or 1. The columns of each group of
     ``groups`` (all in ``include``) come as one (rows, k) array. ``breaks``: the line breaks of
     the text ``body`` comes from, when the caller has counted them (else counted here): the
-    rows are at most one more.
+    rows are at most one more. ``pool``: where the arrays live (numpy's memory without one).
 
     None when it does not apply (another type, more than one untyped column, a multi-byte
     delimiter, too many fields) or a row is not in the strict numeric form: the caller hands
@@ -80,8 +81,8 @@ def compiled_parse(
         return None
     cap = (line_breaks(body) if breaks is None else breaks) + 1
     grouped = {c: (g, k) for g in groups for k, c in enumerate(g)}
-    arrays = {g: np.empty((cap, len(g))) for g in groups}
-    single = {c: np.empty(cap) for c in include if c not in grouped}
+    arrays = {g: _empty((cap, len(g)), np.float64, pool) for g in groups}
+    single = {c: _empty((cap,), np.float64, pool) for c in include if c not in grouped}
     wanted = set(include)
     targets = tuple(
         None
@@ -92,7 +93,7 @@ def compiled_parse(
         for c in names
     )
     time = untyped[0] if untyped else None
-    ints = np.empty(cap, dtype=np.int64) if time is not None else None
+    ints = _empty((cap,), np.int64, pool) if time is not None else None
     int_field = list(names).index(time) if time is not None else -1
     try:
         rows, all_int, _, complete = _core.csv_numbers(
@@ -104,14 +105,31 @@ def compiled_parse(
         return None
     exact = ints[:rows] if ints is not None and all_int else None  # the time as int64
     columns = {
-        c: _column(a[:rows], c in flags, exact if c == time else None) for c, a in single.items()
+        c: _column(a[:rows], c in flags, exact if c == time else None, pool)
+        for c, a in single.items()
     }
     return Chunk(pa.table(columns), rows, {g: a[:rows] for g, a in arrays.items()})
 
 
-def _column(values: np.ndarray, flag: bool, ints: np.ndarray | None) -> pa.Array:
+def _empty(shape: tuple[int, ...], dtype: type, pool: pa.MemoryPool | None) -> np.ndarray:
+    """An uninitialised array in ``pool``'s memory (numpy's without a pool). In the parse's
+    pool (jemalloc) the parsed columns live where pyarrow's parse puts them, so their pages go
+    back to the system with the pool's; in glibc's heap, freed by another thread than the parse
+    thread that took them, they stayed resident (a 20 M-row upload 2.85 -> 3.15 GB)."""
+    if pool is None:
+        return np.empty(shape, dtype)
+    count = int(np.prod(shape))
+    size = max(count * np.dtype(dtype).itemsize, 1)
+    buffer = pa.allocate_buffer(size, memory_pool=pool)
+    return np.frombuffer(buffer, dtype=dtype, count=count).reshape(shape)
+
+
+def _column(
+    values: np.ndarray, flag: bool, ints: np.ndarray | None, pool: pa.MemoryPool | None
+) -> pa.Array:
     """A parsed column as pyarrow gives it: a flag's 0.0 / 1.0 as the strings "0" / "1", a time
     of integers as int64 (``ints``), else the float64 values (no copy)."""
     if flag:
-        return pc.if_else(pa.array(values == 1.0), pa.scalar("1"), pa.scalar("0"))
+        one = pa.array(values == 1.0)
+        return pc.if_else(one, pa.scalar("1"), pa.scalar("0"), memory_pool=pool)
     return pa.array(ints if ints is not None else values)

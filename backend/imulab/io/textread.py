@@ -474,7 +474,9 @@ def parse_chunk(
     chunk = None
     if b'"' not in text.data:  # (a quoted field may hold a delimiter: pyarrow's to read)
         flags = [names[channels["movement"]]] if "movement" in channels else []
-        chunk = compiled_parse(body, delimiter, names, include, types, groups, flags, breaks)
+        chunk = compiled_parse(
+            body, delimiter, names, include, types, groups, flags, breaks, PARSE_POOL
+        )
     if chunk is None:
         table = _parse_with_pyarrow(
             text, body, names, include, types, channels, warnings, last, chunked
