@@ -134,15 +134,13 @@ typedef struct number {
 
 static int digit(char c) { return c >= '0' && c <= '9'; }
 
-#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+/* Eight digits at a time on little-endian 64-bit targets (a 64-bit count of trailing zeros is
+ * one instruction there; a Cortex-M would call libgcc for it): else one at a time. */
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__ &&                        \
+    defined(__SIZEOF_POINTER__) && __SIZEOF_POINTER__ == 8
 #define IMU_CSV_SWAR 1
-/* Eight ASCII digits at once (the first in the lowest byte): whether all eight are digits, and
- * their value (Lemire's SWAR form, as in fast_float). */
-static int eight_digits(uint64_t v) {
-  return ((v & 0xf0f0f0f0f0f0f0f0u) | (((v + 0x0606060606060606u) & 0xf0f0f0f0f0f0f0f0u) >> 4)) ==
-         0x3333333333333333u;
-}
-
+/* The value of eight ASCII digits (the first in the lowest byte): Lemire's SWAR form, as in
+ * fast_float. */
 static uint64_t eight_value(uint64_t v) {
   const uint64_t mask = 0x000000ff000000ffu;
   v -= 0x3030303030303030u;
@@ -153,6 +151,19 @@ static uint64_t eight_value(uint64_t v) {
 
 /* The digits at s[*p] added to *w (at most IMU_CSV_MAX_DIGITS significant ones in *digits, a
  * zero before any other not counted); returns how many there were, or -1 past the limit. */
+#if defined(IMU_CSV_SWAR)
+static const uint64_t pow10_u64[9] = {1u,      10u,      100u,      1000u,     10000u,
+                                      100000u, 1000000u, 10000000u, 100000000u};
+
+/* 0x80 in each byte of v that is not an ASCII digit. */
+static uint64_t non_digits(uint64_t v) {
+  uint64_t hi = (v & 0xf0f0f0f0f0f0f0f0u) ^ 0x3030303030303030u;
+  uint64_t lo = ((v & 0x0f0f0f0f0f0f0f0fu) + 0x0606060606060606u) & 0xf0f0f0f0f0f0f0f0u;
+  uint64_t m = hi | lo;
+  return (((m & 0x7f7f7f7f7f7f7f7fu) + 0x7f7f7f7f7f7f7f7fu) | m) & 0x8080808080808080u;
+}
+#endif
+
 static long read_digits(const char *s, size_t len, size_t *p, uint64_t *w, int *digits) {
   size_t q = *p;
   for (; q < len && *w == 0 && s[q] == '0'; ++q) {
@@ -161,14 +172,24 @@ static long read_digits(const char *s, size_t len, size_t *p, uint64_t *w, int *
   while (q + 8 <= len) {
     uint64_t v;
     memcpy(&v, s + q, sizeof v);
-    if (!eight_digits(v)) {
-      break;
-    }
-    if ((*digits += 8) > IMU_CSV_MAX_DIGITS) {
+    uint64_t bad = non_digits(v);
+    int nd = bad != 0 ? __builtin_ctzll(bad) >> 3 : 8;
+    if ((*digits += nd) > IMU_CSV_MAX_DIGITS) {
       return -1;
     }
-    *w = *w * 100000000u + eight_value(v);
-    q += 8;
+    if (nd == 8) {
+      *w = *w * 100000000u + eight_value(v);
+      q += 8;
+      continue;
+    }
+    if (nd > 0) { /* the nd digits as an 8-digit number with leading zeros */
+      uint64_t t = (v << (8 * (8 - nd))) | (0x3030303030303030u >> (8 * nd));
+      *w = *w * pow10_u64[nd] + eight_value(t);
+      q += (size_t)nd;
+    }
+    long count = (long)(q - *p);
+    *p = q;
+    return count;
   }
 #endif
   for (; q < len && digit(s[q]); ++q) {
@@ -234,7 +255,8 @@ static int read_number(const char *s, size_t len, size_t *pos, number *out) {
     if (w > limit) {
       out->is_int = 0;
     } else {
-      out->int_value = negative ? (int64_t)(0u - w) : (int64_t)w;
+      /* -(w - 1) - 1: INT64_MIN without converting 2^63 to int64 */
+      out->int_value = !negative ? (int64_t)w : w == 0 ? 0 : -(int64_t)(w - 1u) - 1;
     }
   }
   *pos = p;

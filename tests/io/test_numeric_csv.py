@@ -127,6 +127,19 @@ def test_hard_decimals_round_as_pyarrow(text: str) -> None:
     _assert_as_pyarrow(f"1,{text},{text},{text},x,{text}\n".encode())
 
 
+@pytest.mark.parametrize(
+    "times",
+    [
+        (b"9223372036854775808", b"1"),  # one past int64: float64 for pyarrow too
+        (b"-9223372036854775808", b"9223372036854775807"),  # int64's ends
+        (b"0", b"1"),  # not booleans
+        (b"007", b"-0"),
+    ],
+)
+def test_integer_times_are_inferred_as_pyarrow_does(times: tuple[bytes, bytes]) -> None:
+    _assert_as_pyarrow(b"".join(t + b",1,2,3,x,4\n" for t in times))
+
+
 def test_mixed_integer_and_decimal_times_are_float64() -> None:
     body = b"0,1,2,3,x,4\n0.01,1,2,3,x,4\n2,1,2,3,x,4\n"
     got = compiled_parse(body, ",", NAMES, INCLUDE, TYPES)
