@@ -1,6 +1,7 @@
 """The compiled parse of a numeric CSV body (``imucore/csvnum.h``, ``_core.csv_numbers``): the
-rows of a sensor log written as plain decimals, read 1.8x as fast as pyarrow's CSV reader and
-straight into each sensor's (n, 3) array, so no column is copied into place afterwards.
+rows of a sensor log written as plain decimals, read about twice as fast as pyarrow's CSV
+reader on one thread (``imulab bench --only parse``) and straight into each sensor's (n, 3)
+array, so no column is copied into place afterwards.
 
 It reads only what it can read exactly: every row with the header's field count, every read
 field a decimal in the strict form ``-?[0-9]+(\\.[0-9]+)?([eE][-+]?[0-9]+)?`` (19 significant
