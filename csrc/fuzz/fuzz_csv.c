@@ -10,7 +10,8 @@
 
 /* The fields of the rows before stop split again here, each checked against strtod. */
 static void check_values(const char *s, size_t stop, char delim, size_t n_fields,
-                         double *const *col, size_t rows, const int64_t *ints, int all_int) {
+                         double *const *col, const unsigned char *kind, size_t rows,
+                         const int64_t *ints, int all_int) {
   size_t p = 0, row = 0;
   static char buf[8200]; /* -max_len=8192: a field of leading zeros may be that long */
   while (p < stop && row < rows) {
@@ -29,7 +30,14 @@ static void check_values(const char *s, size_t stop, char delim, size_t n_fields
         memcpy(buf, s + start, len);
         buf[len] = '\0';
         double want = strtod(buf, NULL);
-        FUZZ_CHECK(memcmp(&want, &col[j][row], sizeof want) == 0, "a value is not strtod's");
+        if (col[j][row] !=
+            col[j][row]) { /* a null of a nullable field (no number ends in a letter) */
+          FUZZ_CHECK(kind[j] == IMU_CSV_NULLABLE &&
+                         !(len > 0 && buf[len - 1] >= '0' && buf[len - 1] <= '9'),
+                     "a NaN where no null token was");
+        } else {
+          FUZZ_CHECK(memcmp(&want, &col[j][row], sizeof want) == 0, "a value is not strtod's");
+        }
         if (j == 0 && all_int) {
           FUZZ_CHECK((double)ints[row] == want, "the int64 of an integer differs from its double");
         }
@@ -60,12 +68,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   }
   const char *text = (const char *)data + r.pos;
   size_t len = size - r.pos;
-  imu_csv_columns out = {col, NULL, n_fields, CSV_ROWS, 0, ints, NULL};
+  unsigned char kind[CSV_FIELDS] = {0}; /* field 1 a number, a 0 / 1 flag or nullable */
+  kind[1] = (unsigned char)((skip >> 6) % 3);
+  imu_csv_columns out = {col, NULL, n_fields, CSV_ROWS, 0, ints, kind};
   imu_csv_result res;
   imu_status st = imu_csv_numbers(text, len, delim, &out, &res);
   FUZZ_CHECK(st == IMU_OK || st == IMU_ERR_VALUE || st == IMU_ERR_SIZE, "unexpected status");
   FUZZ_CHECK(res.rows <= CSV_ROWS && res.stop <= len && read >= 1, "rows or stop out of range");
   FUZZ_CHECK(st != IMU_OK || res.stop == len, "a complete parse that stopped early");
-  check_values(text, res.stop, delim, n_fields, col, res.rows, ints, res.all_int);
+  check_values(text, res.stop, delim, n_fields, col, kind, res.rows, ints, res.all_int);
   return 0;
 }

@@ -10,11 +10,11 @@
 #define CSV_MAX_FIELDS 256
 
 /* The targets argument: a tuple with one entry a field, None (skipped) or (array, column) or
- * (array, column, flag): a writable C-contiguous float64 (cap,) array (column 0) or (cap, k)
- * array, the column the field goes to (its stride k), and whether the field is a 0 / 1 flag.
+ * (array, column, kind): a writable C-contiguous float64 (cap,) array (column 0) or (cap, k)
+ * array, the column the field goes to (its stride k), and the field's IMU_CSV_* kind.
  * The views to release get held[j] = 1. 0, or -1 with an exception. */
 static int get_targets(PyObject *targets, Py_buffer *views, int *held, double **ptr, size_t *stride,
-                       unsigned char *flag, size_t *n, size_t *cap) {
+                       unsigned char *kind, size_t *n, size_t *cap) {
   if (!PyTuple_Check(targets) || PyTuple_GET_SIZE(targets) < 1 ||
       PyTuple_GET_SIZE(targets) > CSV_MAX_FIELDS) {
     PyErr_Format(PyExc_TypeError,
@@ -28,15 +28,15 @@ static int get_targets(PyObject *targets, Py_buffer *views, int *held, double **
   for (size_t j = 0; j < *n; ++j) {
     PyObject *t = PyTuple_GET_ITEM(targets, (Py_ssize_t)j), *arr;
     Py_ssize_t column;
-    int is_flag = 0;
+    int field_kind = IMU_CSV_NUMBER;
     ptr[j] = NULL;
     stride[j] = 1;
-    flag[j] = 0;
+    kind[j] = IMU_CSV_NUMBER;
     if (t == Py_None) {
       continue;
     }
-    if (!PyTuple_Check(t) || !PyArg_ParseTuple(t, "On|p", &arr, &column, &is_flag)) {
-      PyErr_Format(PyExc_TypeError, "targets[%zu]: expected None or (array, column[, flag])", j);
+    if (!PyTuple_Check(t) || !PyArg_ParseTuple(t, "On|i", &arr, &column, &field_kind)) {
+      PyErr_Format(PyExc_TypeError, "targets[%zu]: expected None or (array, column[, kind])", j);
       return -1;
     }
     imu_py_array a;
@@ -58,7 +58,11 @@ static int get_targets(PyObject *targets, Py_buffer *views, int *held, double **
     *cap = a.rows;
     ptr[j] = a.data + column;
     stride[j] = a.cols;
-    flag[j] = (unsigned char)is_flag;
+    if (field_kind < IMU_CSV_NUMBER || field_kind > IMU_CSV_NULLABLE) {
+      PyErr_Format(PyExc_ValueError, "targets[%zu]: kind %d is not 0, 1 or 2", j, field_kind);
+      return -1;
+    }
+    kind[j] = (unsigned char)field_kind;
   }
   if (*cap == SIZE_MAX) {
     PyErr_SetString(PyExc_ValueError, "targets: every field is skipped (None)");
@@ -93,10 +97,11 @@ PyDoc_STRVAR(csv_numbers_doc,
              "csv_numbers(text, delimiter, targets, int_field=-1, ints=None)\n"
              "    -> (rows, all_int, stop, complete)\n\n"
              "Parse the numeric CSV rows of text (a bytes-like body, no header) into arrays:\n"
-             "targets has one entry a field, None (skipped) or (array, column[, flag]) with\n"
+             "targets has one entry a field, None (skipped) or (array, column[, kind]) with\n"
              "array a writable C-contiguous float64 (cap,) or (cap, k) array (every array the\n"
-             "same cap), column the one the field fills, flag True for a field that must be\n"
-             "exactly 0 or 1 (read as 0.0 / 1.0). Field int_field (-1: none) is also read as\n"
+             "same cap), column the one the field fills, kind 0 for a number, 1 for a field\n"
+             "that must be exactly 0 or 1 (read as 0.0 / 1.0), 2 for a number or a null token\n"
+             "(read as NaN). Field int_field (-1: none) is also read as\n"
              "int64 into ints ((cap,) int64); all_int tells whether every one of its values was\n"
              "an integer. complete is False when a row is not in the strict numeric form of\n"
              "imucore/csvnum.h (stop: its offset in text; rows: the rows before it); a text with\n"
@@ -117,14 +122,14 @@ static PyObject *py_csv_numbers(PyObject *self, PyObject *args, PyObject *kw) {
   int held[CSV_MAX_FIELDS], ints_held = 0;
   double *ptr[CSV_MAX_FIELDS];
   size_t stride[CSV_MAX_FIELDS], n = 0, cap = 0;
-  unsigned char flags[CSV_MAX_FIELDS];
+  unsigned char kinds[CSV_MAX_FIELDS];
   PyObject *result = NULL;
   memset(held, 0, sizeof held);
   if (delim_len != 1) {
     PyErr_SetString(PyExc_ValueError, "delimiter: expected one byte");
     goto done;
   }
-  if (get_targets(cols, views, held, ptr, stride, flags, &n, &cap) != 0) {
+  if (get_targets(cols, views, held, ptr, stride, kinds, &n, &cap) != 0) {
     goto done;
   }
   if (int_field >= 0) {
@@ -146,7 +151,7 @@ static PyObject *py_csv_numbers(PyObject *self, PyObject *args, PyObject *kw) {
                          cap,
                          int_field >= 0 ? (size_t)int_field : SIZE_MAX,
                          ints_held ? (int64_t *)ints_view.buf : NULL,
-                         flags};
+                         kinds};
   imu_csv_result res = {0, 0, 0};
   imu_status st;
   Py_BEGIN_ALLOW_THREADS st =

@@ -265,6 +265,54 @@ static int read_number(const char *s, size_t len, size_t *pos, number *out) {
 
 static int field_end(char c, char delimiter) { return c == delimiter || c == '\n' || c == '\r'; }
 
+/* pyarrow's null tokens as the loader gives them (textread._NULLS; the empty field too), with
+ * their lengths (compared here: the bare-metal build links no string function but memcpy). */
+typedef struct null_token {
+  const char *text;
+  size_t len;
+} null_token;
+
+static const null_token null_tokens[] = {{"nan", 3},  {"NaN", 3},  {"NAN", 3}, {"-nan", 4},
+                                         {"-NaN", 4}, {"NA", 2},   {"N/A", 3}, {"n/a", 3},
+                                         {"null", 4}, {"NULL", 4}, {"None", 4}};
+
+/* Kept out of the number loop (inlined, it slowed every number by a quarter). */
+#if defined(__GNUC__) || defined(__clang__)
+#define IMU_CSV_COLD __attribute__((noinline, cold))
+#else
+#define IMU_CSV_COLD
+#endif
+
+/* 1 when the field at s[p] is empty or one of the null tokens, whole. */
+IMU_CSV_COLD static int is_null(const char *s, size_t len, size_t p, char delimiter) {
+  size_t end = p;
+  while (end < len && !field_end(s[end], delimiter)) {
+    ++end;
+  }
+  size_t n = end - p;
+  if (n == 0) {
+    return 1;
+  }
+  for (size_t i = 0; i < sizeof null_tokens / sizeof null_tokens[0]; ++i) {
+    size_t k = 0;
+    while (k < n && null_tokens[i].len == n && null_tokens[i].text[k] == s[p + k]) {
+      ++k;
+    }
+    if (k == n && null_tokens[i].len == n) {
+      return 1;
+    }
+  }
+  return 0;
+}
+
+/* The quiet NaN 0x7ff8000000000000 (the NaN numpy gives a pyarrow null). */
+static double quiet_nan(void) {
+  uint64_t bits = 0x7ff8000000000000u;
+  double v;
+  memcpy(&v, &bits, sizeof v);
+  return v;
+}
+
 /* Length of the line break at s[p] (LF or CRLF), or 0 if there is none there. */
 static size_t line_break(const char *s, size_t len, size_t p) {
   if (p < len && s[p] == '\n') {
@@ -291,7 +339,9 @@ static int read_row(const char *s, size_t len, char delimiter, const imu_csv_col
       continue;
     }
     number x;
-    if (out->flag != NULL && out->flag[j]) {
+    int kind = out->kind != NULL ? out->kind[j] : IMU_CSV_NUMBER;
+    size_t start = p;
+    if (kind == IMU_CSV_FLAG) {
       if (p >= len || (s[p] != '0' && s[p] != '1') ||
           (p + 1 < len && !field_end(s[p + 1], delimiter))) {
         return 0;
@@ -299,7 +349,13 @@ static int read_row(const char *s, size_t len, char delimiter, const imu_csv_col
       x.value = s[p++] == '1' ? 1.0 : 0.0;
       x.is_int = 0;
     } else if (!read_number(s, len, &p, &x) || (p < len && !field_end(s[p], delimiter))) {
-      return 0;
+      if (kind != IMU_CSV_NULLABLE || !is_null(s, len, start, delimiter)) {
+        return 0;
+      }
+      for (p = start; p < len && !field_end(s[p], delimiter); ++p) {
+      }
+      x.value = quiet_nan(); /* a null */
+      x.is_int = 0;
     }
     out->col[j][out->stride != NULL ? row * out->stride[j] : row] = x.value;
     if (j == out->int_field) {

@@ -143,6 +143,36 @@ static void test_rows(void) {
   size_t zero[2] = {2, 0};
   imu_csv_columns bad_stride = {into, zero, 2, 3, SIZE_MAX, NULL, NULL};
   CHECK(imu_csv_numbers(floats, strlen(floats), ',', &bad_stride, &res) == IMU_ERR_SIZE);
+
+  const unsigned char flag[2] = {IMU_CSV_NUMBER, IMU_CSV_FLAG}; /* field 1 exactly 0 or 1 */
+  imu_csv_columns flagged = {two, NULL, 2, 3, SIZE_MAX, NULL, flag};
+  const char *moving = "0.5,1\n1,0\n";
+  CHECK(imu_csv_numbers(moving, strlen(moving), ',', &flagged, &res) == IMU_OK);
+  CHECK(res.rows == 2 && b[0] == 1.0 && b[1] == 0.0);
+  const char *not_flags[] = {"1,2\n", "1,01\n", "1,1.0\n", "1,-0\n", "1,\n", "1,10\n"};
+  for (size_t i = 0; i < sizeof not_flags / sizeof not_flags[0]; ++i) {
+    CHECK(imu_csv_numbers(not_flags[i], strlen(not_flags[i]), ',', &flagged, &res) ==
+          IMU_ERR_VALUE);
+  }
+
+  /* field 1 a number or a null token: NaN, 0x7ff8000000000000 */
+  const unsigned char nullable[2] = {IMU_CSV_NUMBER, IMU_CSV_NULLABLE};
+  imu_csv_columns gaps = {two, NULL, 2, 3, SIZE_MAX, NULL, nullable};
+  const char *tokens[] = {"",   "nan", "NaN", "NAN",  "-nan", "-NaN",
+                          "NA", "N/A", "n/a", "null", "NULL", "None"};
+  const uint64_t quiet = 0x7ff8000000000000u;
+  for (size_t i = 0; i < sizeof tokens / sizeof tokens[0]; ++i) {
+    char row[32];
+    snprintf(row, sizeof row, "1,2.5\n2,%s\n", tokens[i]);
+    b[1] = 0.0;
+    CHECK(imu_csv_numbers(row, strlen(row), ',', &gaps, &res) == IMU_OK && res.rows == 2);
+    CHECK(b[0] == 2.5 && memcmp(&b[1], &quiet, sizeof quiet) == 0);
+  }
+  const char *not_null[] = {"1,nan5\n", "1,Nan\n", "1,none\n", "1, nan\n", "1,inf\n"};
+  for (size_t i = 0; i < sizeof not_null / sizeof not_null[0]; ++i) {
+    CHECK(imu_csv_numbers(not_null[i], strlen(not_null[i]), ',', &gaps, &res) == IMU_ERR_VALUE);
+  }
+  CHECK(imu_csv_numbers("1,\n", 3, ',', &out2, &res) == IMU_ERR_VALUE); /* a number field */
 }
 
 /* What stops the parse: the row's offset, and the rows before it kept. */

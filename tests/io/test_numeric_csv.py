@@ -37,7 +37,7 @@ def _pyarrow(body: bytes, names: list[str] = NAMES, include: list[str] = INCLUDE
         convert_options=pacsv.ConvertOptions(
             include_columns=include,
             column_types={c: t for c, t in TYPES.items() if c in include},
-            null_values=[""],
+            null_values=list(textread._NULLS),
             strings_can_be_null=False,
         ),
     )
@@ -59,7 +59,9 @@ def _assert_as_pyarrow(body: bytes, groups: tuple[tuple[str, ...], ...] = ()) ->
         else:
             assert got.table.schema.field(name).type == want.schema.field(name).type, name
             values = got.table.column(name).to_numpy()
-        expected = want.column(name).to_numpy()
+        # chunk by chunk, as the loader's fill_columns reads a column (a null is NaN there)
+        chunks = want.column(name).chunks
+        expected = np.concatenate([c.to_numpy(zero_copy_only=False) for c in chunks])
         assert values.dtype == expected.dtype, name
         np.testing.assert_array_equal(_bits(values), _bits(expected), err_msg=name)
     assert [c for c in got.table.column_names] == [
@@ -170,6 +172,27 @@ def test_other_rows_are_left_to_pyarrow(row: str) -> None:
     assert compiled_parse(body, ",", NAMES, INCLUDE, TYPES) is None
 
 
+@pytest.mark.parametrize(
+    "null", ["", "nan", "NaN", "NAN", "-nan", "-NaN", "NA", "N/A", "n/a", "null", "NULL", "None"]
+)
+def test_nulls_in_a_group_are_pyarrows_nans(null: str) -> None:
+    """A null token in a triad's column: NaN, the bits pyarrow's null becomes in numpy; a null
+    outside a group, or a group's non-null text that is not a number, is pyarrow's."""
+    assert null in textread._NULLS
+    body = f"0,1.5,{null},3,x,4\n1,{null},2,{null},x,5\n".encode()
+    _assert_as_pyarrow(body, (GROUP,))
+    assert compiled_parse(body, ",", NAMES, INCLUDE, TYPES) is None  # no group: a single column
+    assert (
+        compiled_parse(f"0,1,2,3,x,{null}\n".encode(), ",", NAMES, INCLUDE, TYPES, (GROUP,)) is None
+    )
+
+
+def test_other_text_in_a_group_is_left_to_pyarrow() -> None:
+    for cell in ("Nan", "none", " nan", "inf", "nan5"):
+        body = f"0,1.5,{cell},3,x,4\n".encode()
+        assert compiled_parse(body, ",", NAMES, INCLUDE, TYPES, (GROUP,)) is None
+
+
 def test_movement_flags_are_pyarrows_strings() -> None:
     names, include = ["t", "ax", "movement"], ["t", "ax", "movement"]
     types = {"ax": pa.float64(), "movement": pa.string()}
@@ -261,6 +284,35 @@ def test_loads_equal_pyarrows(monkeypatch: pytest.MonkeyPatch, sensor: str, chun
         fast = load(raw, filename=name)
         assert read and all(read)  # every chunk the compiled parse's
         _assert_logs_equal(fast, slow)
+
+
+def test_missing_reference_rows_load_as_pyarrows(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A log whose reference quaternion is nan for a stretch (as BROAD's optical gaps): every
+    chunk is still the compiled parse's, and the log equals pyarrow's path's."""
+    monkeypatch.setattr(stream, "CHUNK_BYTES", 32768)
+    lines = _log_csv("mpu6050").split(b"\n")
+    first = next(i for i, line in enumerate(lines) if line[:1].isdigit())
+    for i in range(first + 500, first + 900):
+        cells = lines[i].split(b",")
+        cells[-5:-1] = [b"nan"] * 4
+        lines[i] = b",".join(cells)
+    raw = b"\n".join(lines)
+    read: list[bool] = []
+
+    def counted(*args: Any, **kw: Any) -> Any:
+        out = compiled_parse(*args, **kw)
+        read.append(out is not None)
+        return out
+
+    monkeypatch.setattr(textread, "compiled_parse", counted)
+    monkeypatch.setattr(numeric_csv, "ENABLED", False)
+    slow = load(raw, filename="x.csv")
+    monkeypatch.setattr(numeric_csv, "ENABLED", True)
+    read.clear()
+    fast = load(raw, filename="x.csv")
+    assert read and all(read)
+    assert fast.q_ref is not None and np.isnan(fast.q_ref).any()  # the gap kept as NaN
+    _assert_logs_equal(fast, slow)
 
 
 def test_a_bad_row_gets_pyarrows_message(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -6,9 +6,11 @@ array, so no column is copied into place afterwards.
 It reads only what it can read exactly: every row with the header's field count, every read
 field a decimal in the strict form ``-?[0-9]+(\\.[0-9]+)?([eE][-+]?[0-9]+)?`` (19 significant
 digits at most), each the correctly rounded double (pyarrow's bits; tests/io/test_numeric_csv.py
-checks them against it). A body with anything else (a quote, a NaN or empty field, a row of
-another length, spaces) is left to pyarrow whole, so its values, warnings and messages are
-pyarrow's, as before this path existed.
+checks them against it). In a sensor triad's or the quaternion's columns a null token (an
+empty cell, nan, NA, ... as pyarrow reads them) is NaN, what pyarrow's null becomes in those
+arrays. A body with anything else (a quote, a null elsewhere, a row of another length, spaces)
+is left to pyarrow whole, so its values, warnings and messages are pyarrow's, as before this
+path existed.
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ from imulab import _core
 
 #: Most fields a row may have for the compiled parse (csrc/python/bind_csv.c).
 MAX_FIELDS = 256
+
+#: Kinds of a read field (imucore/csvnum.h): a number, a 0 / 1 flag, a number or a null token.
+NUMBER, FLAG, NULLABLE = 0, 1, 2
 
 #: False sends every body to pyarrow (``IMULAB_COMPILED_CSV=0``; the tests compare both paths).
 ENABLED = os.environ.get("IMULAB_COMPILED_CSV", "1") != "0"
@@ -62,9 +67,10 @@ def compiled_parse(
     in ``types``, and at most one untyped column (the time) inferred as pyarrow does for
     numbers: int64 when every value is an integer that fits, float64 otherwise; the string
     columns of ``flags`` (a movement flag) hold exactly 0 or 1. The columns of each group of
-    ``groups`` (all in ``include``) come as one (rows, k) array. ``breaks``: the line breaks of
-    the text ``body`` comes from, when the caller has counted them (else counted here): the
-    rows are at most one more. ``pool``: where the arrays live (numpy's memory without one).
+    ``groups`` (all in ``include``) come as one (rows, k) array, a null token there NaN.
+    ``breaks``: the line breaks of the text ``body`` comes from, when the caller has counted
+    them (else counted here): the rows are at most one more. ``pool``: where the arrays live
+    (numpy's memory without one).
 
     None when it does not apply (another type, more than one untyped column, a multi-byte
     delimiter, too many fields) or a row is not in the strict numeric form: the caller hands
@@ -88,9 +94,9 @@ def compiled_parse(
     targets = tuple(
         None
         if c not in wanted
-        else (arrays[grouped[c][0]], grouped[c][1])
+        else (arrays[grouped[c][0]], grouped[c][1], NULLABLE)
         if c in grouped
-        else (single[c], 0, c in flags)
+        else (single[c], 0, FLAG if c in flags else NUMBER)
         for c in names
     )
     time = untyped[0] if untyped else None

@@ -30,8 +30,13 @@ extern "C" {
 /* Where the fields of a row go: row i of field j is col[j][i * stride[j]] (stride NULL: every
  * stride 1; a stride of k writes one column of an (n, k) row-major array), col[j] NULL for a
  * field that is skipped; field int_field (SIZE_MAX: none) is also read as an integer into ints
- * (cap int64 entries), for a time column that may hold integer nanoseconds. A flag field holds
- * the one byte 0 or 1, nothing else. */
+ * (cap int64 entries), for a time column that may hold integer nanoseconds. kind[j] says what a
+ * read field may hold: a number (IMU_CSV_NUMBER), exactly the one byte 0 or 1 (IMU_CSV_FLAG, a
+ * movement flag, read as 0.0 or 1.0), or a number or one of the null tokens "", nan, NaN, NAN,
+ * -nan, -NaN, NA, N/A, n/a, null, NULL, None (IMU_CSV_NULLABLE; a null is read as the quiet NaN
+ * 0x7ff8000000000000, the value pyarrow's null becomes in numpy). */
+enum { IMU_CSV_NUMBER = 0, IMU_CSV_FLAG = 1, IMU_CSV_NULLABLE = 2 };
+
 typedef struct imu_csv_columns {
   double *const *col;        /* n_fields pointers */
   const size_t *stride;      /* n_fields strides (in doubles, >= 1), or NULL */
@@ -39,8 +44,7 @@ typedef struct imu_csv_columns {
   size_t cap;                /* rows each column has room for */
   size_t int_field;          /* index of the field also read as int64, or SIZE_MAX */
   int64_t *ints;             /* cap entries when int_field < n_fields, else unused (may be NULL) */
-  const unsigned char *flag; /* n_fields: 1 for a read field that must be exactly 0 or 1 (a
-                                movement flag; read as 0.0 or 1.0), or NULL: none */
+  const unsigned char *kind; /* n_fields IMU_CSV_* kinds, or NULL: every field a number */
 } imu_csv_columns;
 
 /* What a parse read. all_int: every int_field value was an integer (no '.', no exponent) that
