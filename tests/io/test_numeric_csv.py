@@ -43,13 +43,20 @@ def _pyarrow(body: bytes, names: list[str] = NAMES, include: list[str] = INCLUDE
     )
 
 
+def _compiled(body: bytes, *args: Any, breaks: int | None = None, **kw: Any) -> Any:
+    """:func:`compiled_parse` of ``body`` with its line breaks counted here unless given."""
+    delimiter, names, include, types, *rest = args
+    count = body.count(b"\n") if breaks is None else breaks
+    return compiled_parse(body, delimiter, names, include, types, count, *rest, **kw)
+
+
 def _bits(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a).view(np.int64)
 
 
 def _assert_as_pyarrow(body: bytes, groups: tuple[tuple[str, ...], ...] = ()) -> None:
     want = _pyarrow(body)
-    got = compiled_parse(body, ",", NAMES, INCLUDE, TYPES, groups)
+    got = _compiled(body, ",", NAMES, INCLUDE, TYPES, groups)
     assert got is not None
     assert got.num_rows == want.num_rows
     for name in INCLUDE:
@@ -104,7 +111,7 @@ def test_random_bodies_have_pyarrows_bits(seed: int) -> None:
 
 def test_nanosecond_times_stay_exact_integers() -> None:
     body = b"1700000000123456789,1,2,3,x,4\n1700000000133456789,1,2,3,x,4\n"
-    got = compiled_parse(body, ",", NAMES, INCLUDE, TYPES)
+    got = _compiled(body, ",", NAMES, INCLUDE, TYPES)
     assert got is not None and got.table.schema.field("t").type == pa.int64()
     assert got.table.column("t").to_pylist() == [1700000000123456789, 1700000000133456789]
     _assert_as_pyarrow(body)
@@ -144,7 +151,7 @@ def test_integer_times_are_inferred_as_pyarrow_does(times: tuple[bytes, bytes]) 
 
 def test_mixed_integer_and_decimal_times_are_float64() -> None:
     body = b"0,1,2,3,x,4\n0.01,1,2,3,x,4\n2,1,2,3,x,4\n"
-    got = compiled_parse(body, ",", NAMES, INCLUDE, TYPES)
+    got = _compiled(body, ",", NAMES, INCLUDE, TYPES)
     assert got is not None and got.table.schema.field("t").type == pa.float64()
     _assert_as_pyarrow(body)
 
@@ -169,7 +176,7 @@ def test_mixed_integer_and_decimal_times_are_float64() -> None:
 )
 def test_other_rows_are_left_to_pyarrow(row: str) -> None:
     body = f"0,1,2,3,x,4\n{row}\n".encode()
-    assert compiled_parse(body, ",", NAMES, INCLUDE, TYPES) is None
+    assert _compiled(body, ",", NAMES, INCLUDE, TYPES) is None
 
 
 @pytest.mark.parametrize(
@@ -181,23 +188,21 @@ def test_nulls_in_a_group_are_pyarrows_nans(null: str) -> None:
     assert null in textread._NULLS
     body = f"0,1.5,{null},3,x,4\n1,{null},2,{null},x,5\n".encode()
     _assert_as_pyarrow(body, (GROUP,))
-    assert compiled_parse(body, ",", NAMES, INCLUDE, TYPES) is None  # no group: a single column
-    assert (
-        compiled_parse(f"0,1,2,3,x,{null}\n".encode(), ",", NAMES, INCLUDE, TYPES, (GROUP,)) is None
-    )
+    assert _compiled(body, ",", NAMES, INCLUDE, TYPES) is None  # no group: a single column
+    assert _compiled(f"0,1,2,3,x,{null}\n".encode(), ",", NAMES, INCLUDE, TYPES, (GROUP,)) is None
 
 
 def test_other_text_in_a_group_is_left_to_pyarrow() -> None:
     for cell in ("Nan", "none", " nan", "inf", "nan5"):
         body = f"0,1.5,{cell},3,x,4\n".encode()
-        assert compiled_parse(body, ",", NAMES, INCLUDE, TYPES, (GROUP,)) is None
+        assert _compiled(body, ",", NAMES, INCLUDE, TYPES, (GROUP,)) is None
 
 
 def test_movement_flags_are_pyarrows_strings() -> None:
     names, include = ["t", "ax", "movement"], ["t", "ax", "movement"]
     types = {"ax": pa.float64(), "movement": pa.string()}
     body = b"0,1.5,0\n1,2.5,1\n2,3.5,1\n"
-    got = compiled_parse(body, ",", names, include, types, flags=["movement"])
+    got = _compiled(body, ",", names, include, types, flags=["movement"])
     want = pacsv.read_csv(
         io.BytesIO(body),
         read_options=pacsv.ReadOptions(column_names=names),
@@ -205,23 +210,23 @@ def test_movement_flags_are_pyarrows_strings() -> None:
     )
     assert got is not None and got.table.equals(want)
     for other in (b"0,1.5,0\n1,2.5,1.0\n", b"0,1.5,true\n", b"0,1.5,01\n", b"0,1.5,\n"):
-        assert compiled_parse(other, ",", names, include, types, flags=["movement"]) is None
-    assert compiled_parse(body, ",", names, include, types) is None  # a string, not a flag
+        assert _compiled(other, ",", names, include, types, flags=["movement"]) is None
+    assert _compiled(body, ",", names, include, types) is None  # a string, not a flag
 
 
 def test_a_known_line_count_bounds_the_rows() -> None:
     body = b"0,1,2,3,x,4\n1,1,2,3,x,4\n2,1,2,3,x,4"
-    got = compiled_parse(body, ",", NAMES, INCLUDE, TYPES, breaks=2)
+    got = _compiled(body, ",", NAMES, INCLUDE, TYPES, breaks=2)
     assert got is not None and got.num_rows == 3
-    assert compiled_parse(body, ",", NAMES, INCLUDE, TYPES, breaks=1) is None  # a miscount
+    assert _compiled(body, ",", NAMES, INCLUDE, TYPES, breaks=1) is None  # a miscount
 
 
 def test_other_column_types_are_left_to_pyarrow() -> None:
     body = b"0,1,2,3,x,4\n"
-    assert compiled_parse(body, ",", NAMES, INCLUDE, {**TYPES, "temp": pa.string()}) is None
+    assert _compiled(body, ",", NAMES, INCLUDE, {**TYPES, "temp": pa.string()}) is None
     two_untyped = {c: t for c, t in TYPES.items() if c != "temp"}
-    assert compiled_parse(body, ",", NAMES, INCLUDE, two_untyped) is None
-    assert compiled_parse(body, ",,", NAMES, INCLUDE, TYPES) is None
+    assert _compiled(body, ",", NAMES, INCLUDE, two_untyped) is None
+    assert _compiled(body, ",,", NAMES, INCLUDE, TYPES) is None
 
 
 def test_binding_is_strict() -> None:
@@ -261,12 +266,11 @@ def _assert_logs_equal(a: ImuLog, b: ImuLog) -> None:
     assert dict(a.units) == dict(b.units) and dict(a.mapping) == dict(b.mapping)
 
 
-@pytest.mark.parametrize("sensor", ["mpu6050", "phone"])
-@pytest.mark.parametrize("chunk", [1 << 40, 32768])
-def test_loads_equal_pyarrows(monkeypatch: pytest.MonkeyPatch, sensor: str, chunk: int) -> None:
-    """A simulated log, whole and in chunks, plain and gzipped: the same arrays, warnings,
-    units and mapping with the compiled parse as with pyarrow alone."""
-    monkeypatch.setattr(stream, "CHUNK_BYTES", chunk)
+def _load_both(
+    monkeypatch: pytest.MonkeyPatch, raw: bytes, name: str
+) -> tuple[ImuLog, ImuLog, list[bool]]:
+    """``raw`` loaded with the compiled parse and with pyarrow alone, and for each chunk of the
+    first load whether the compiled parse read it."""
     read: list[bool] = []
 
     def counted(*args: Any, **kw: Any) -> Any:
@@ -275,13 +279,23 @@ def test_loads_equal_pyarrows(monkeypatch: pytest.MonkeyPatch, sensor: str, chun
         return out
 
     monkeypatch.setattr(textread, "compiled_parse", counted)
+    monkeypatch.setattr(numeric_csv, "ENABLED", False)
+    slow = load(raw, filename=name)
+    monkeypatch.setattr(numeric_csv, "ENABLED", True)
+    read.clear()
+    fast = load(raw, filename=name)
+    return fast, slow, read
+
+
+@pytest.mark.parametrize("sensor", ["mpu6050", "phone"])
+@pytest.mark.parametrize("chunk", [1 << 40, 32768])
+def test_loads_equal_pyarrows(monkeypatch: pytest.MonkeyPatch, sensor: str, chunk: int) -> None:
+    """A simulated log, whole and in chunks, plain and gzipped: the same arrays, warnings,
+    units and mapping with the compiled parse as with pyarrow alone."""
+    monkeypatch.setattr(stream, "CHUNK_BYTES", chunk)
     data = _log_csv(sensor)
     for raw, name in ((data, "x.csv"), (gzip.compress(data), "x.csv.gz")):
-        monkeypatch.setattr(numeric_csv, "ENABLED", False)
-        slow = load(raw, filename=name)
-        monkeypatch.setattr(numeric_csv, "ENABLED", True)
-        read.clear()
-        fast = load(raw, filename=name)
+        fast, slow, read = _load_both(monkeypatch, raw, name)
         assert read and all(read)  # every chunk the compiled parse's
         _assert_logs_equal(fast, slow)
 
@@ -296,20 +310,7 @@ def test_missing_reference_rows_load_as_pyarrows(monkeypatch: pytest.MonkeyPatch
         cells = lines[i].split(b",")
         cells[-5:-1] = [b"nan"] * 4
         lines[i] = b",".join(cells)
-    raw = b"\n".join(lines)
-    read: list[bool] = []
-
-    def counted(*args: Any, **kw: Any) -> Any:
-        out = compiled_parse(*args, **kw)
-        read.append(out is not None)
-        return out
-
-    monkeypatch.setattr(textread, "compiled_parse", counted)
-    monkeypatch.setattr(numeric_csv, "ENABLED", False)
-    slow = load(raw, filename="x.csv")
-    monkeypatch.setattr(numeric_csv, "ENABLED", True)
-    read.clear()
-    fast = load(raw, filename="x.csv")
+    fast, slow, read = _load_both(monkeypatch, b"\n".join(lines), "x.csv")
     assert read and all(read)
     assert fast.q_ref is not None and np.isnan(fast.q_ref).any()  # the gap kept as NaN
     _assert_logs_equal(fast, slow)

@@ -30,6 +30,7 @@ def run(quick: bool) -> list[BenchRow]:
     """One row: a chunk of 20,000 (quick) or 200,000 rows, the median of alternated parses."""
     from imulab.io import numeric_csv
     from imulab.io.channels import choose_columns
+    from imulab.io.formats.text import column_groups
     from imulab.io.textread import locate, parse_chunk
 
     rows = 20_000 if quick else 200_000
@@ -39,7 +40,7 @@ def run(quick: bool) -> list[BenchRow]:
     data = whole.data[whole.data_offset :]
     text = replace(whole, data=data, header_line=0, data_offset=0, line_offset=1)
     breaks = data.count(b"\n")
-    groups = [tuple(f"{s}_{a}" for a in "xyz") for s in ("acc", "gyr", "mag")]
+    groups = column_groups(whole, channels)  # the triads and the quaternion, as the loader's
     times: dict[bool, list[float]] = {True: [], False: []}
     out = {}
     enabled = numeric_csv.ENABLED

@@ -46,20 +46,15 @@ class Chunk:
     groups: dict[tuple[str, ...], np.ndarray] = field(default_factory=dict)
 
 
-def line_breaks(body: bytes | memoryview) -> int:
-    """LF bytes in ``body`` (numpy's count, without the GIL)."""
-    return int(np.count_nonzero(np.frombuffer(body, dtype=np.uint8) == 10))
-
-
 def compiled_parse(
     body: bytes | memoryview,
     delimiter: str,
     names: Sequence[str],
     include: Sequence[str],
     types: dict[str, pa.DataType],
+    breaks: int,
     groups: Sequence[tuple[str, ...]] = (),
     flags: Sequence[str] = (),
-    breaks: int | None = None,
     pool: pa.MemoryPool | None = None,
 ) -> Chunk | None:
     """The rows of ``body`` (data rows, no header, no quote character in the text) as pyarrow
@@ -68,8 +63,8 @@ def compiled_parse(
     numbers: int64 when every value is an integer that fits, float64 otherwise; the string
     columns of ``flags`` (a movement flag) hold exactly 0 or 1. The columns of each group of
     ``groups`` (all in ``include``) come as one (rows, k) array, a null token there NaN.
-    ``breaks``: the line breaks of the text ``body`` comes from, when the caller has counted
-    them (else counted here): the rows are at most one more. ``pool``: where the arrays live
+    ``breaks``: the line breaks of ``body`` or of the text it comes from (an upper bound: the
+    rows are at most one more). ``pool``: where the arrays live
     (numpy's memory without one).
 
     None when it does not apply (another type, more than one untyped column, a multi-byte
@@ -86,7 +81,7 @@ def compiled_parse(
         or any(types.get(c) != pa.string() for c in flags)
     ):
         return None
-    cap = (line_breaks(body) if breaks is None else breaks) + 1
+    cap = breaks + 1
     grouped = {c: (g, k) for g in groups for k, c in enumerate(g)}
     arrays = {g: _empty((cap, len(g)), np.float64, pool) for g in groups}
     single = {c: _empty((cap,), np.float64, pool) for c in include if c not in grouped}

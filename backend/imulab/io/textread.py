@@ -460,7 +460,9 @@ def parse_chunk(
         if not last or text.line_offset:
             return Chunk(pa.table({}), 0)
         raise no_data(text)
-    if max_rows is not None and _count_lines(body) > 2 * max_rows + 1000:
+    if breaks is None:  # (a chunk of a long file comes counted)
+        breaks = _count_lines(body)
+    if max_rows is not None and breaks > 2 * max_rows + 1000:
         raise InputError(f"{text.name}: more than {max_rows} rows (the limit)", status_code=413)
     names = unique(text.names)
     used = sorted(set(channels.values()))
@@ -475,7 +477,7 @@ def parse_chunk(
     if b'"' not in text.data:  # (a quoted field may hold a delimiter: pyarrow's to read)
         flags = [names[channels["movement"]]] if "movement" in channels else []
         chunk = compiled_parse(
-            body, delimiter, names, include, types, groups, flags, breaks, PARSE_POOL
+            body, delimiter, names, include, types, breaks, groups, flags, PARSE_POOL
         )
     if chunk is None:
         table = _parse_with_pyarrow(

@@ -76,7 +76,7 @@ def read_text_chunks(
     if text.decimal_comma:
         warnings.append("decimal commas read as decimal points")
     channels, units = choose_columns(text, mapping, warnings)
-    stacks = Stacks(_groups(text, channels), max_rows)
+    stacks = Stacks(column_groups(text, channels), max_rows)
     tables, lines = _parse_chunks(text, rest, channels, max_rows, warnings, stacks)
     found = replace(text, row_lines=lines)
     parsed = Parsed(_join(tables, found), stacks.finish())
@@ -100,7 +100,7 @@ def read_tables(
     text = locate(head, name, mapping)
     warnings: list[str] = list(text.notes)
     channels, units = choose_columns(text, mapping, warnings)
-    stacks = Stacks(_groups(text, channels), max_rows)
+    stacks = Stacks(column_groups(text, channels), max_rows)
     names = unique(text.names)
     used = sorted(set(channels.values()))
     kept: list[pa.Table] = []
@@ -137,7 +137,7 @@ def _as_parsed(column: Any, index: int, channels: dict[str, int]) -> Any:
     return column.cast(pa.float64())
 
 
-def _groups(text: Text, channels: dict[str, int]) -> list[tuple[str, ...]]:
+def column_groups(text: Text, channels: dict[str, int]) -> list[tuple[str, ...]]:
     """The columns of each sensor triad and of the quaternion as :func:`build` takes them,
     where no other channel reads them too."""
     names = unique(text.names)
