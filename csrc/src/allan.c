@@ -88,14 +88,40 @@ static size_t phase_four_blocks(const double *y, size_t n, size_t stride, double
 }
 
 #if defined(IMU_ALLAN_HAVE_AVX2)
-/* Transpose the 4 x 4 block of doubles held in the rows r[0..3] in place. */
-__attribute__((target("avx2,fma"))) static void transpose4(__m256d r[4]) {
-  __m256d u0 = _mm256_unpacklo_pd(r[0], r[1]), u1 = _mm256_unpackhi_pd(r[0], r[1]);
-  __m256d u2 = _mm256_unpacklo_pd(r[2], r[3]), u3 = _mm256_unpackhi_pd(r[2], r[3]);
-  r[0] = _mm256_permute2f128_pd(u0, u2, 0x20);
-  r[1] = _mm256_permute2f128_pd(u1, u3, 0x20);
-  r[2] = _mm256_permute2f128_pd(u0, u2, 0x31);
-  r[3] = _mm256_permute2f128_pd(u1, u3, 0x31);
+/* The 4 x 4 block of doubles at rows p, p + B, p + 2 B, p + 3 B (row l: four samples of block
+ * l), transposed: r[j] lane l is sample j of row l. Built from 128-bit halves and in-lane
+ * unpacks (a lane-crossing permute costs 8 micro-ops on some x86-64 CPUs). */
+__attribute__((target("avx2,fma"))) static void load_transposed(const double *p, size_t B,
+                                                                __m256d r[4]) {
+  __m256d t0 =
+      _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p)), _mm_loadu_pd(p + 2 * B), 1);
+  __m256d t1 =
+      _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p + B)), _mm_loadu_pd(p + 3 * B), 1);
+  __m256d t2 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p + 2)),
+                                    _mm_loadu_pd(p + 2 * B + 2), 1);
+  __m256d t3 = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(p + B + 2)),
+                                    _mm_loadu_pd(p + 3 * B + 2), 1);
+  r[0] = _mm256_unpacklo_pd(t0, t1);
+  r[1] = _mm256_unpackhi_pd(t0, t1);
+  r[2] = _mm256_unpacklo_pd(t2, t3);
+  r[3] = _mm256_unpackhi_pd(t2, t3);
+}
+
+/* The inverse of load_transposed: sample j of row l (lane l of r[j]) stored at p + l B + j. */
+__attribute__((target("avx2,fma"))) static void store_transposed(double *p, size_t B,
+                                                                 const __m256d r[4]) {
+  __m256d u0 = _mm256_unpacklo_pd(r[0], r[1]); /* row 0 samples 0, 1 | row 2 samples 0, 1 */
+  __m256d u1 = _mm256_unpackhi_pd(r[0], r[1]); /* row 1 | row 3 */
+  __m256d u2 = _mm256_unpacklo_pd(r[2], r[3]); /* row 0 samples 2, 3 | row 2 samples 2, 3 */
+  __m256d u3 = _mm256_unpackhi_pd(r[2], r[3]); /* row 1 | row 3 */
+  _mm_storeu_pd(p, _mm256_castpd256_pd128(u0));
+  _mm_storeu_pd(p + 2, _mm256_castpd256_pd128(u2));
+  _mm_storeu_pd(p + B, _mm256_castpd256_pd128(u1));
+  _mm_storeu_pd(p + B + 2, _mm256_castpd256_pd128(u3));
+  _mm_storeu_pd(p + 2 * B, _mm256_extractf128_pd(u0, 1));
+  _mm_storeu_pd(p + 2 * B + 2, _mm256_extractf128_pd(u2, 1));
+  _mm_storeu_pd(p + 3 * B, _mm256_extractf128_pd(u1, 1));
+  _mm_storeu_pd(p + 3 * B + 2, _mm256_extractf128_pd(u3, 1));
 }
 
 /* phase_four_blocks for contiguous samples (stride 1), sixteen blocks side by side: lane l of
@@ -119,20 +145,13 @@ phase_sixteen_blocks_avx2(const double *y, size_t n, double c, double *out_x, do
     for (size_t i = 0; i < B; i += 4) { /* o holds the locals for now */
       for (size_t g = 0; g < 4; ++g) {
         __m256d r[4];
-        for (size_t l = 0; l < 4; ++l) {
-          r[l] = _mm256_loadu_pd(y0 + (4 * g + l) * B + i);
-        }
-        transpose4(r); /* r[j] lane l: sample i + j of block 4 g + l */
+        load_transposed(y0 + 4 * g * B + i, B, r); /* r[j] lane l: sample i + j of block 4 g + l */
         for (int j = 0; j < 4; ++j) {
           acc[g] = _mm256_add_pd(acc[g], _mm256_sub_pd(r[j], vc));
           r[j] = acc[g];
         }
-        if (o == NULL) {
-          continue;
-        }
-        transpose4(r);
-        for (size_t l = 0; l < 4; ++l) {
-          _mm256_storeu_pd(o + (4 * g + l) * B + i, r[l]);
+        if (o != NULL) {
+          store_transposed(o + 4 * g * B + i, B, r);
         }
       }
     }
