@@ -326,3 +326,23 @@ def test_header_columns_is_the_loaders_reader_on_the_head(tmp_path) -> None:
     zipped = tmp_path / "x.zip"
     zipped.write_bytes(b"PK\x03\x04" + b"\0" * 100)
     assert header_columns(zipped) == []
+
+
+@pytest.mark.parametrize("cell", ['"2"', "NA", "nan", "null"])
+def test_headerless_rows_with_a_quoted_number_or_a_null_are_refused_with_the_hint(cell) -> None:
+    """A cell the number test accepts but float() does not (quotes, null tokens) used to escape
+    as a ValueError (found by the property test on ``0.0 0.0 "2"``)."""
+    body = f"0.0 0.0 {cell}\n1.0 2.0 3.0\n".encode()
+    with pytest.raises(InputError, match="not a known headerless layout.*--columns"):
+        load(body, filename="gen.csv")
+
+
+def test_headerless_raw_dump_with_quoted_numbers_is_read() -> None:
+    t, acc, gyr = _rocking(300)
+    lines = [
+        ",".join(f'"{v:.9g}"' for v in (ts, *a, *g)) for ts, a, g in zip(t, acc, gyr, strict=True)
+    ]
+    log = load(("\n".join(lines) + "\n").encode(), filename="dump.csv")
+    assert_allclose(log.t, t, atol=1e-9)
+    assert_allclose(log.acc, acc, rtol=1e-8)
+    assert_allclose(log.gyr, gyr, rtol=1e-8)

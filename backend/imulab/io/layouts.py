@@ -21,7 +21,7 @@ import numpy as np
 
 from imulab.core.units import GRAVITY
 from imulab.errors import InputError
-from imulab.io.textread import decode, is_number, sniff, split
+from imulab.io.textread import cell_value, decode, is_number, sniff, split
 
 #: Android sensor type ids the streaming apps write before each triad.
 ANDROID_IDS = {3: "acc", 4: "gyr", 5: "mag"}
@@ -103,7 +103,9 @@ def _numbers(cells: list[list[str]], decimal_comma: bool) -> np.ndarray | None:
     flat = [c.replace(",", ".") if decimal_comma else c for r in cells for c in r]
     if not all(is_number(c) and c != "" for c in flat):
         return None
-    return np.array([float(c) for c in flat]).reshape(len(cells), width)
+    # is_number takes quoted numbers and null tokens ("2", NA); a null is NaN here
+    values = [cell_value(c) for c in flat]
+    return np.array(values).reshape(len(cells), width)
 
 
 def _android(v: np.ndarray) -> tuple[list[str], str] | None:

@@ -10,6 +10,7 @@ of the file (1-based).
 from __future__ import annotations
 
 import csv
+import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -119,6 +120,12 @@ def is_number(cell: str) -> bool:
     except ValueError:
         return False
     return True
+
+
+def cell_value(cell: str) -> float:
+    """The number of a cell that :func:`is_number` accepts: quotes stripped, a null token NaN."""
+    cell = cell.strip().strip('"')
+    return math.nan if cell in _NULLS else float(cell)
 
 
 def numeric_row(cells: list[str], decimal_comma: bool) -> bool:
