@@ -160,7 +160,16 @@ def test_comments_blank_lines_and_integer_time(monkeypatch: pytest.MonkeyPatch) 
 
 @pytest.mark.parametrize(
     "damage",
-    ["nan", "backwards", "fields", "incomplete_last", "quaternion", "text_time"],
+    [
+        "nan",
+        "backwards",
+        "fields",
+        "incomplete_last",
+        "quaternion",
+        "text_time",
+        "not_utf8",
+        "not_utf8_extra_field",
+    ],
 )
 def test_a_fault_late_in_the_file_gets_the_same_message(
     monkeypatch: pytest.MonkeyPatch, damage: str
@@ -178,6 +187,10 @@ def test_a_fault_late_in_the_file_gets_the_same_message(
         cells[10] = b"3.0"
     elif damage == "text_time":
         cells[0] = b"noon"
+    elif damage == "not_utf8":  # a corrupted byte (an SD card's), in a sensor cell
+        cells[3] = cells[3][:3] + b"\xdd" + cells[3][3:]
+    elif damage == "not_utf8_extra_field":  # pyarrow cannot even show this row
+        cells.append(b"\xfb")
     if damage == "incomplete_last":
         while not lines[-1]:
             lines.pop()
@@ -189,6 +202,8 @@ def test_a_fault_late_in_the_file_gets_the_same_message(
     _assert_same(whole, chunked)
     if damage != "incomplete_last":
         assert isinstance(chunked, str) and f"line {k + 1}" in chunked, chunked
+    if damage.startswith("not_utf8"):
+        assert "bytes that are not text" in chunked, chunked
 
 
 def test_the_first_of_two_faulty_chunks_is_the_one_named(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -9,6 +9,7 @@ of the file (1-based).
 
 from __future__ import annotations
 
+import codecs
 import csv
 import math
 import re
@@ -666,6 +667,25 @@ def _first_long_line(text: Text, limit: int) -> int:
     return first + text.line_offset
 
 
+def _not_text(text: Text) -> InputError | None:
+    """The InputError naming the first data line of ``text`` with bytes that are not UTF-8 (a
+    corrupted card or a binary file: pyarrow reads such a cell as no number and no string, and
+    cannot show such a row), or None when all its data rows are UTF-8."""
+    data = text.data
+    try:
+        codecs.decode(memoryview(data)[text.data_offset :], "utf-8")
+    except UnicodeDecodeError as exc:
+        at = text.data_offset + exc.start
+        start = data.rfind(b"\n", 0, at) + 1
+        line = data.count(b"\n", 0, at) + 1 + text.line_offset
+        return InputError(
+            f"{text.name}: line {line} holds bytes that are not text (0x{data[at]:02x} at "
+            f"character {at - start + 1}): a corrupted or binary file? (a log's rows are text: "
+            "numbers and delimiters)"
+        )
+    return None
+
+
 def text_error(
     text: Text, body: bytes | memoryview, names: list[str], include: list[str]
 ) -> InputError:
@@ -682,13 +702,15 @@ def text_error(
                 include_columns=include, column_types=dict.fromkeys(include, pa.string())
             ),
         )
-    except pa.ArrowInvalid as exc:  # pragma: no cover - a string read does not fail on values
+    except pa.ArrowInvalid as exc:  # bytes that are not UTF-8, or a row longer than a block
         if "straddl" in str(exc):  # pyarrow: a row longer than a parse block
             return InputError(
                 f"{text.name}: line {_first_long_line(text, _BLOCK_BYTES)} is longer than "
                 f"{_BLOCK_BYTES >> 20} MiB, the line length limit (a log line holds a few numbers)"
             )
-        return InputError(f"{text.name}: cannot be parsed as CSV ({str(exc).splitlines()[0]})")
+        return _not_text(text) or InputError(
+            f"{text.name}: cannot be parsed as CSV ({str(exc).splitlines()[0]})"
+        )
     best: tuple[int, str, str] | None = None
     for column in include:
         ok = pc.match_substring_regex(table.column(column), _NUMBER_RE)
