@@ -213,14 +213,20 @@ function askDelete(btn) {
   btn.classList.add("confirming");
   btn.textContent = "delete?";
   btn.setAttribute("aria-label", `confirm ${name}: press again to delete`);
+  // One reset ends this ask whatever ends it (Escape, blur, the timer): its listeners go with
+  // it, so a later ask is not reset by this one's, and a key other than Escape does not use up
+  // the Escape listener.
+  const asking = new AbortController();
   const reset = () => {
+    asking.abort();
+    clearTimeout(timer);
     btn.classList.remove("confirming");
     btn.textContent = "×";
     btn.setAttribute("aria-label", name);
   };
   const timer = setTimeout(reset, 6000);
-  btn.addEventListener("blur", () => { clearTimeout(timer); reset(); }, { once: true });
-  btn.addEventListener("keydown", (ev) => { if (ev.key === "Escape") { clearTimeout(timer); reset(); } }, { once: true });
+  btn.addEventListener("blur", reset, { signal: asking.signal });
+  btn.addEventListener("keydown", (ev) => { if (ev.key === "Escape") reset(); }, { signal: asking.signal });
 }
 
 /**

@@ -289,13 +289,19 @@ def test_delete_asks_for_confirmation(page) -> None:
     page.wait_for_timeout(300)
     assert page.locator('[data-testid="dataset-list"] li').count() == before  # only asked
     assert "confirm" in (button.get_attribute("aria-label") or "")
+    button.press("Shift")  # another key first: Escape must still cancel
+    assert "confirming" in (button.get_attribute("class") or "")
     button.press("Escape")
     assert button.text_content() == "×"
-    button.click()
-    assert "confirming" in (button.get_attribute("class") or "")  # asked again
-    # The confirming click as a DOM event, at once: a second mouse click waits for the page to
-    # be stable and hit-testable, which on a loaded machine took 8.3 s after the first (the
-    # ask expires after 6 s); the handler is the same either way.
+    # The next two clicks as DOM events: a mouse click waits for the page to be stable and
+    # hit-testable, which on a loaded machine took 8.3 s after the first (the ask expires after
+    # 6 s), and once missed the button (the class was still "delete" after it); the handler is
+    # the same either way.
+    button.dispatch_event("click")
+    selector = f'[data-testid="dataset-list"] button.delete[data-id="{target}"]'
+    page.wait_for_function(  # asked again
+        f"document.querySelector('{selector}').classList.contains('confirming')", timeout=5000
+    )
     button.dispatch_event("click")
     page.wait_for_function(
         f"document.querySelectorAll('[data-testid=\"dataset-list\"] li').length === {before - 1}",
