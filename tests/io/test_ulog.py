@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 import sys
 from pathlib import Path
 from typing import Any
@@ -142,6 +143,24 @@ def test_cut_mid_message(written: Path, tmp_path: Path) -> None:
     cut.write_bytes(data[: len(data) - 7])
     with pytest.raises(InputError, match=r"cut\.ulg: the log is cut mid-message at byte \d+"):
         load(cut)
+
+
+def test_damage_pyulog_prints_is_a_warning_not_output(
+    written: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A data record of an id without a subscription (a damaged log): pyulog skips it and
+    prints a warning to stdout; the reader keeps stdout clean (a --json output stays JSON) and
+    says it in the log's warnings."""
+    orphans = [struct.pack("<HBH", 6, ord("D"), i) + bytes(4) for i in (999, 998, 999)]
+    damaged = tmp_path / "damaged.ulg"
+    damaged.write_bytes(written.read_bytes() + b"".join(orphans))
+    log = load(damaged)
+    assert capsys.readouterr().out == ""
+    assert log.n == load(written).n
+    assert any(
+        "the ULog is damaged (records of 2 unknown stream ids skipped)" in w for w in log.warnings
+    ), log.warnings
+    assert not any("damaged" in w for w in load(written).warnings)
 
 
 def test_not_a_ulog_and_no_imu(sim: Any, tmp_path: Path) -> None:

@@ -28,6 +28,8 @@ in :func:`check_complete` finds it; pyulog alone would silently stop there).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import mmap
 import struct
 from dataclasses import dataclass
@@ -121,12 +123,34 @@ def check_complete(path: Path, name: str) -> None:
         )
 
 
-def _open(path: Path, name: str) -> ULog:
+def _open(path: Path, name: str) -> tuple[ULog, list[str]]:
+    """The parsed ULog and what pyulog said of damage in it, as warnings. pyulog prints its
+    warnings (an id without a subscription, "File corruption detected") to stdout, where they
+    would mix with a command's output (``--json``) and reach no user: they are taken here."""
     check_complete(path, name)
+    said = io.StringIO()
     try:
-        return ULog(str(path), list(MESSAGES), disable_str_exceptions=True)
+        with contextlib.redirect_stdout(said):
+            ulog = ULog(str(path), list(MESSAGES), disable_str_exceptions=True)
     except (ULogException, struct.error, ValueError, IndexError, KeyError, OSError) as exc:
         raise InputError(f"{name}: not a readable ULog ({exc})") from None
+    return ulog, _damage_warnings(said.getvalue())
+
+
+def _damage_warnings(printed: str) -> list[str]:
+    """One warning for pyulog's printed complaints about damaged data (none: no warning)."""
+    lines = printed.splitlines()
+    orphans = sum("no subscription found" in line for line in lines)
+    corrupt = sum("corruption" in line.lower() for line in lines)
+    if not orphans and not corrupt:
+        return []
+    parts = [f"{corrupt} damaged stretches skipped"] if corrupt else []
+    if orphans:  # (pyulog says it once an id)
+        parts.append(f"records of {orphans} unknown stream ids skipped")
+    return [
+        f"the ULog is damaged ({', '.join(parts)}): the samples read are those the reader could "
+        "place; check the log's gaps"
+    ]
 
 
 def _datasets(ulog: ULog) -> dict[str, Any]:
@@ -252,7 +276,8 @@ def read_streams(path: Path, options: LoadOptions = DEFAULTS) -> ULogStreams:
     """
     path = Path(path)
     name = options.filename or path.name
-    datasets = _datasets(_open(path, name))
+    ulog, damage = _open(path, name)
+    datasets = _datasets(ulog)
     chosen = choose_streams(datasets, options.topics, name)
     imu_name = str(chosen["imu"])
     t_us, gyr, acc, n_dropped = _imu(datasets, imu_name, name)
@@ -264,7 +289,7 @@ def read_streams(path: Path, options: LoadOptions = DEFAULTS) -> ULogStreams:
         )
     mag = _mag(datasets, chosen["mag"]) if chosen["mag"] else None
     att = _attitude(datasets, chosen["attitude"]) if chosen["attitude"] else None
-    log = _build(name, imu_name, t_us, gyr, acc, mag, att, int(n_dropped))
+    log = _build(name, imu_name, t_us, gyr, acc, mag, att, int(n_dropped), damage)
     return ULogStreams(imu_name, t_us, mag, att, log)
 
 
@@ -277,8 +302,9 @@ def _build(
     mag: Stream | None,
     att: Stream | None,
     n_dropped: int,
+    damage: list[str],
 ) -> ImuLog:
-    warnings = ["PX4 FRD body / NED earth converted to FLU / ENU"]
+    warnings = ["PX4 FRD body / NED earth converted to FLU / ENU", *damage]
     if n_dropped:
         warnings.append(f"{imu_name}: {n_dropped} samples with a non-increasing timestamp dropped")
     units = {"t": "us", "acc": "m/s^2", "gyr": "rad/s"}
@@ -329,7 +355,7 @@ def streams(path: Path, options: LoadOptions = DEFAULTS) -> list[StreamInfo]:
     """Every IMU-like stream with its sample count, mean rate and whether it is chosen."""
     path = Path(path)
     name = options.filename or path.name
-    datasets = _datasets(_open(path, name))
+    datasets = _datasets(_open(path, name)[0])
     kinds = _stream_names(datasets)
     chosen = set(choose_streams(datasets, options.topics, name).values())
     out = []
