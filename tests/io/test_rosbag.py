@@ -331,3 +331,52 @@ def test_magnetometer_matched_by_frame_id(sim: Any, tmp_path: Path) -> None:
     assert log.mapping["imu_topic"] == "/xsens/imu" and log.mapping["mag_topic"] == "/magnetic"
     other = load(path, topics=["/bosch/imu"])
     assert other.mag is None  # a different frame: not this device's magnetometer
+
+
+def _damaged_copies(data: bytes, count: int, seed: int) -> list[bytes]:
+    """``count`` damaged copies of ``data``: random bytes overwritten, a cut, a stretch removed
+    or repeated (what a failing card or an interrupted copy does to a file)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        b = bytearray(data)
+        op = int(rng.integers(0, 4))
+        i = int(rng.integers(0, len(b)))
+        if op == 0:
+            for k in rng.integers(0, len(b), int(rng.integers(1, 30))):
+                b[int(k)] = int(rng.integers(0, 256))
+        elif op == 1:
+            b = b[:i]
+        elif op == 2:
+            b = b[:i] + b[i + int(rng.integers(1, 5000)) :]
+        else:
+            j = min(len(b), i + int(rng.integers(1, 2000)))
+            b = b[:j] + b[i:j] + b[j:]
+        out.append(bytes(b))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("kind", "compression"), [("rosbag1", None), ("rosbag1", "lz4"), ("mcap", None)]
+)
+def test_a_damaged_bag_is_read_or_refused_with_its_name(
+    tmp_path: Path, kind: str, compression: str | None
+) -> None:
+    """Damaged copies of a bag load or raise an InputError of one line, never another
+    exception (rosbags' assertions, lz4's RuntimeError and a corrupted length's MemoryError or
+    OverflowError escaped before)."""
+    log = simulate(duration=2.0, rate=100.0, profile="slow-rotation", sensor="mpu6050", seed=1).log
+    topics = [
+        Topic("/imu/data", rb.IMU_TYPE, bagfiles.imu_messages(log.t, log.gyr, log.acc, log.q_ref)),
+        Topic("/imu/mag", rb.MAG_TYPE, bagfiles.mag_messages(log.t, log.mag * 1e-6)),
+    ]
+    path = bagfiles.write_bag(tmp_path / f"seed_{kind}", kind, topics, compression=compression)
+    name = "damaged.bag" if kind == "rosbag1" else "damaged.mcap"
+    refused = 0
+    for data in _damaged_copies(path.read_bytes(), 80, seed=3):
+        try:
+            load(data, filename=name)
+        except InputError as exc:
+            assert str(exc) and "\n" not in str(exc), exc
+            refused += 1
+    assert refused > 0

@@ -80,6 +80,33 @@ _ERRORS = (
     ValueError,
     OSError,
 )
+
+
+def _said(exc: BaseException) -> str:
+    """What a reader's exception says, on one line of at most 200 characters (rosbags quotes
+    whole message definitions in some messages)."""
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
+#: What a damaged bag raises from inside the readers besides _ERRORS: rosbags' assertions on a
+#: record, the lz4 frame errors, and a corrupted length (an allocation far past the file).
+_DAMAGE = (*_ERRORS, AssertionError, RuntimeError, MemoryError, OverflowError)
+
+
+@contextmanager
+def _readable(name: str) -> Iterator[None]:
+    """Turn a reader's failure on a damaged bag into an InputError naming the file (the
+    InputErrors raised inside pass unchanged)."""
+    try:
+        yield
+    except InputError:
+        raise
+    except _DAMAGE as exc:
+        detail = f"{type(exc).__name__}: {_said(exc)}"
+        raise InputError(f"{name}: the bag is damaged and cannot be read ({detail})") from None
+
+
 # Number of float64 fields after the header, per message type, and their column ranges.
 _N_DOUBLES = {IMU_TYPE: 37, MAG_TYPE: 12}
 _IMU_COLUMNS = {"q_xyzw": (0, 4), "q_cov0": (4, 5), "gyr": (13, 16), "acc": (25, 28)}
@@ -222,7 +249,7 @@ def _unzip_bag(path: Path, into: Path) -> Path:
                     with zf.open(m) as src, target.open("wb") as dst:
                         dst.write(src.read())
     except (zipfile.BadZipFile, OSError, EOFError) as exc:
-        raise InputError(f"{path.name}: the zip cannot be read ({exc})") from None
+        raise InputError(f"{path.name}: the zip cannot be read ({_said(exc)})") from None
     return into
 
 
@@ -235,7 +262,7 @@ def open_bag(path: Path, name: str) -> Iterator[AnyReader]:
         reader.open()
     except (KeyError, TypesysError) as exc:
         raise InputError(
-            f"{name}: a message definition in the bag cannot be used (unknown type {exc})"
+            f"{name}: a message definition in the bag cannot be used (unknown type {_said(exc)})"
         ) from None
     except _ERRORS as exc:
         raise InputError(_explain(name, exc, path)) from None
@@ -247,7 +274,7 @@ def open_bag(path: Path, name: str) -> Iterator[AnyReader]:
 
 def _explain(name: str, exc: BaseException, path: Path) -> str:
     """One line saying what is wrong with the bag (temporary paths replaced by the name)."""
-    text = " ".join(str(a) for a in exc.args) or type(exc).__name__
+    text = _said(exc) or type(exc).__name__
     for shown in (str(path), str(path.parent)):
         text = text.replace(shown, name)
     if "not indexed" in text:
@@ -517,7 +544,9 @@ def _slow_decode(
         try:
             msg = reader.deserialize(raw, msgtype)
         except (AnyReaderError, *_ERRORS) as exc:
-            raise InputError(f"{topic}: message {first + i} cannot be decoded ({exc})") from None
+            raise InputError(
+                f"{topic}: message {first + i} cannot be decoded ({_said(exc)})"
+            ) from None
         for key, value in _fields(msg, msgtype).items():
             rows.setdefault(key, []).append(value)
     return {
@@ -584,7 +613,7 @@ def read_topic(
     try:
         indexed = _ros1_indexed(reader, conns, progress, done, total)
     except _ERRORS as exc:
-        raise InputError(f"{topic}: the bag's chunks cannot be read ({exc})") from None
+        raise InputError(f"{topic}: the bag's chunks cannot be read ({_said(exc)})") from None
     if indexed is not None:
         values, receive_ns = indexed
         if progress is not None:
@@ -612,7 +641,7 @@ def read_topic(
                     progress(done + n_read, total)
     except _ERRORS as exc:
         raise InputError(
-            f"{topic}: the bag ends or breaks after {n_read + len(raws)} messages ({exc})"
+            f"{topic}: the bag ends or breaks after {n_read + len(raws)} messages ({_said(exc)})"
         ) from None
     if raws:
         frame_id = frame_id or _frame_id(reader, raws[0], msgtype)
@@ -761,7 +790,7 @@ def read_streams(
     path = Path(path)
     name = options.filename or path.name
     kind = bag_kind(path) or "ros2"
-    with bag_path(path) as opened, open_bag(opened, name) as reader:
+    with _readable(name), bag_path(path) as opened, open_bag(opened, name) as reader:
         topics = _topics(reader)
         frame_of = _frame_lookup(reader, topics)
         imu_topic, mag_topic, notes = choose_topics(topics, options.topics, name, frame_of)
@@ -800,7 +829,7 @@ def streams(path: Path, options: LoadOptions = DEFAULTS) -> list[StreamInfo]:
     """
     path = Path(path)
     name = options.filename or path.name
-    with bag_path(path) as opened, open_bag(opened, name) as reader:
+    with _readable(name), bag_path(path) as opened, open_bag(opened, name) as reader:
         topics = _topics(reader)
         imu_like = {t: c for t, c in topics.items() if _kind_of(c[0].msgtype) != "other"}
         if not imu_like:
@@ -851,7 +880,9 @@ def _receive_spans(reader: AnyReader, conns: list[Connection]) -> dict[str, tupl
             span[1] = max(span[1], timestamp)
             span[2] += 1
     except _ERRORS as exc:
-        raise InputError(f"the bag ends or breaks while listing its topics ({exc})") from None
+        raise InputError(
+            f"the bag ends or breaks while listing its topics ({_said(exc)})"
+        ) from None
     return {t: (a, b, c) for t, (a, b, c) in spans.items()}
 
 
