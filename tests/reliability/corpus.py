@@ -49,6 +49,15 @@ class Case:
     forbid: tuple[str, ...] = field(default=())  # it holds none of these, nor of INTERNALS
 
 
+def _corrupt_byte(text: str, line: int) -> bytes:
+    """``text`` with a 0xdd byte in the fifth field of its 0-based line ``line``."""
+    lines = text.encode().split(b"\n")
+    cells = lines[line].split(b",")
+    cells[4] = cells[4][:2] + b"\xdd" + cells[4][2:]
+    lines[line] = b",".join(cells)
+    return b"\n".join(lines)
+
+
 def _rows(n: int = 200, fs: float = 100.0, seed: int = 0) -> np.ndarray:
     """(n, 7) a valid static log: t, acc (m/s^2), gyr (rad/s)."""
     rng = np.random.default_rng(seed)
@@ -412,5 +421,21 @@ def cases(bomb_bytes: int = 64 << 20) -> list[Case]:
             ("\n".join(valid.splitlines() + valid.splitlines()) + "\n").encode(),
             "reject",
             ("'t'", "line 202"),
+        ),
+        Case(
+            "corrupt-byte",
+            "a byte that is not UTF-8 text in gyr_x, data row 41 (a failing card)",
+            "card.csv",
+            _corrupt_byte(valid, 41),
+            "reject",
+            ("line 42", "not text"),
+        ),
+        Case(
+            "quoted-headerless",
+            "no header, a quoted number in the first row",
+            "q.csv",
+            b'0.0 0.0 "2"\n1.0 2.0 3.0\n',
+            "reject",
+            ("no header", "--columns"),
         ),
     ]
