@@ -228,6 +228,32 @@ def test_cli_parquet_single_channel_rate_sources_and_messages(
     np.testing.assert_allclose(np.array(doc["sensors"]["gyr"]["adev"]).T, want, rtol=1e-12)
 
 
+def test_cli_parquet_with_a_damaged_page_names_the_column(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A data page overwritten (a failing disk) past the first row group: the streamed read
+    stops with exit 2 and one line naming the column and the rows read before the failing batch,
+    not pyarrow's OSError (a traceback before)."""
+    from imulab.cli import main
+
+    y = static_signal(20_000, 1, seed=5)[:, 0] - 9.81
+    path = tmp_path / "damaged.parquet"
+    pq.write_table(
+        pa.table({"gyr_x": y}).replace_schema_metadata({"rate": "100"}),
+        path,
+        row_group_size=5_000,
+        compression="none",
+    )
+    page = pq.ParquetFile(path).metadata.row_group(2).column(0).data_page_offset
+    data = bytearray(path.read_bytes())
+    data[page : page + 16] = b"\xff" * 16  # the page header
+    path.write_bytes(bytes(data))
+    assert main(["allan", str(path), "--json"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "column gyr_x cannot be read after row " in err and "damaged" in err, err
+    assert "\n" not in err and "Traceback" not in err
+
+
 def test_parquet_without_progress_equals_in_memory(tmp_path: Path) -> None:
     y = static_signal(5_000, 1, seed=4)[:, 0]
     path = tmp_path / "p.parquet"

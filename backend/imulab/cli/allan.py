@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from imulab.cli.loadopts import add_load_options, load_log, mapping_from_args
@@ -209,13 +210,28 @@ def _open(path: Path) -> pq.ParquetFile:
 
 
 def _batches(path: Path, column: str) -> Iterator[np.ndarray]:
-    """The float64 values of one column, BATCH_ROWS at a time (only that column is read)."""
+    """The float64 values of one column, BATCH_ROWS at a time (only that column is read);
+    InputError naming the column and where, if a page of it is damaged or not numbers."""
     pf = _open(path)
-    for batch in pf.iter_batches(batch_size=BATCH_ROWS, columns=[column], use_threads=False):
-        col = batch.column(0)
+    batches = pf.iter_batches(batch_size=BATCH_ROWS, columns=[column], use_threads=False)
+    done = 0
+    while True:
+        try:
+            batch = next(batches, None)
+            if batch is None:
+                return
+            col = batch.column(0)
+            values = np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+        except (OSError, ValueError, TypeError, pa.ArrowException) as exc:
+            said = " ".join(str(exc).split())[:200]
+            raise InputError(
+                f"{path}: column {column} cannot be read after row {done:,} ({said}): the file "
+                "is damaged or the column is not numbers"
+            ) from None
         if col.null_count:
             raise InputError(f"{path}: column {column} has {col.null_count} missing values")
-        yield np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+        done += values.size
+        yield values
 
 
 def _rate_from_t(path: Path, pf: pq.ParquetFile, n: int) -> float:
