@@ -37,3 +37,12 @@ class MissingDependency(InputError):
         super().__init__(f"{feature} needs the {package} package: {how}")
         self.package = package
         self.extra = extra
+
+
+def one_line(exc: BaseException, limit: int | None = None) -> str:
+    """What ``exc`` says on one line (a library's message may span many: pyarrow ends some in a
+    line break, rosbags quotes whole message definitions), cut to ``limit`` characters."""
+    text = " ".join(str(exc).split())
+    if limit is not None and len(text) > limit:
+        return text[: limit - 3] + "..."
+    return text

@@ -283,22 +283,26 @@ static const null_token null_tokens[] = {{"nan", 3},  {"NaN", 3},  {"NAN", 3}, {
 #define IMU_CSV_COLD
 #endif
 
-/* 1 when the field at s[p] is empty or one of the null tokens, whole. */
-IMU_CSV_COLD static int is_null(const char *s, size_t len, size_t p, char delimiter) {
-  size_t end = p;
-  while (end < len && !field_end(s[end], delimiter)) {
-    ++end;
+/* 1 when the field at s[p] is empty or one of the null tokens, whole; *end: where it ends. */
+IMU_CSV_COLD static int is_null(const char *s, size_t len, size_t p, char delimiter, size_t *end) {
+  size_t e = p;
+  while (e < len && !field_end(s[e], delimiter)) {
+    ++e;
   }
-  size_t n = end - p;
+  *end = e;
+  size_t n = e - p;
   if (n == 0) {
     return 1;
   }
   for (size_t i = 0; i < sizeof null_tokens / sizeof null_tokens[0]; ++i) {
+    if (null_tokens[i].len != n) {
+      continue;
+    }
     size_t k = 0;
-    while (k < n && null_tokens[i].len == n && null_tokens[i].text[k] == s[p + k]) {
+    while (k < n && null_tokens[i].text[k] == s[p + k]) {
       ++k;
     }
-    if (k == n && null_tokens[i].len == n) {
+    if (k == n) {
       return 1;
     }
   }
@@ -349,10 +353,8 @@ static int read_row(const char *s, size_t len, char delimiter, const imu_csv_col
       x.value = s[p++] == '1' ? 1.0 : 0.0;
       x.is_int = 0;
     } else if (!read_number(s, len, &p, &x) || (p < len && !field_end(s[p], delimiter))) {
-      if (kind != IMU_CSV_NULLABLE || !is_null(s, len, start, delimiter)) {
+      if (kind != IMU_CSV_NULLABLE || !is_null(s, len, start, delimiter, &p)) {
         return 0;
-      }
-      for (p = start; p < len && !field_end(s[p], delimiter); ++p) {
       }
       x.value = quiet_nan(); /* a null */
       x.is_int = 0;

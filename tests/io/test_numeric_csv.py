@@ -179,9 +179,7 @@ def test_other_rows_are_left_to_pyarrow(row: str) -> None:
     assert _compiled(body, ",", NAMES, INCLUDE, TYPES) is None
 
 
-@pytest.mark.parametrize(
-    "null", ["", "nan", "NaN", "NAN", "-nan", "-NaN", "NA", "N/A", "n/a", "null", "NULL", "None"]
-)
+@pytest.mark.parametrize("null", textread._NULLS)  # the loader's list: csvnum.c's must match it
 def test_nulls_in_a_group_are_pyarrows_nans(null: str) -> None:
     """A null token in a triad's column: NaN, the bits pyarrow's null becomes in numpy; a null
     outside a group, or a group's non-null text that is not a number, is pyarrow's."""

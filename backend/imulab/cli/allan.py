@@ -34,7 +34,7 @@ from imulab.core.jsonable import finite_or_none
 from imulab.core.kalibr import kalibr_yaml
 from imulab.core.noise import arw_deg_per_sqrt_h, bias_deg_per_h, fit_noise
 from imulab.core.noise_floor import motion_note
-from imulab.errors import InputError
+from imulab.errors import InputError, one_line
 
 #: Sensors analysed, with the SI unit of their samples.
 SENSOR_UNITS = {"acc": "m/s^2", "gyr": "rad/s"}
@@ -213,25 +213,22 @@ def _batches(path: Path, column: str) -> Iterator[np.ndarray]:
     """The float64 values of one column, BATCH_ROWS at a time (only that column is read);
     InputError naming the column and where, if a page of it is damaged or not numbers."""
     pf = _open(path)
-    batches = pf.iter_batches(batch_size=BATCH_ROWS, columns=[column], use_threads=False)
     done = 0
-    while True:
-        try:
-            batch = next(batches, None)
-            if batch is None:
-                return
+    try:
+        for batch in pf.iter_batches(batch_size=BATCH_ROWS, columns=[column], use_threads=False):
             col = batch.column(0)
+            if col.null_count:
+                raise InputError(f"{path}: column {column} has {col.null_count} missing values")
             values = np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
-        except (OSError, ValueError, TypeError, pa.ArrowException) as exc:
-            said = " ".join(str(exc).split())[:200]
-            raise InputError(
-                f"{path}: column {column} cannot be read after row {done:,} ({said}): the file "
-                "is damaged or the column is not numbers"
-            ) from None
-        if col.null_count:
-            raise InputError(f"{path}: column {column} has {col.null_count} missing values")
-        done += values.size
-        yield values
+            yield values
+            done += values.size
+    except InputError:
+        raise
+    except (OSError, ValueError, TypeError, pa.ArrowException) as exc:
+        raise InputError(
+            f"{path}: column {column} cannot be read after row {done:,} ({one_line(exc, 200)}): "
+            "the file is damaged or the column is not numbers"
+        ) from None
 
 
 def _rate_from_t(path: Path, pf: pq.ParquetFile, n: int) -> float:

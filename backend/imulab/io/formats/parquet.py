@@ -26,7 +26,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from imulab.core.log import ImuLog
-from imulab.errors import InputError
+from imulab.errors import InputError, one_line
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.stream import Prefetch
 
@@ -38,11 +38,6 @@ BATCH_ROWS = 1 << 16
 HEAD_ROWS = 1000
 
 
-def _one_line(exc: BaseException) -> str:
-    """pyarrow's message on one line (some end in a line break)."""
-    return " ".join(str(exc).split())
-
-
 def _sniff(head: bytes, name: str) -> bool:
     return head[:4] == MAGIC
 
@@ -51,7 +46,7 @@ def _open(path: Path) -> pq.ParquetFile:
     try:
         return pq.ParquetFile(path, buffer_size=BATCH_ROWS * 8, pre_buffer=False)
     except (OSError, ValueError, pa.ArrowException) as exc:
-        raise InputError(f"{path.name}: not a readable Parquet file ({_one_line(exc)})") from None
+        raise InputError(f"{path.name}: not a readable Parquet file ({one_line(exc)})") from None
 
 
 def _readable(kind: pa.DataType) -> bool:
@@ -125,7 +120,7 @@ def read(path: Path, options: LoadOptions) -> ImuLog:
         rest = itertools.chain([first] if first.num_rows else [], batches)
         log = read_tables(head, rest, name, options.mapping, options.max_rows)
     except (OSError, pa.ArrowException) as exc:
-        raise InputError(f"{name}: cannot be read ({_one_line(exc)})") from None
+        raise InputError(f"{name}: cannot be read ({one_line(exc)})") from None
     finally:
         batches.close()
     if dropped:

@@ -48,7 +48,7 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from imulab.core.log import ImuLog
 from imulab.core.rows import rows_finite, rows_zero
-from imulab.errors import InputError
+from imulab.errors import InputError, one_line
 from imulab.io.formats import LoadOptions, LogFormat, StreamInfo, register
 from imulab.io.formats.align import hold, increasing, update_indices
 
@@ -79,30 +79,29 @@ _ERRORS = (
     IndexError,
     ValueError,
     OSError,
+    # a damaged bag: rosbags' assertions on a record, lz4's frame errors, a corrupted length
+    # (an allocation far past the file)
+    AssertionError,
+    RuntimeError,
+    MemoryError,
+    OverflowError,
 )
 
 
 def _said(exc: BaseException) -> str:
-    """What a reader's exception says, on one line of at most 200 characters (rosbags quotes
-    whole message definitions in some messages)."""
-    text = " ".join(str(exc).split())
-    return text if len(text) <= 200 else text[:197] + "..."
-
-
-#: What a damaged bag raises from inside the readers besides _ERRORS: rosbags' assertions on a
-#: record, the lz4 frame errors, and a corrupted length (an allocation far past the file).
-_DAMAGE = (*_ERRORS, AssertionError, RuntimeError, MemoryError, OverflowError)
+    """A reader's message on one line of at most 200 characters."""
+    return one_line(exc, 200)
 
 
 @contextmanager
 def _readable(name: str) -> Iterator[None]:
-    """Turn a reader's failure on a damaged bag into an InputError naming the file (the
-    InputErrors raised inside pass unchanged)."""
+    """Turn a reader's failure on a damaged bag, where no step names it more closely, into an
+    InputError naming the file (the InputErrors raised inside pass unchanged)."""
     try:
         yield
     except InputError:
         raise
-    except _DAMAGE as exc:
+    except _ERRORS as exc:
         detail = f"{type(exc).__name__}: {_said(exc)}"
         raise InputError(f"{name}: the bag is damaged and cannot be read ({detail})") from None
 
