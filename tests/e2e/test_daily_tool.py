@@ -293,16 +293,14 @@ def test_delete_asks_for_confirmation(page) -> None:
     assert "confirming" in (button.get_attribute("class") or "")
     button.press("Escape")
     assert button.text_content() == "×"
-    # The next two clicks as DOM events: a mouse click waits for the page to be stable and
-    # hit-testable, which on a loaded machine took 8.3 s after the first (the ask expires after
-    # 6 s), and once missed the button (the class was still "delete" after it); the handler is
-    # the same either way.
-    button.dispatch_event("click")
-    selector = f'[data-testid="dataset-list"] button.delete[data-id="{target}"]'
-    page.wait_for_function(  # asked again
-        f"document.querySelector('{selector}').classList.contains('confirming')", timeout=5000
+    # The re-ask and the confirming click in one page turn: between two separate events a loaded
+    # machine let the ask be reset (a mouse click once missed the button, a polled wait once
+    # saw the class gone); the handler is the same either way.
+    asked = button.evaluate(
+        "b => { b.click(); const asked = b.classList.contains('confirming'); b.click(); "
+        "return asked; }"
     )
-    button.dispatch_event("click")
+    assert asked  # asked again
     page.wait_for_function(
         f"document.querySelectorAll('[data-testid=\"dataset-list\"] li').length === {before - 1}",
         timeout=10000,
