@@ -16,6 +16,20 @@ class InputError(ValueError):
         self.status_code = status_code
 
 
+class TooManySamples(InputError):
+    """A log with more samples than the reader was allowed (413); the message names the limit."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message, status_code=413)
+
+    @classmethod
+    def rows(cls, name: str, limit: int, rows: int | None = None) -> TooManySamples:
+        """The refusal of the text log ``name``: its ``rows`` when known."""
+        if rows is None:
+            return cls(f"{name}: more than {limit} rows (the limit)")
+        return cls(f"{name}: {rows} rows, more than the limit of {limit}")
+
+
 class NotIdentifiable(InputError):
     """A noise term cannot be identified from this log (too short for its slope)."""
 

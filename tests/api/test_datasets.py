@@ -197,7 +197,13 @@ def test_upload_over_the_size_limit_is_refused_while_streaming(tmp_path: Path) -
 def test_sample_limit(tmp_path: Path) -> None:
     with make_client(tmp_path / "d", max_samples=1000) as c:
         r = c.post("/api/v1/datasets", params={"filename": "a.csv"}, content=imu_csv(n=2000))
-        assert r.status_code == 413 and "1000" in r.json()["detail"]
+        assert r.status_code == 413
+        detail = r.json()["detail"]
+        assert "2000 rows, more than the limit of 1000" in detail
+        # what to do about it: the server's setting, or the CLI that streams the Allan deviation
+        assert "--max-samples" in detail and "IMULAB_MAX_SAMPLES" in detail
+        assert "imulab allan FILE" in detail
+        assert c.get("/api/v1/datasets").json()["datasets"] == []
 
 
 def test_ids_are_validated(client: TestClient) -> None:

@@ -31,6 +31,19 @@ def test_bad_port_is_an_input_error() -> None:
         args.func(args)
 
 
+def test_max_samples_from_the_option_else_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    from imulab.cli.serve import settings_of
+
+    monkeypatch.setenv("IMULAB_MAX_SAMPLES", "5000")
+    assert settings_of(build_parser().parse_args(["serve"])).max_samples == 5000
+    args = build_parser().parse_args(["serve", "--max-samples", "30000000"])
+    assert settings_of(args).max_samples == 30_000_000
+    monkeypatch.delenv("IMULAB_MAX_SAMPLES")
+    assert settings_of(build_parser().parse_args(["serve"])).max_samples == 20_000_000
+    with pytest.raises(InputError, match="max_samples must be positive"):
+        settings_of(build_parser().parse_args(["serve", "--max-samples", "0"]))
+
+
 def test_settings_from_environment_then_overrides() -> None:
     env = {
         "IMULAB_DATA_DIR": "/srv/imulab",

@@ -28,7 +28,7 @@ from imulab.api.schemas import (
 )
 from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sniff_columns
 from imulab.core.log import ImuLog
-from imulab.errors import InputError
+from imulab.errors import InputError, TooManySamples
 from imulab.io.loader import load
 from imulab.io.timebase import MAX_RATE_HZ, MIN_RATE_HZ
 from imulab.io.unit_checks import check_unit_override
@@ -140,6 +140,13 @@ def lookalike_warnings(columns: list[str], used: set[str]) -> list[str]:
     return out
 
 
+#: What a user refused for the sample limit can do: raise it, or stream the Allan deviation.
+SAMPLE_LIMIT_HINT = (
+    "The limit is the server's (imulab serve --max-samples N, or IMULAB_MAX_SAMPLES); "
+    "`imulab allan FILE` computes its Allan deviation without it (a Parquet log in bounded memory)."
+)
+
+
 def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any] | None) -> ImuLog:
     settings = services.settings
     limit = settings.max_samples
@@ -151,6 +158,8 @@ def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any]
             max_rows=limit,
             max_bytes=settings.max_text_bytes,
         )
+    except TooManySamples as exc:
+        raise InputError(f"{exc}. {SAMPLE_LIMIT_HINT}", 413) from None
     except InputError:
         raise
     except RecursionError:
@@ -159,7 +168,9 @@ def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any]
         logger.warning("loader failed on %s: %s: %s", filename, type(exc).__name__, exc)
         raise InputError(f"{filename}: cannot be read as a CSV log ({exc})") from None
     if log.n > limit:
-        raise InputError(f"log has {log.n} samples, more than the limit of {limit}", 413)
+        raise InputError(
+            f"{filename}: {log.n} samples, more than the limit of {limit}. {SAMPLE_LIMIT_HINT}", 413
+        )
     check_time_base(log, filename)
     check_unit_override(log, mapping)
     columns = sniff_columns(path)

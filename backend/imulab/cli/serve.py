@@ -6,8 +6,12 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from imulab.errors import InputError
+
+if TYPE_CHECKING:
+    from imulab.service.settings import Settings
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -32,6 +36,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="store a simulated demo log when the store is empty (default on)",
     )
     p.add_argument("--max-upload-mb", type=float, default=None, help="upload limit (default 1024)")
+    p.add_argument(
+        "--max-samples",
+        type=int,
+        default=None,
+        help="largest log accepted, in samples (default $IMULAB_MAX_SAMPLES or 20,000,000)",
+    )
     p.add_argument("--log-level", default="info", help="uvicorn log level (default info)")
     p.set_defaults(func=run)
 
@@ -42,15 +52,8 @@ def run(args: argparse.Namespace) -> int:
     # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.api.serving import exposure_warning, raise_open_files_limit, uvicorn_options
     from imulab.app import create_app
-    from imulab.service.settings import MIB, Settings
 
-    if not 0 < args.port < 65536:
-        raise InputError(f"--port must be in 1..65535, got {args.port}")
-    data_dir = args.data_dir or Path(os.environ.get("IMULAB_DATA_DIR") or "imulab-data")
-    upload = None if args.max_upload_mb is None else int(args.max_upload_mb * MIB)
-    settings = Settings.from_env(
-        data_dir=data_dir, demo=args.demo, max_upload_bytes=upload, bind_host=args.host
-    )
+    settings = settings_of(args)
     warning = exposure_warning(args.host, settings.token)
     if warning:
         print(warning, file=sys.stderr, flush=True)
@@ -65,3 +68,21 @@ def run(args: argparse.Namespace) -> int:
         **uvicorn_options(settings),
     )
     return 0
+
+
+def settings_of(args: argparse.Namespace) -> Settings:
+    """The server's settings: the environment's ``IMULAB_*`` (:meth:`Settings.from_env`), then
+    the options given."""
+    from imulab.service.settings import MIB, Settings
+
+    if not 0 < args.port < 65536:
+        raise InputError(f"--port must be in 1..65535, got {args.port}")
+    data_dir = args.data_dir or Path(os.environ.get("IMULAB_DATA_DIR") or "imulab-data")
+    upload = None if args.max_upload_mb is None else int(args.max_upload_mb * MIB)
+    return Settings.from_env(
+        data_dir=data_dir,
+        demo=args.demo,
+        max_upload_bytes=upload,
+        max_samples=args.max_samples,
+        bind_host=args.host,
+    )

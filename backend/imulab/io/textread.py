@@ -22,7 +22,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 
-from imulab.errors import InputError
+from imulab.errors import InputError, TooManySamples
 from imulab.io.numeric_csv import Chunk, compiled_parse
 
 # Strings pyarrow reads as null (NaN) in a float column.
@@ -471,7 +471,7 @@ def parse_chunk(
     if breaks is None:  # (a chunk of a long file comes counted)
         breaks = _count_lines(body)
     if max_rows is not None and breaks > 2 * max_rows + 1000:
-        raise InputError(f"{text.name}: more than {max_rows} rows (the limit)", status_code=413)
+        raise TooManySamples.rows(text.name, max_rows)
     names = unique(text.names)
     used = sorted(set(channels.values()))
     include = [names[i] for i in used]
@@ -495,10 +495,7 @@ def parse_chunk(
     if chunk.num_rows == 0 and not text.line_offset:
         raise no_data(text)
     if max_rows is not None and chunk.num_rows > max_rows:
-        raise InputError(
-            f"{text.name}: {chunk.num_rows} rows, more than the limit of {max_rows}",
-            status_code=413,
-        )
+        raise TooManySamples.rows(text.name, max_rows, chunk.num_rows)
     return chunk
 
 

@@ -48,7 +48,7 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from imulab.core.log import ImuLog
 from imulab.core.rows import rows_finite, rows_zero
-from imulab.errors import InputError, one_line
+from imulab.errors import InputError, TooManySamples, one_line
 from imulab.io.formats import LoadOptions, LogFormat, StreamInfo, register
 from imulab.io.formats.align import hold, increasing, update_indices
 
@@ -795,10 +795,9 @@ def read_streams(
         imu_topic, mag_topic, notes = choose_topics(topics, options.topics, name, frame_of)
         total = _count(topics[imu_topic]) + (_count(topics[mag_topic]) if mag_topic else 0)
         if options.max_rows is not None and _count(topics[imu_topic]) > options.max_rows:
-            raise InputError(
+            raise TooManySamples(
                 f"{name}: topic {imu_topic} has {_count(topics[imu_topic])} messages, more than "
-                f"the limit of {options.max_rows}",
-                413,
+                f"the limit of {options.max_rows}"
             )
         imu = read_topic(reader, topics[imu_topic], progress, 0, total)
         mag = None

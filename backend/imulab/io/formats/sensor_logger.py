@@ -30,7 +30,7 @@ from imulab.core.frames import Q_ENU_FROM_NWU
 from imulab.core.log import ImuLog
 from imulab.core.quaternion import qmul
 from imulab.core.units import GRAVITY
-from imulab.errors import InputError
+from imulab.errors import InputError, TooManySamples
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.normalize import MIN_SAMPLES
 from imulab.io.stream import Budget
@@ -137,7 +137,7 @@ def read_zip(
     if int(keep.sum()) < MIN_SAMPLES:
         raise InputError(f"{name}: the sensor files overlap in {int(keep.sum())} samples")
     if max_rows is not None and int(keep.sum()) > max_rows:
-        raise InputError(f"{name}: more than {max_rows} rows (the limit)", status_code=413)
+        raise TooManySamples.rows(name, max_rows)
     t0 = int(t_ns[keep][0])
     t = (t_ns[keep] - t0).astype(np.float64) * 1e-9
     sensors: dict[str, np.ndarray | None] = {"acc": None, "gyr": None, "mag": None}

@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 
 from imulab.core.log import ImuLog
-from imulab.errors import InputError
+from imulab.errors import TooManySamples
 from imulab.io.channels import choose_columns
 from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.normalize import build
@@ -111,16 +111,11 @@ def read_tables(
         lines.add_run(rows, text.line_offset + text.header_line + 1 + rows)
         rows += part.num_rows
         if max_rows is not None and rows > max_rows:
-            raise _too_many_rows(name, max_rows)
+            raise TooManySamples.rows(name, max_rows)
         kept.append(stacks.add(Chunk(part, part.num_rows)))
     found = replace(text, row_lines=lines)
     parsed = Parsed(_join(kept, found), stacks.finish())
     return build(found, parsed, channels, units, mapping, warnings)[0]
-
-
-def _too_many_rows(name: str, max_rows: int) -> InputError:
-    """The 413 of a log read in chunks or tables once its rows pass ``max_rows``."""
-    return InputError(f"{name}: more than {max_rows} rows (the limit)", status_code=413)
 
 
 def _as_parsed(column: Any, index: int, channels: dict[str, int]) -> Any:
@@ -266,7 +261,7 @@ def _parse_chunks(
             if max_rows is not None and rows > max_rows:
                 for ahead in queue:
                     ahead[2].cancel()
-                raise _too_many_rows(first.name, max_rows)
+                raise TooManySamples.rows(first.name, max_rows)
             del text, future
         if failed is not None:
             raise failed

@@ -43,7 +43,7 @@ from pyulog.exceptions import ULogException
 from imulab.core.frames import frd_ned_to_flu_enu, frd_to_flu
 from imulab.core.log import ImuLog
 from imulab.core.rows import rows_finite
-from imulab.errors import InputError
+from imulab.errors import InputError, TooManySamples
 from imulab.io.formats import LoadOptions, LogFormat, StreamInfo, register
 from imulab.io.formats.align import hold, increasing, interpolate_quaternions, update_indices
 
@@ -282,10 +282,8 @@ def read_streams(path: Path, options: LoadOptions = DEFAULTS) -> ULogStreams:
     imu_name = str(chosen["imu"])
     t_us, gyr, acc, n_dropped = _imu(datasets, imu_name, name)
     if options.max_rows is not None and t_us.size > options.max_rows:
-        raise InputError(
-            f"{name}: {imu_name} has {t_us.size} samples, more than the limit of "
-            f"{options.max_rows}",
-            413,
+        raise TooManySamples(
+            f"{name}: {imu_name} has {t_us.size} samples, more than the limit of {options.max_rows}"
         )
     mag = _mag(datasets, chosen["mag"]) if chosen["mag"] else None
     att = _attitude(datasets, chosen["attitude"]) if chosen["attitude"] else None
