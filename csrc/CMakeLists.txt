@@ -21,7 +21,7 @@ if(IMU_SANITIZE)
 endif()
 
 if(IMU_PORTABLE)
-  add_compile_definitions(IMU_ALLAN_NO_AVX2 IMU_CSV_NO_X87)
+  add_compile_definitions(IMU_ALLAN_NO_AVX2 IMU_CSV_NO_X87 IMU_CSV_NO_SSE2)
 endif()
 
 file(GLOB IMU_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.c)

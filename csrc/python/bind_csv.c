@@ -175,8 +175,45 @@ done:
   return result;
 }
 
+PyDoc_STRVAR(csv_census_doc,
+             "csv_census(text, count_byte, marks) -> (count, found)\n\n"
+             "One pass over text (bytes-like): how many times the one byte count_byte occurs (a\n"
+             "text's line feeds) and which of the bytes of marks (at most 8) occur: bit k of\n"
+             "found for marks[k]. Without the GIL.");
+
+static PyObject *py_csv_census(PyObject *self, PyObject *args) {
+  (void)self;
+  Py_buffer text;
+  const char *want, *marks;
+  Py_ssize_t want_len, n_marks;
+  if (!PyArg_ParseTuple(args, "y*y#y#", &text, &want, &want_len, &marks, &n_marks)) {
+    return NULL;
+  }
+  PyObject *result = NULL;
+  if (want_len != 1) {
+    PyErr_SetString(PyExc_ValueError, "count_byte: expected one byte");
+  } else if (n_marks > IMU_CSV_CENSUS_MARKS) {
+    PyErr_Format(PyExc_ValueError, "marks: at most %d bytes", IMU_CSV_CENSUS_MARKS);
+  } else {
+    size_t count = 0;
+    unsigned found = 0;
+    imu_status st;
+    Py_BEGIN_ALLOW_THREADS st = imu_csv_census((const char *)text.buf, (size_t)text.len, want[0],
+                                               marks, (size_t)n_marks, &count, &found);
+    Py_END_ALLOW_THREADS if (st == IMU_OK) {
+      result = Py_BuildValue("(nI)", (Py_ssize_t)count, found);
+    }
+    if (st != IMU_OK) {
+      imu_py_status_error(st, "imu_csv_census");
+    }
+  }
+  PyBuffer_Release(&text);
+  return result;
+}
+
 static PyMethodDef csv_methods[] = {{"csv_numbers", (PyCFunction)(void (*)(void))py_csv_numbers,
                                      METH_VARARGS | METH_KEYWORDS, csv_numbers_doc},
+                                    {"csv_census", py_csv_census, METH_VARARGS, csv_census_doc},
                                     {NULL, NULL, 0, NULL}};
 
 int imu_py_add_csv(PyObject *module) { return PyModule_AddFunctions(module, csv_methods); }

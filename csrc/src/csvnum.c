@@ -4,6 +4,12 @@
 #include <float.h>
 #include <math.h>
 #include <string.h>
+/* IMU_CSV_NO_SSE2 (with IMU_PORTABLE) leaves the census's SSE2 pass out, so its byte-at-a-time
+ * path is tested on x86-64 too. */
+#if defined(__SSE2__) && !defined(IMU_CSV_NO_SSE2)
+#define IMU_CSV_HAVE_SSE2 1
+#include <emmintrin.h>
+#endif
 
 #if defined(__SIZEOF_INT128__)
 __extension__ typedef unsigned __int128 imu_u128;
@@ -415,4 +421,68 @@ imu_status imu_csv_numbers(const char *text, size_t len, char delimiter, const i
   res->all_int = all_int;
   res->stop = st == IMU_OK ? len : pos;
   return st;
+}
+
+/* --- census: line feeds and marks in one pass ---------------------------------------------- */
+
+#if defined(IMU_CSV_HAVE_SSE2)
+/* imu_csv_census over the whole 16-byte blocks of text: line feeds counted in byte lanes (each
+ * compare's -1 subtracted, the lanes added up every 255 blocks before they can wrap), each mark's
+ * compares or-ed into its own register; returns the bytes done. */
+static size_t census_sse2(const char *text, size_t len, char count_byte, const char *marks,
+                          size_t n_marks, size_t *count, unsigned *found) {
+  const __m128i want = _mm_set1_epi8(count_byte), zero = _mm_setzero_si128();
+  __m128i mark[IMU_CSV_CENSUS_MARKS], seen[IMU_CSV_CENSUS_MARKS];
+  for (size_t k = 0; k < n_marks; ++k) {
+    mark[k] = _mm_set1_epi8(marks[k]);
+    seen[k] = _mm_setzero_si128();
+  }
+  size_t i = 0, total = 0;
+  while (i + 16 <= len) {
+    __m128i lanes = _mm_setzero_si128();
+    for (int b = 0; b < 255 && i + 16 <= len; ++b, i += 16) {
+      __m128i v = _mm_loadu_si128((const __m128i *)(const void *)(text + i));
+      lanes = _mm_sub_epi8(lanes, _mm_cmpeq_epi8(v, want));
+      for (size_t k = 0; k < n_marks; ++k) {
+        seen[k] = _mm_or_si128(seen[k], _mm_cmpeq_epi8(v, mark[k]));
+      }
+    }
+    __m128i sums = _mm_sad_epu8(lanes, zero); /* two 64-bit sums of eight lanes each */
+    total += (size_t)_mm_cvtsi128_si32(sums) + (size_t)_mm_cvtsi128_si32(_mm_srli_si128(sums, 8));
+  }
+  for (size_t k = 0; k < n_marks; ++k) {
+    if (_mm_movemask_epi8(seen[k]) != 0) {
+      *found |= 1u << k;
+    }
+  }
+  *count = total;
+  return i;
+}
+#endif
+
+imu_status imu_csv_census(const char *text, size_t len, char count_byte, const char *marks,
+                          size_t n_marks, size_t *count, unsigned *found) {
+  if (count == NULL || found == NULL || (text == NULL && len > 0) ||
+      (marks == NULL && n_marks > 0)) {
+    return IMU_ERR_NULL;
+  }
+  if (n_marks > IMU_CSV_CENSUS_MARKS) {
+    return IMU_ERR_SIZE;
+  }
+  size_t i = 0, total = 0;
+  unsigned seen = 0;
+#if defined(IMU_CSV_HAVE_SSE2)
+  i = census_sse2(text, len, count_byte, marks, n_marks, &total, &seen);
+#endif
+  for (; i < len; ++i) { /* the tail (every byte without SSE2) */
+    total += text[i] == count_byte;
+    for (size_t k = 0; k < n_marks; ++k) {
+      if (text[i] == marks[k]) {
+        seen |= 1u << k;
+      }
+    }
+  }
+  *count = total;
+  *found = seen;
+  return IMU_OK;
 }

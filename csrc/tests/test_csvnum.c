@@ -220,11 +220,56 @@ static void test_refusals(void) {
   CHECK(imu_csv_numbers(edge, strlen(edge), ',', NULL, &res) == IMU_ERR_NULL);
 }
 
+/* imu_csv_census against a byte-at-a-time count, on random text with marks at every offset of
+ * a 16-byte block, on runs of line feeds past a byte lane's 255, and on its refusals. */
+static void test_census(void) {
+  static char text[9000];
+  const char *marks = " \t%/\"#\r";
+  const size_t n_marks = strlen(marks);
+  uint64_t state = 7;
+  for (size_t i = 0; i < sizeof text; ++i) {
+    text[i] = "0123456789,.-\n"[next_random(&state) % 14];
+  }
+  for (size_t len = 0; len < 40; ++len) { /* short texts: the tail path alone */
+    size_t count;
+    unsigned found;
+    CHECK(imu_csv_census(text, len, '\n', marks, n_marks, &count, &found) == IMU_OK);
+    size_t want = 0;
+    for (size_t i = 0; i < len; ++i) {
+      want += text[i] == '\n';
+    }
+    CHECK(count == want && found == 0u);
+  }
+  for (size_t k = 0; k < n_marks; ++k) {
+    for (size_t at = 0; at < 48; ++at) {
+      size_t pos = 4096 + at, count, want = 0;
+      unsigned found;
+      char saved = text[pos];
+      text[pos] = marks[k];
+      CHECK(imu_csv_census(text, sizeof text, '\n', marks, n_marks, &count, &found) == IMU_OK);
+      for (size_t i = 0; i < sizeof text; ++i) {
+        want += text[i] == '\n';
+      }
+      CHECK(count == want && found == 1u << k);
+      text[pos] = saved;
+    }
+  }
+  memset(text, '\n', sizeof text); /* every lane counts 255 blocks and more */
+  size_t count;
+  unsigned found;
+  CHECK(imu_csv_census(text, sizeof text, '\n', marks, n_marks, &count, &found) == IMU_OK);
+  CHECK(count == sizeof text && found == 0u);
+  CHECK(imu_csv_census(NULL, 0, '\n', NULL, 0, &count, &found) == IMU_OK && count == 0);
+  CHECK(imu_csv_census(NULL, 1, '\n', marks, n_marks, &count, &found) == IMU_ERR_NULL);
+  CHECK(imu_csv_census(text, 1, '\n', "123456789", 9, &count, &found) == IMU_ERR_SIZE);
+}
+
 int main(void) {
   test_midpoints();
   test_random();
   test_rows();
   test_refusals();
+  test_census();
   if (failures) {
     fprintf(stderr, "%d failure(s)\n", failures);
     return 1;

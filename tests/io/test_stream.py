@@ -24,7 +24,7 @@ from zipfiles import zip_bytes
 from imulab.core.log import ImuLog
 from imulab.errors import InputError
 from imulab.io import archive as archive_module
-from imulab.io import compression, stream
+from imulab.io import compression, numeric_csv, stream
 from imulab.io.compression import compression_of
 from imulab.io.export import write_csv
 from imulab.io.formats import text as text_format
@@ -233,6 +233,27 @@ def test_percent_comments_everywhere_are_counted_once(monkeypatch: pytest.Monkey
     assert any(w.startswith("7 comment lines") for w in chunked.warnings), chunked.warnings
 
 
+@pytest.mark.parametrize(
+    "quirk",
+    [b"   ", b"\t", b"// a C-style comment", b"% a MATLAB-style comment", b"# a note"],
+)
+def test_a_quirk_only_in_later_chunks_is_read_as_in_the_whole_text(
+    monkeypatch: pytest.MonkeyPatch, quirk: bytes
+) -> None:
+    """A later chunk's layout quirks are looked for from its census (which marks it holds):
+    a whitespace-only line, a comment or a quoted number past the first chunk gives the
+    whole text's log and warnings, and the chunks without them are read as before."""
+    lines, first = _lines(_csv(20.0))
+    body = [ln for ln in lines[first:] if ln]
+    late = len(body) * 3 // 4  # far past the first chunk of SMALL_CHUNK bytes
+    cells = body[late + 1].split(b",")
+    body[late + 1] = b",".join([cells[0], b'"' + cells[1] + b'"', *cells[2:]])
+    data = b"\n".join([*lines[:first], *body[:late], quirk, *body[late:]]) + b"\n"
+    whole, chunked = _both(monkeypatch, lambda: load(data, filename="late.csv"))
+    _assert_same(whole, chunked)
+    assert isinstance(chunked, ImuLog) and chunked.n == len(body)
+
+
 def test_trailing_note_rows_in_the_last_chunk(monkeypatch: pytest.MonkeyPatch) -> None:
     data = _csv(20.0).rstrip(b"\n") + b"\n,,,,,,,,,,,,,,\nStep: 0.01 = 1/100,,,,,,,,,,,,,,\n"
     whole, chunked = _both(monkeypatch, lambda: load(data, filename="notes.csv"))
@@ -247,10 +268,12 @@ def test_row_limit_stops_the_stream_early(monkeypatch: pytest.MonkeyPatch) -> No
     seen = []
     real = stream.line_chunks
 
-    def counting(blocks: Iterator[bytes], size: int, name: str) -> Iterator[tuple[bytes, int]]:
-        for chunk, breaks in real(blocks, size, name):
+    def counting(
+        blocks: Iterator[bytes], size: int, name: str
+    ) -> Iterator[tuple[bytes, int, frozenset[bytes]]]:
+        for chunk, breaks, marks in real(blocks, size, name):
             seen.append(len(chunk))
-            yield chunk, breaks
+            yield chunk, breaks, marks
 
     monkeypatch.setattr(stream, "CHUNK_BYTES", SMALL_CHUNK)
     monkeypatch.setattr(stream, "line_chunks", counting)
@@ -294,12 +317,38 @@ def test_gunzip_blocks_read_every_member_and_stop_at_garbage() -> None:
 def test_line_chunks_end_at_line_breaks() -> None:
     text = b"".join(b"%d,%d\n" % (i, i * i) for i in range(20000))
     blocks = (text[i : i + 777] for i in range(0, len(text), 777))
-    pairs = list(stream.line_chunks(blocks, 4000))
-    chunks = [c for c, _ in pairs]
+    pieces = list(stream.line_chunks(blocks, 4000))
+    chunks = [c for c, _, _ in pieces]
     assert b"".join(chunks) == text
     assert all(c.endswith(b"\n") for c in chunks)
-    assert [n for _, n in pairs] == [c.count(b"\n") for c in chunks]
+    assert [n for _, n, _ in pieces] == [c.count(b"\n") for c in chunks]
     assert len(chunks) > 20
+    assert all(marks == frozenset() for _, _, marks in pieces)
+
+
+@pytest.mark.parametrize("mark", [bytes([b]) for b in numeric_csv.MARKS])
+def test_census_counts_line_breaks_and_finds_each_mark(mark: bytes) -> None:
+    """The one pass over a chunk against the scans it replaces (bytes.count, ``in``): every
+    mark at every place of a 16-byte block, alone and beside the others."""
+    rng = np.random.default_rng(mark[0])
+    base = bytes(rng.choice(list(b"0123456789,.-e\n"), size=5003).astype(np.uint8))
+    for at in (0, 1, 15, 16, 17, 4095, 4096, 5000, 5002):
+        text = base[:at] + mark + base[at + 1 :]
+        breaks, marks = numeric_csv.census(text)
+        assert marks == frozenset({mark})
+        assert breaks == (text.count(b"\n") or (text.count(b"\r") if b"\r" in marks else 0))
+    breaks, marks = numeric_csv.census(base)
+    assert (breaks, marks) == (base.count(b"\n"), frozenset())
+    everything = base + numeric_csv.MARKS
+    assert numeric_csv.census(everything)[1] == frozenset(bytes([b]) for b in numeric_csv.MARKS)
+
+
+def test_census_of_old_mac_text_counts_its_carriage_returns() -> None:
+    text = b"t,acc_x\r0,1\r1,2\r" * 50
+    assert numeric_csv.census(text) == (150, frozenset({b"\r"}))
+    assert numeric_csv.census(b"") == (0, frozenset())
+    # more line feeds than a byte lane holds before its sums are taken (255 blocks of 16)
+    assert numeric_csv.census(b"\n" * 100_000)[0] == 100_000
 
 
 def test_a_long_line_is_refused_with_its_line_number(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -18,8 +18,6 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
-
 from imulab.errors import InputError
 from imulab.io.compression import (  # noqa: F401  (the step sizes re-exported: the loader's limits)
     DECODE_ERRORS,
@@ -32,6 +30,7 @@ from imulab.io.compression import (  # noqa: F401  (the step sizes re-exported: 
     decoded,
     refuse_compressed_name,
 )
+from imulab.io.numeric_csv import census
 
 #: Longest line accepted (bytes): a header of 200 000 columns fits, a one-line bomb does not.
 MAX_LINE_BYTES = 16 << 20
@@ -142,12 +141,13 @@ def text_blocks(
 
 def line_chunks(
     blocks: Iterator[bytes], size: int = CHUNK_BYTES, name: str = "<text>"
-) -> Iterator[tuple[bytes, int]]:
-    """(chunk, its line breaks) for the concatenated ``blocks`` cut into chunks of about
-    ``size`` bytes, each ending just after a line break (LF; CR for a text without LF); the
-    last chunk holds the rest. Only the blocks of the chunk being filled are held, each byte is
-    copied once and counted once; a line longer than ``MAX_LINE_BYTES`` is refused as it
-    grows (:class:`LineGuard`, its number counted only then)."""
+) -> Iterator[tuple[bytes, int, frozenset[bytes]]]:
+    """(chunk, its line breaks, which of ``numeric_csv.MARKS`` it holds) for the concatenated
+    ``blocks`` cut into chunks of about ``size`` bytes, each ending just after a line break (LF;
+    CR for a text without LF); the last chunk holds the rest. Only the blocks of the chunk being
+    filled are held, each byte is copied once and read once more (:func:`census`); a line longer
+    than ``MAX_LINE_BYTES`` is refused as it grows (:class:`LineGuard`, its number counted only
+    then)."""
     held: list[bytes] = []
     count = 0
     before = 0  # line breaks in the chunks handed out
@@ -168,12 +168,12 @@ def line_chunks(
             chunk = b"".join([*held[:-1], block[:cut]])
             block = block[cut:]
             held, count = [block], len(block)
-            breaks = _breaks(chunk)
+            breaks, marks = census(chunk)
             before += breaks
-            yield chunk, breaks
+            yield chunk, breaks, marks
     if count:
         chunk = b"".join(held)
-        yield chunk, _breaks(chunk)
+        yield chunk, *census(chunk)
 
 
 def line_mark(data: bytes) -> bytes:
@@ -182,9 +182,8 @@ def line_mark(data: bytes) -> bytes:
 
 
 def _breaks(chunk: bytes) -> int:
-    """Line breaks in ``chunk`` (numpy's count: 2.5x bytes.count, and without the GIL)."""
-    mark = line_mark(chunk)[0]
-    return int(np.count_nonzero(np.frombuffer(chunk, dtype=np.uint8) == mark))
+    """Line breaks in ``chunk`` (LF, or CR without LF)."""
+    return census(chunk)[0]
 
 
 def _line_end(block: bytes, at: int) -> int:
@@ -195,6 +194,11 @@ def _line_end(block: bytes, at: int) -> int:
     if cut < 0:
         cut = block.find(mark, max(at, 0))
     return cut + 1 if cut >= 0 else -1
+
+
+#: A chunk of text after a source's head (:meth:`TextSource.rest`): its bytes, its line breaks,
+#: whether it is the last, and which of ``numeric_csv.MARKS`` it holds.
+Piece = tuple[bytes, int, bool, frozenset[bytes]]
 
 
 class Prefetch:
@@ -276,7 +280,7 @@ class TextSource:
         self._blocks: Iterator[bytes] | None = None
         self._chunks: Prefetch | None = None
         self._head: bytes | None = None
-        self._next: tuple[bytes, int] | None = None
+        self._next: tuple[bytes, int, frozenset[bytes]] | None = None
 
     def blocks(self) -> Iterator[bytes]:
         """The text as the blocks it is decompressed in, line-checked (instead of
@@ -299,15 +303,16 @@ class TextSource:
         self.head()
         return self._next is None
 
-    def rest(self) -> Iterator[tuple[bytes, int, bool]]:
-        """(chunk, its line breaks, is it the last) for the chunks after :meth:`head`."""
+    def rest(self) -> Iterator[Piece]:
+        """(chunk, its line breaks, is it the last, which of ``numeric_csv.MARKS`` it holds)
+        for the chunks after :meth:`head`."""
         self.head()
         while self._next is not None:
-            chunk, breaks = self._next
+            chunk, breaks, marks = self._next
             self._next = None  # held by the caller now, not twice
             assert self._chunks is not None
             self._next = next(self._chunks, None)
-            yield chunk, breaks, self._next is None
+            yield chunk, breaks, self._next is None, marks
 
     @property
     def zipped(self) -> bool:
@@ -329,7 +334,7 @@ class TextSource:
         if self._next is None:
             return head
         out = bytearray(head)
-        for chunk, _, _ in self.rest():
+        for chunk, *_ in self.rest():
             out += chunk
             if len(out) > WHOLE_TEXT_BYTES:
                 raise InputError(

@@ -23,7 +23,7 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 
 from imulab.errors import InputError, TooManySamples
-from imulab.io.numeric_csv import Chunk, compiled_parse
+from imulab.io.numeric_csv import MARKS, Chunk, compiled_parse
 
 # Strings pyarrow reads as null (NaN) in a float column.
 _NULLS = ("", "nan", "NaN", "NAN", "-nan", "-NaN", "NA", "N/A", "n/a", "null", "NULL", "None")
@@ -51,6 +51,14 @@ class Text:
     line_offset: int = 0  # lines of the file before ``data`` (a later chunk of a long file)
     row_lines: RowLines | None = None  # the file's line of every data row (chunked reads)
     rewritten: bool = False  # ``data`` is a table made from another layout (not the file's lines)
+    marks: frozenset[bytes] | None = None  # which of numeric_csv.MARKS ``data`` holds, if known
+
+    def holds(self, mark: bytes) -> bool:
+        """Whether ``data`` holds the byte ``mark``: from :attr:`marks` for one of MARKS when
+        the chunk's census gave them, else by a scan."""
+        if self.marks is None or mark not in MARKS:
+            return mark in self.data
+        return mark in self.marks
 
 
 class RowLines:
@@ -181,21 +189,26 @@ def check_text(data: bytes, name: str) -> None:
         )
 
 
-def clean(data: bytes) -> tuple[bytes, list[str]]:
+def clean(data: bytes, marks: frozenset[bytes] | None = None) -> tuple[bytes, list[str]]:
     """The text with its layout quirks evened out, line numbers kept, and notes on what changed.
 
     CR-only line endings (old Mac, some loggers) become LF; whitespace-only lines become empty
     lines; ``%`` (MATLAB / NXP loggers) and ``//`` comment lines become ``#`` comments. A ``%``
     line that is a header (``%time,field.header.seq,...`` from ``rostopic echo -p``) stays.
+    ``marks``: which of numeric_csv.MARKS ``data`` holds (its census), else each is scanned for.
     """
+
+    def holds(mark: bytes) -> bool:
+        return mark in data if marks is None else mark in marks
+
     notes: list[str] = []
     head = data[:65536]
-    if b"\r" in head and b"\n" not in head:
+    if holds(b"\r") and b"\r" in head and b"\n" not in head:
         data = data.replace(b"\r", b"\n")
         notes.append("CR-only line endings read as line breaks")
     # The regular expressions run only when their marks occur at all (a large clean file skips).
     # (one-byte checks first: memchr-fast, where a two-byte search costs 1 ms a MB)
-    spaced = b" " in data or b"\t" in data
+    spaced = holds(b" ") or holds(b"\t")
     if (
         spaced
         and (b"\n " in data or b"\n\t" in data or data[:1] in b" \t")
@@ -203,7 +216,7 @@ def clean(data: bytes) -> tuple[bytes, list[str]]:
     ):
         data = re.sub(rb"(?m)^[ \t]+(\r?)$", rb"\1", data)
     pattern = rb"(?m)^[ \t]*(?:%|//)(?=[ \t]|\r?$|[^,;\t\r\n]*\r?$)"
-    if (b"%" in data or (b"/" in data and b"//" in data)) and re.search(pattern, data):
+    if (holds(b"%") or (holds(b"/") and b"//" in data)) and re.search(pattern, data):
         count = len(re.findall(pattern, data))
         data = re.sub(pattern, b"#", data)
         notes.append(f"{count} comment lines starting with % or // skipped")
@@ -372,7 +385,7 @@ def body_of(text: Text) -> bytes | memoryview:
     """
     start = text.data_offset
     data = text.data
-    comments = b"#" in data and (data.find(b"\n#", start) >= 0 or data.startswith(b"#", start))
+    comments = text.holds(b"#") and (data.find(b"\n#", start) >= 0 or data.startswith(b"#", start))
     if not comments and text.delimiter != " " and not text.decimal_comma:
         return memoryview(data)[start:]
     body = data[start:]
@@ -482,7 +495,7 @@ def parse_chunk(
         types[names[channels["movement"]]] = pa.string()
     delimiter = "," if text.delimiter == " " else text.delimiter
     chunk = None
-    if b'"' not in text.data:  # (a quoted field may hold a delimiter: pyarrow's to read)
+    if not text.holds(b'"'):  # (a quoted field may hold a delimiter: pyarrow's to read)
         flags = [names[channels["movement"]]] if "movement" in channels else []
         chunk = compiled_parse(
             body, delimiter, names, include, types, breaks, groups, flags, PARSE_POOL

@@ -65,6 +65,17 @@ imu_status imu_csv_numbers(const char *text, size_t len, char delimiter, const i
  * imu_csv_numbers uses). IMU_OK, or IMU_ERR_VALUE when it cannot decide (out of its range). */
 imu_status imu_csv_decimal(uint64_t w, int e10, int negative, double *v);
 
+/* Most marks imu_csv_census looks for. */
+#define IMU_CSV_CENSUS_MARKS 8
+
+/* One pass over text[0, len): the count of the byte count_byte (a text's line feeds) and which
+ * of the n_marks (<= IMU_CSV_CENSUS_MARKS) bytes marks[k] occur (bit k of *found), so a reader
+ * knows which layout quirks a chunk can hold (spaces, comments, quotes) without a scan for each.
+ * IMU_ERR_NULL for a NULL pointer (text may be NULL when len is 0), IMU_ERR_SIZE for too many
+ * marks. */
+imu_status imu_csv_census(const char *text, size_t len, char count_byte, const char *marks,
+                          size_t n_marks, size_t *count, unsigned *found);
+
 #ifdef __cplusplus
 }
 #endif

@@ -19,6 +19,7 @@ from imulab.io.formats import LoadOptions, LogFormat, register
 from imulab.io.normalize import build
 from imulab.io.numeric_csv import Chunk
 from imulab.io.parsed_columns import Parsed, fill_columns
+from imulab.io.stream import Piece
 from imulab.io.textread import (
     PARSE_POOL,
     RowLines,
@@ -58,7 +59,7 @@ def read_text(
 
 def read_text_chunks(
     head: bytes,
-    rest: Iterator[tuple[bytes, int, bool]],
+    rest: Iterator[Piece],
     name: str,
     mapping: Mapping[str, Any] | None = None,
     max_rows: int | None = None,
@@ -71,7 +72,7 @@ def read_text_chunks(
     utf16 = head[:2] in (b"\xff\xfe", b"\xfe\xff")  # line breaks are two bytes: not cut here
     text = None if utf16 else locate(head, name, mapping)
     if text is None or text.rewritten:  # or a layout rewritten as a table (Android streaming)
-        return read_text(head + b"".join(c for c, _, _ in rest), name, mapping, max_rows)
+        return read_text(head + b"".join(c for c, *_ in rest), name, mapping, max_rows)
     warnings: list[str] = list(text.notes)
     if text.decimal_comma:
         warnings.append("decimal commas read as decimal points")
@@ -215,7 +216,7 @@ class Stacks:
 
 def _parse_chunks(
     first: Text,
-    rest: Iterator[tuple[bytes, int, bool]],
+    rest: Iterator[Piece],
     channels: dict[str, int],
     max_rows: int | None,
     warnings: list[str],
@@ -300,22 +301,26 @@ def _submit(
 
 
 def _next_text(
-    first: Text, rest: Iterator[tuple[bytes, int, bool]], offset: int
+    first: Text, rest: Iterator[Piece], offset: int
 ) -> tuple[Text, int, bool, list[str]] | None:
     """The next chunk of ``rest`` as a :class:`Text` with the first chunk's header, numbered
     from line ``offset + 1``, its layout quirks evened out as :func:`locate` does for the
-    first: (text, its line breaks, is it the last, layout notes); None after the last."""
+    first (looking only for the marks its census found): (text, its line breaks, is it the
+    last, layout notes); None after the last."""
     step = next(rest, None)
     if step is None:
         return None
-    chunk, breaks, last = step
-    data, notes = clean(chunk)
+    chunk, breaks, last, marks = step
+    data, notes = clean(chunk, marks)
     if last:
         data, more = trailing_notes(data, first.delimiter, 0)
         notes += more
-    if data is not chunk:  # rewritten (CR-only line ends become LF): count again
+    if data is not chunk:  # rewritten (CR-only line ends become LF, comments #): count again
         breaks = data.count(b"\n")
-    text = replace(first, data=data, header_line=0, data_offset=0, line_offset=offset, notes=())
+    known = marks if data is chunk else None
+    text = replace(
+        first, data=data, header_line=0, data_offset=0, line_offset=offset, notes=(), marks=known
+    )
     return text, breaks, last, notes
 
 
