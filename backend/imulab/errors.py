@@ -16,11 +16,16 @@ class InputError(ValueError):
         self.status_code = status_code
 
 
-class TooManySamples(InputError):
-    """A log with more samples than the reader was allowed (413); the message names the limit."""
+class OverLimit(InputError):
+    """A log past a limit its reader was given (413): its text's bytes or its samples, which a
+    server sets from its own limits (so its message can say how to raise them)."""
 
     def __init__(self, message: str) -> None:
         super().__init__(message, status_code=413)
+
+
+class TooManySamples(OverLimit):
+    """A log with more samples than the reader was allowed (413); the message names the limit."""
 
     @classmethod
     def rows(cls, name: str, limit: int, rows: int | None = None) -> TooManySamples:

@@ -182,6 +182,7 @@ def test_upload_over_the_size_limit_is_refused_while_streaming(tmp_path: Path) -
 
         r = c.post("/api/v1/datasets", params={"filename": "big.csv"}, content=chunks())
         assert r.status_code == 413 and "limit" in r.json()["detail"]
+        assert "--max-upload-mb" in r.json()["detail"]
         r = c.post("/api/v1/datasets", files={"file": ("big.csv", data, "text/csv")})
         assert r.status_code == 413
         assert not list((tmp_path / "d" / "tmp").iterdir())  # no half-written file is left
@@ -203,6 +204,13 @@ def test_sample_limit(tmp_path: Path) -> None:
         # what to do about it: the server's setting, or the CLI that streams the Allan deviation
         assert "--max-samples" in detail and "IMULAB_MAX_SAMPLES" in detail
         assert "imulab allan FILE" in detail
+        # a text longer than the sample limit allows (512 bytes a sample) stops at its bytes,
+        # and says the same
+        r = c.post("/api/v1/datasets", params={"filename": "b.csv"}, content=imu_csv(n=6000))
+        assert r.status_code == 413
+        detail = r.json()["detail"]
+        assert "b.csv: decompresses to more than 577536 bytes" in detail
+        assert "--max-samples" in detail and "512 bytes a sample" in detail
         assert c.get("/api/v1/datasets").json()["datasets"] == []
 
 

@@ -28,7 +28,7 @@ from imulab.api.schemas import (
 )
 from imulab.api.upload import BodyDeadline, clean_filename, receive_to_file, sniff_columns
 from imulab.core.log import ImuLog
-from imulab.errors import InputError, TooManySamples
+from imulab.errors import InputError, OverLimit
 from imulab.io.loader import load
 from imulab.io.timebase import MAX_RATE_HZ, MIN_RATE_HZ
 from imulab.io.unit_checks import check_unit_override
@@ -36,6 +36,7 @@ from imulab.service.allan import allan_summary
 from imulab.service.jobs import JobContext
 from imulab.service.preview import preview as preview_window
 from imulab.service.runs import BEST, run_filter
+from imulab.service.settings import TEXT_BYTES_PER_ROW
 from imulab.service.store import capped_warnings, channel_names, check_id, new_id
 from imulab.service.window import window as read_window
 
@@ -140,10 +141,12 @@ def lookalike_warnings(columns: list[str], used: set[str]) -> list[str]:
     return out
 
 
-#: What a user refused for the sample limit can do: raise it, or stream the Allan deviation.
-SAMPLE_LIMIT_HINT = (
-    "The limit is the server's (imulab serve --max-samples N, or IMULAB_MAX_SAMPLES); "
-    "`imulab allan FILE` computes its Allan deviation without it (a Parquet log in bounded memory)."
+#: What a user refused for a limit of the server's can do: raise it, or stream the Allan deviation.
+LIMIT_HINT = (
+    "The limits are the server's: imulab serve --max-samples N (IMULAB_MAX_SAMPLES; the text may "
+    f"be {TEXT_BYTES_PER_ROW} bytes a sample) and --max-upload-mb M (IMULAB_MAX_UPLOAD_MB); "
+    "`imulab allan FILE` computes the Allan deviation without them (a Parquet log in bounded "
+    "memory)."
 )
 
 
@@ -158,8 +161,8 @@ def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any]
             max_rows=limit,
             max_bytes=settings.max_text_bytes,
         )
-    except TooManySamples as exc:
-        raise InputError(f"{exc}. {SAMPLE_LIMIT_HINT}", 413) from None
+    except OverLimit as exc:
+        raise InputError(f"{exc}. {LIMIT_HINT}", 413) from None
     except InputError:
         raise
     except RecursionError:
@@ -169,7 +172,7 @@ def _load(services: Services, path: Path, filename: str, mapping: dict[str, Any]
         raise InputError(f"{filename}: cannot be read as a CSV log ({exc})") from None
     if log.n > limit:
         raise InputError(
-            f"{filename}: {log.n} samples, more than the limit of {limit}. {SAMPLE_LIMIT_HINT}", 413
+            f"{filename}: {log.n} samples, more than the limit of {limit}. {LIMIT_HINT}", 413
         )
     check_time_base(log, filename)
     check_unit_override(log, mapping)

@@ -91,7 +91,9 @@ def clean_filename(name: str | None) -> str | None:
 
 def _too_large(limit: int) -> InputError:
     return InputError(
-        f"upload larger than the limit of {limit} bytes ({limit / 2**20:.0f} MiB)", 413
+        f"upload larger than the limit of {limit} bytes ({limit / 2**20:.0f} MiB; the server's "
+        "imulab serve --max-upload-mb, or IMULAB_MAX_UPLOAD_MB)",
+        413,
     )
 
 

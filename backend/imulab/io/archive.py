@@ -17,7 +17,7 @@ from pathlib import PurePosixPath
 from typing import IO, Any
 
 from imulab.core.log import ImuLog
-from imulab.errors import InputError
+from imulab.errors import InputError, OverLimit
 from imulab.io import formats
 from imulab.io.compression import (
     DECOMPRESS_STEP,
@@ -224,10 +224,9 @@ def _check_declared_size(info: zipfile.ZipInfo, member: str, budget: Budget) -> 
     """InputError 413 when the member says it is larger than the budget left (before any
     work; a member that lies about its size is stopped by the budget as it is read)."""
     if info.file_size > budget.left:
-        raise InputError(
+        raise OverLimit(
             f"{member}: decompresses to more than {budget.limit} bytes (the limit, over the "
-            f"file's every layer): {info.file_size} bytes",
-            status_code=413,
+            f"file's every layer): {info.file_size} bytes"
         )
 
 

@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
-from imulab.errors import InputError
+from imulab.errors import InputError, OverLimit
 from imulab.io.compression import (  # noqa: F401  (the step sizes re-exported: the loader's limits)
     DECODE_ERRORS,
     DECOMPRESS_STEP,
@@ -61,10 +61,7 @@ class Budget:
         """Take ``n`` bytes; InputError 413 once more than ``limit`` bytes were taken."""
         self.left -= n
         if self.left < 0:
-            raise InputError(
-                f"{name}: decompresses to more than {self.limit} bytes (the limit)",
-                status_code=413,
-            )
+            raise OverLimit(f"{name}: decompresses to more than {self.limit} bytes (the limit)")
 
 
 class LineGuard:
