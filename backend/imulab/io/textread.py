@@ -54,11 +54,16 @@ class Text:
     marks: frozenset[bytes] | None = None  # which of numeric_csv.MARKS ``data`` holds, if known
 
     def holds(self, mark: bytes) -> bool:
-        """Whether ``data`` holds the byte ``mark``: from :attr:`marks` for one of MARKS when
-        the chunk's census gave them, else by a scan."""
-        if self.marks is None or mark not in MARKS:
-            return mark in self.data
-        return mark in self.marks
+        """Whether ``data`` holds the byte ``mark`` (:func:`holds`)."""
+        return holds(self.data, self.marks, mark)
+
+
+def holds(data: bytes, marks: frozenset[bytes] | None, mark: bytes) -> bool:
+    """Whether ``data`` holds the byte ``mark``: from ``marks`` (its census:
+    :func:`imulab.io.numeric_csv.census`) for one of MARKS when known, else by a scan."""
+    if marks is None or mark not in MARKS:
+        return mark in data
+    return mark in marks
 
 
 class RowLines:
@@ -195,20 +200,17 @@ def clean(data: bytes, marks: frozenset[bytes] | None = None) -> tuple[bytes, li
     CR-only line endings (old Mac, some loggers) become LF; whitespace-only lines become empty
     lines; ``%`` (MATLAB / NXP loggers) and ``//`` comment lines become ``#`` comments. A ``%``
     line that is a header (``%time,field.header.seq,...`` from ``rostopic echo -p``) stays.
-    ``marks``: which of numeric_csv.MARKS ``data`` holds (its census), else each is scanned for.
+    ``marks``: which of numeric_csv.MARKS ``data`` holds (its census), else each is scanned for
+    (each step only removes marks, so those of the text as given hold for the steps after it).
     """
-
-    def holds(mark: bytes) -> bool:
-        return mark in data if marks is None else mark in marks
-
     notes: list[str] = []
     head = data[:65536]
-    if holds(b"\r") and b"\r" in head and b"\n" not in head:
+    if b"\r" in head and b"\n" not in head:
         data = data.replace(b"\r", b"\n")
         notes.append("CR-only line endings read as line breaks")
     # The regular expressions run only when their marks occur at all (a large clean file skips).
     # (one-byte checks first: memchr-fast, where a two-byte search costs 1 ms a MB)
-    spaced = holds(b" ") or holds(b"\t")
+    spaced = holds(data, marks, b" ") or holds(data, marks, b"\t")
     if (
         spaced
         and (b"\n " in data or b"\n\t" in data or data[:1] in b" \t")
@@ -216,7 +218,8 @@ def clean(data: bytes, marks: frozenset[bytes] | None = None) -> tuple[bytes, li
     ):
         data = re.sub(rb"(?m)^[ \t]+(\r?)$", rb"\1", data)
     pattern = rb"(?m)^[ \t]*(?:%|//)(?=[ \t]|\r?$|[^,;\t\r\n]*\r?$)"
-    if (holds(b"%") or (holds(b"/") and b"//" in data)) and re.search(pattern, data):
+    commented = holds(data, marks, b"%") or (holds(data, marks, b"/") and b"//" in data)
+    if commented and re.search(pattern, data):
         count = len(re.findall(pattern, data))
         data = re.sub(pattern, b"#", data)
         notes.append(f"{count} comment lines starting with % or // skipped")
