@@ -74,10 +74,12 @@ def _spread_blocks(y: np.ndarray) -> list[np.ndarray]:
     return [y[s : s + MOTION_BLOCK] for s in starts]
 
 
-def _blockwise_std(y: np.ndarray, block: int = 1 << 18) -> np.ndarray:
+def _blockwise_std(y: np.ndarray, block: int = 1 << 15) -> np.ndarray:
     """``y.std(axis=0)`` (population) of y (n, k) in two passes over blocks of rows (small
     temporaries), each block's column sums one BLAS matrix-vector product: numpy's sum over
-    axis 0 of a narrow C-contiguous array is ~15x slower (20 M x 3 samples: 1.1 s -> 0.1 s)."""
+    axis 0 of a narrow C-contiguous array is ~15x slower (20 M x 3 samples: 1.1 s -> 0.1 s).
+    Blocks of 32,768 rows keep each block's deviations in cache between their three steps
+    (5 M x 3 samples: 62 ms against 76 ms with blocks of 262,144)."""
     n = y.shape[0]
     ones = np.ones(min(block, n))
     total = np.zeros(y.shape[1])
@@ -116,9 +118,10 @@ def motion_index(samples: Any) -> float:
     y = y.reshape(y.shape[0], -1)
     d2 = np.concatenate([np.diff(b, n=2, axis=0) for b in _spread_blocks(y)])
     floor = np.sqrt(_white_variance(d2))  # as second_difference_noise
-    # a coarsely quantized axis can have a zero median second difference: use its RMS instead
-    rms = np.sqrt(np.mean(d2**2, axis=0) / 6.0)
-    floor = np.where(floor > 0, floor, rms)
+    if not (floor > 0).all():
+        # a coarsely quantized axis can have a zero median second difference: its RMS instead
+        rms = np.sqrt(np.mean(d2**2, axis=0) / 6.0)
+        floor = np.where(floor > 0, floor, rms)
     spread = _blockwise_std(y)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(floor > 0, spread / floor, np.where(spread > 0, np.inf, 0.0))
