@@ -48,3 +48,25 @@ def test_levels_are_the_unique_bucket_extremes(n: int, kind: str) -> None:
             assert got[0] == want_level[0]
             for a, b in zip(got[1:], want_level[1:], strict=True):
                 np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("pieces", [1, 3, 7])
+def test_a_strided_series_read_in_pieces_gives_the_same_levels(
+    monkeypatch: pytest.MonkeyPatch, pieces: int
+) -> None:
+    """A column of a sensor's (n, 3) array is copied a piece of PIECE_BUCKETS buckets at a
+    time (the last piece partial): the same levels as the contiguous series."""
+    from imulab.service import window
+
+    monkeypatch.setattr(window, "PIECE_BUCKETS", pieces)
+    rng = np.random.default_rng(pieces)
+    values = np.round(rng.standard_normal(70_001) * 3)  # ties across piece edges
+    strided = np.column_stack([values, values, values])[:, 2]
+    t = np.arange(values.shape[0]) * 0.01
+    for a, b in zip(
+        Overview.build(t, strided).levels, Overview.build(t, values).levels, strict=True
+    ):
+        assert a[0] == b[0]
+        for x, y in zip(a[1:], b[1:], strict=True):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(a[1], _oracle(values, a[0]))

@@ -154,9 +154,33 @@ def _bucket_extremes(
         lo = lo_f[rows, y[lo_f].argmin(axis=1)]
         hi = hi_f[rows, y[hi_f].argmax(axis=1)]
         return lo, hi
+    if y.strides[0] != y.itemsize:  # a column of a sensor's (n, 3): read in contiguous pieces
+        return _piecewise_extremes(y, bucket, count)
     blocks = y[: count * bucket].reshape(count, bucket)
     base = np.arange(count, dtype=np.int64) * bucket
     return base + blocks.argmin(axis=1), base + blocks.argmax(axis=1)
+
+
+#: Buckets of a strided series copied at a time by :func:`_piecewise_extremes` (with buckets of
+#: 64 samples, 1 M samples: 8 MB).
+PIECE_BUCKETS = 1 << 14
+
+
+def _piecewise_extremes(y: np.ndarray, bucket: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_bucket_extremes` of the ``count`` whole buckets of a strided y (n,), each piece of
+    ``PIECE_BUCKETS`` buckets copied contiguous first: numpy's row-wise argmin / argmax of
+    strided rows is ~1.6x slower than the copy and the contiguous ones together (5 M samples, a
+    column of (n, 3): 40 ms against 25 ms), and a piece at a time bounds the copy."""
+    lo, hi = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
+    piece = np.empty(min(count, PIECE_BUCKETS) * bucket)
+    for b0 in range(0, count, PIECE_BUCKETS):
+        b1 = min(count, b0 + PIECE_BUCKETS)
+        blocks = piece[: (b1 - b0) * bucket].reshape(b1 - b0, bucket)
+        blocks.ravel()[:] = y[b0 * bucket : b1 * bucket]
+        base = np.arange(b0, b1, dtype=np.int64) * bucket
+        lo[b0:b1] = base + blocks.argmin(axis=1)
+        hi[b0:b1] = base + blocks.argmax(axis=1)
+    return lo, hi
 
 
 def _merged(lo: np.ndarray, hi: np.ndarray, y: np.ndarray, bucket: int) -> np.ndarray:
