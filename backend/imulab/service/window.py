@@ -175,8 +175,9 @@ def _piecewise_extremes(y: np.ndarray, bucket: int, count: int) -> tuple[np.ndar
     piece = np.empty(min(count, PIECE_BUCKETS) * bucket)
     for b0 in range(0, count, PIECE_BUCKETS):
         b1 = min(count, b0 + PIECE_BUCKETS)
-        blocks = piece[: (b1 - b0) * bucket].reshape(b1 - b0, bucket)
-        blocks.ravel()[:] = y[b0 * bucket : b1 * bucket]
+        flat = piece[: (b1 - b0) * bucket]
+        flat[:] = y[b0 * bucket : b1 * bucket]
+        blocks = flat.reshape(b1 - b0, bucket)
         base = np.arange(b0, b1, dtype=np.int64) * bucket
         lo[b0:b1] = base + blocks.argmin(axis=1)
         hi[b0:b1] = base + blocks.argmax(axis=1)
