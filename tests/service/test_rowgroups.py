@@ -17,9 +17,10 @@ import pytest
 from storedata import Stored, make_log, store_log
 
 from imulab.errors import InputError
+from imulab.service.overview import Overview
 from imulab.service.rowgroups import RowGroups
 from imulab.service.store import ROW_GROUP_ROWS
-from imulab.service.window import OVERVIEW_MIN_SAMPLES, Overview, time_range, window
+from imulab.service.window import OVERVIEW_MIN_SAMPLES, time_range, window
 
 CHANNELS = ["acc_x", "gyr_z", "mag_x", "mag_y"]
 LONG_ROWS = 2 * ROW_GROUP_ROWS + 75_712  # 600,000: two full groups and a partial one

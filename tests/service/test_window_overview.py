@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from imulab.service.window import OVERVIEW_BUCKETS, Overview, overview_indices
+from imulab.service.overview import OVERVIEW_BUCKETS, Overview, overview_indices
 
 
 def _oracle(y: np.ndarray, bucket: int) -> np.ndarray:
@@ -56,9 +56,9 @@ def test_a_strided_series_read_in_pieces_gives_the_same_levels(
 ) -> None:
     """A column of a sensor's (n, 3) array is copied a piece of PIECE_BUCKETS buckets at a
     time (the last piece partial): the same levels as the contiguous series."""
-    from imulab.service import window
+    from imulab.service import overview
 
-    monkeypatch.setattr(window, "PIECE_BUCKETS", pieces)
+    monkeypatch.setattr(overview, "PIECE_BUCKETS", pieces)
     rng = np.random.default_rng(pieces)
     values = np.round(rng.standard_normal(70_001) * 3)  # ties across piece edges
     strided = np.column_stack([values, values, values])[:, 2]
