@@ -488,6 +488,28 @@ def _health_answers(http: httpx.Client, n: int = 40) -> int:
     return answered
 
 
+def _cursor_when(http: httpx.Client, predicate, timeout: float = 10.0) -> dict:
+    """The dataset's cursor state once ``predicate`` holds of it (polled every 20 ms)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        state = http.get("/api/v1/datasets/5151515151515151/cursor").json()
+        if predicate(state) or time.monotonic() > deadline:
+            return state
+        time.sleep(0.02)
+
+
+def _cursor_rate(http: httpx.Client, over: float) -> float:
+    """Seconds of log the playing cursor moves per second of wall clock, measured ``over`` s."""
+    marks = []
+    for pause in (0.0, over):
+        time.sleep(pause)
+        marks.append(
+            (time.monotonic(), http.get("/api/v1/datasets/5151515151515151/cursor").json()["t"])
+        )
+    (w0, t0), (w1, t1) = marks
+    return (t1 - t0) / (w1 - w0)
+
+
 def test_play_speed_and_layout_controls_work_from_a_client(base: str, http: httpx.Client) -> None:
     http.post(
         "/api/v1/datasets/5151515151515151/cursor", json={"t": 0.0, "playing": False, "speed": 1.0}
@@ -508,15 +530,16 @@ def test_play_speed_and_layout_controls_work_from_a_client(base: str, http: http
         ws.send(
             client_message("GuiUpdateMessage", uuid=gui["Play"]["uuid"], updates={"value": True})
         )
-        time.sleep(0.5)
-        state = http.get("/api/v1/datasets/5151515151515151/cursor").json()
-        assert state["playing"] is True and state["speed"] == 4.0
-        assert 0.5 < state["t"] < 4.0  # about 2 s of log per 0.5 s of wall clock
+        sent = time.monotonic()
+        # Polled, not slept: on a loaded machine the play message reached the loop late once.
+        state = _cursor_when(http, lambda c: c["playing"] and c["t"] > 0.5)
+        assert state["speed"] == 4.0
+        assert state["t"] <= 4.0 * (time.monotonic() - sent) + 0.05  # never ahead of 4x
+        assert 2.0 < _cursor_rate(http, over=1.0) < 6.0  # 4x, not 1x or 8x
         ws.send(
             client_message("GuiUpdateMessage", uuid=gui["Play"]["uuid"], updates={"value": True})
         )
-        time.sleep(0.2)
-        paused = http.get("/api/v1/datasets/5151515151515151/cursor").json()
+        paused = _cursor_when(http, lambda c: not c["playing"])
         assert paused["playing"] is False
         ws.send(
             client_message(
@@ -562,8 +585,7 @@ def test_playback_stops_at_the_end(http: httpx.Client) -> None:
         "/api/v1/datasets/5151515151515151/cursor",
         json={"t": t_end - 0.2, "playing": True, "speed": 4},
     )
-    time.sleep(0.5)
-    state = http.get("/api/v1/datasets/5151515151515151/cursor").json()
+    state = _cursor_when(http, lambda c: not c["playing"])
     assert state["playing"] is False and state["t"] == pytest.approx(t_end)
 
 

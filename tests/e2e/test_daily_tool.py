@@ -285,14 +285,29 @@ def test_delete_asks_for_confirmation(page) -> None:
     before = page.locator('[data-testid="dataset-list"] li').count()
     target = page.ids["short"]
     button = page.locator(f'[data-testid="dataset-list"] button.delete[data-id="{target}"]')
-    button.click()
+    assert button.is_visible() and button.is_enabled()
+    # Each event and its check in one page turn: the ask ends by itself after 6 s, and on a
+    # loaded machine separate calls (click, wait, read, key, read) once took longer than that.
+    seen = button.evaluate(
+        """b => {
+          const key = k => b.dispatchEvent(new KeyboardEvent('keydown', {key: k, bubbles: true}));
+          const asking = () => b.classList.contains('confirming');
+          b.click();
+          const asked = asking(), label = b.getAttribute('aria-label');
+          key('Shift');  // another key first: Escape must still cancel
+          const afterShift = asking();
+          key('Escape');
+          const afterEscape = [asking(), b.textContent];
+          b.focus(); b.click(); b.blur();  // leaving the button cancels too
+          return {asked, label, afterShift, afterEscape, afterBlur: [asking(), b.textContent]};
+        }"""
+    )
+    assert seen["asked"] and "confirm" in seen["label"]
+    assert seen["afterShift"]
+    assert seen["afterEscape"] == [False, "×"]
+    assert seen["afterBlur"] == [False, "×"]
     page.wait_for_timeout(300)
     assert page.locator('[data-testid="dataset-list"] li').count() == before  # only asked
-    assert "confirm" in (button.get_attribute("aria-label") or "")
-    button.press("Shift")  # another key first: Escape must still cancel
-    assert "confirming" in (button.get_attribute("class") or "")
-    button.press("Escape")
-    assert button.text_content() == "×"
     # The re-ask and the confirming click in one page turn: between two separate events a loaded
     # machine let the ask be reset (a mouse click once missed the button, a polled wait once
     # saw the class gone); the handler is the same either way.
