@@ -155,7 +155,7 @@ def decode_frame(frame: bytes) -> list[dict]:
     return list(msgspec.msgpack.decode(inner)["messages"])
 
 
-def receive_until(ws, predicate, timeout: float = 5.0) -> dict:
+def receive_until(ws, predicate, timeout: float = 15.0) -> dict:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
@@ -259,9 +259,16 @@ def test_relay_passes_the_subprotocol_and_viser_scene(base: str, http: httpx.Cli
     http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 4.0, "playing": False})
     with ws_client.connect(f"ws://{base}{path}", subprotocols=[SUBPROTOCOL]) as ws:
         assert ws.subprotocol == SUBPROTOCOL
-        first = receive_until(ws, is_orientation(REF_NODE))
-        # the replay ends with the current cursor: yaw 45 deg at t = 4 s
-        latest = first
+        expected = quat_axis_angle((0, 0, 1), 45.0)[0]
+        # the replay ends with the current cursor: yaw 45 deg at t = 4 s (waited for, then
+        # nothing else after it: a pause in the replay on a loaded machine is not its end)
+        latest = receive_until(
+            ws,
+            lambda m: (
+                is_orientation(REF_NODE)(m)
+                and angle_between_deg(np.array(m["wxyz"]), expected) < 1e-6
+            ),
+        )
         try:
             while True:
                 for m in decode_frame(ws.recv(timeout=0.5)):
@@ -269,7 +276,6 @@ def test_relay_passes_the_subprotocol_and_viser_scene(base: str, http: httpx.Cli
                         latest = m
         except TimeoutError:
             pass
-        expected = quat_axis_angle((0, 0, 1), 45.0)[0]
         assert angle_between_deg(np.array(latest["wxyz"]), expected) < 1e-6
         http.post("/api/v1/datasets/5151515151515151/cursor", json={"t": 7.0})
         moved = receive_until(ws, is_orientation(REF_NODE))
@@ -458,8 +464,8 @@ def test_viser_slider_moves_the_plot_cursor_over_sse(base: str, http: httpx.Clie
         daemon=True,
     )
     reader.start()
-    assert events.get(timeout=5) == ("status", 200)
-    kind, state = events.get(timeout=5)
+    assert events.get(timeout=15) == ("status", 200)
+    kind, state = events.get(timeout=15)
     assert state["source"] == "state" and state["t"] == 1.0
     with ws_client.connect(f"ws://{base}/viser/5151515151515151", subprotocols=[SUBPROTOCOL]) as ws:
         slider = receive_until(
@@ -467,7 +473,7 @@ def test_viser_slider_moves_the_plot_cursor_over_sse(base: str, http: httpx.Clie
         )
         ws.send(CAMERA)
         ws.send(client_message("GuiUpdateMessage", uuid=slider["uuid"], updates={"value": 3.5}))
-        kind, event = events.get(timeout=5)
+        kind, event = events.get(timeout=15)
         assert event == {"t": 3.5, "source": "viser", "playing": False, "speed": 1.0}
         moved = receive_until(ws, is_orientation(REF_NODE))  # the 3D view follows its slider
         expected = quat_axis_angle((0, 0, 1), yaw_deg_at(3.5))[0]

@@ -403,10 +403,10 @@ def test_connection_limit_answers_503(tmp_path: Path) -> None:
                 b"Content-Length: 100000\r\n\r\nt,acc_x"
             )
             held.append(s)
-        time.sleep(0.5)
         answers = []
-        for s in held:
-            s.settimeout(0.3)
+        deadline = time.monotonic() + 3.0  # shared: a refusal is sent at once, but a loaded
+        for s in held:  # machine may take a while; the held ones never answer
+            s.settimeout(max(0.05, deadline - time.monotonic()))
             try:
                 answers.append(s.recv(100)[:12])
             except TimeoutError:
