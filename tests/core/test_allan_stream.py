@@ -170,10 +170,11 @@ def write_parquet(path: Path, cols: dict[str, np.ndarray], row_group: int, rate:
 
 
 def test_cli_parquet_equals_the_in_memory_result(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from imulab.cli import main
+    from imulab.cli import allan_parquet, main
 
+    monkeypatch.setattr(allan_parquet, "HEAD_ROWS", 10_000)  # streamed past its first rows
     n, fs = 50_000, 200.0
     acc = static_signal(n, 3, seed=11)
     gyr = static_signal(n, 3, seed=12) - 9.81
@@ -183,9 +184,11 @@ def test_cli_parquet_equals_the_in_memory_result(
         cols[f"gyr_{a}"] = gyr[:, i]
     path = tmp_path / "log.parquet"
     write_parquet(path, cols, row_group=7_000, rate=None)
+    assert allan_parquet.stream_plan(path, None) is not None
     assert main(["allan", str(path), "--json", "--taus", "dense"]) == 0
     captured = capsys.readouterr()
-    assert captured.err == ""  # --json: no progress bar
+    lines = captured.err.splitlines()  # --json: no progress bar, the loader's warnings
+    assert all(line.startswith("imulab allan: warning: ") for line in lines), lines
     doc = json.loads(captured.out)
     assert doc["n"] == n and doc["rate"] == pytest.approx(fs, rel=1e-12)
     for name, arr in (("acc", acc), ("gyr", gyr)):

@@ -5,9 +5,9 @@ the fitted noise terms in continuous units (densities, as Kalibr wants them), in
 per-sample units, and for gyros in deg/sqrt(h) and deg/h. ``--json`` prints one object;
 ``--kalibr OUT.yaml`` writes a Kalibr imu.yaml.
 
-A Parquet file (columns acc_x .. gyr_z, as the dashboard's store writes them) is read column by
-column in batches and streamed through the C core twice, so a log larger than memory works; its
-sample rate comes from --rate, the schema metadata key ``rate`` or the ``t`` column [s]. Long
+A long Parquet log in imulab's layout (acc_x .. gyr_z in SI units, checked by the loader on its
+first rows) is streamed through the C core column by column, so a log larger than memory works;
+any other log is read by the loader, as its CSV would be (:mod:`imulab.cli.allan_parquet`). Long
 runs show a progress bar on stderr (:mod:`imulab.cli.progress`: off with --quiet, --json, or
 when stderr is not a tty).
 """
@@ -16,29 +16,31 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-from collections.abc import Iterator
-from dataclasses import dataclass, field
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
+from imulab.cli.allan_parquet import (  # noqa: F401  (open_parquet: the stream's reading)
+    AXES,
+    SENSOR_UNITS,
+    ParquetLog,
+    check_time,
+    is_parquet,
+    open_parquet,
+    stream_plan,
+    stream_sensor,
+)
 from imulab.cli.loadopts import add_load_options, load_log, mapping_from_args
 from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.allan import AllanResult, allan_deviation
-from imulab.core.allan_stream import ChunkSource, allan_deviation_chunked
 from imulab.core.jsonable import finite_or_none
 from imulab.core.kalibr import kalibr_yaml
 from imulab.core.noise import arw_deg_per_sqrt_h, bias_deg_per_h, fit_noise
 from imulab.core.noise_floor import motion_note
-from imulab.errors import InputError, one_line
+from imulab.errors import InputError
 
-#: Sensors analysed, with the SI unit of their samples.
-SENSOR_UNITS = {"acc": "m/s^2", "gyr": "rad/s"}
-_AXES = ("x", "y", "z")
 #: Units of every noise field per sensor (continuous densities, discrete per-sample values).
 UNITS = {
     "gyr": {"quantization": "rad", "white": "rad/s/sqrt(Hz)", "white_discrete": "rad/s",
@@ -64,7 +66,7 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "allan",
         help="overlapping Allan deviation and IEEE noise terms of a static log",
-        description="Overlapping Allan deviation (68.3 %% chi-squared bounds, Greenhall-Riley "
+        description="Overlapping Allan deviation (68.3 % chi-squared bounds, Greenhall-Riley "
         "edf) of the accelerometer and gyroscope of a static log, and the five IEEE noise "
         "terms fitted to it (quantization, white noise N, bias instability B, rate random walk "
         "K, rate ramp R) in continuous and discrete units.",
@@ -170,131 +172,19 @@ def analyse(log: Any, taus: str | np.ndarray, phases: Phases | None = None) -> d
     return sensors
 
 
-# --- Parquet, streamed ------------------------------------------------------------------------
-
-#: Rows per batch read from a Parquet column (8 MiB of float64).
-BATCH_ROWS = 1 << 20
-
-
-@dataclass(frozen=True)
-class ParquetLog:
-    """What `imulab allan` needs of a Parquet log: its size, rate and sensor columns."""
-
-    path: Path
-    n: int
-    rate: float
-    columns: dict[str, list[str]]  # sensor -> its column names, in axis order
-    warnings: tuple[str, ...] = ()
-    mapping: dict[str, str] = field(default_factory=dict)  # as ImuLog's (a Parquet log: none)
-
-    @property
-    def duration(self) -> float:
-        """Seconds covered by the samples, n / rate."""
-        return self.n / self.rate
-
-
-def is_parquet(path: str | Path) -> bool:
-    """True when the file starts with the Parquet magic ``PAR1``."""
-    try:
-        with open(path, "rb") as fh:
-            return fh.read(4) == b"PAR1"
-    except OSError:
-        return False
-
-
-def _open(path: Path) -> pq.ParquetFile:
-    try:
-        return pq.ParquetFile(path, buffer_size=BATCH_ROWS * 8, pre_buffer=False)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable Parquet file ({exc})") from None
-
-
-def _batches(path: Path, column: str) -> Iterator[np.ndarray]:
-    """The float64 values of one column, BATCH_ROWS at a time (only that column is read);
-    InputError naming the column and where, if a page of it is damaged or not numbers."""
-    pf = _open(path)
-    done = 0
-    try:
-        for batch in pf.iter_batches(batch_size=BATCH_ROWS, columns=[column], use_threads=False):
-            col = batch.column(0)
-            if col.null_count:
-                raise InputError(f"{path}: column {column} has {col.null_count} missing values")
-            values = np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
-            yield values
-            done += values.size
-    except InputError:
-        raise
-    except (OSError, ValueError, TypeError, pa.ArrowException) as exc:
-        raise InputError(
-            f"{path}: column {column} cannot be read after row {done:,} ({one_line(exc, 200)}): "
-            "the file is damaged or the column is not numbers"
-        ) from None
-
-
-def _rate_from_t(path: Path, pf: pq.ParquetFile, n: int) -> float:
-    """(n - 1) / (t_last - t_first) from the row-group statistics of t (or a pass over t)."""
-    meta = pf.metadata
-    j = pf.schema_arrow.get_field_index("t")
-    first = meta.row_group(0).column(j).statistics
-    last = meta.row_group(meta.num_row_groups - 1).column(j).statistics
-    if first is not None and last is not None and first.has_min_max and last.has_min_max:
-        t0, t1 = float(first.min), float(last.max)
-    else:
-        t0 = t1 = math.nan
-        for chunk in _batches(path, "t"):
-            if math.isnan(t0):
-                t0 = float(chunk[0])
-            t1 = float(chunk[-1])
-    span = t1 - t0
-    if not math.isfinite(span) or span <= 0.0:
-        raise InputError(f"{path}: column t does not increase (t from {t0} to {t1} s)")
-    return (n - 1) / span
-
-
-def open_parquet(path: str | Path, rate: float | None) -> ParquetLog:
-    """Size, sample rate and sensor columns of a Parquet log (its metadata only, and t's
-    statistics); InputError naming what is missing."""
-    p = Path(path)
-    pf = _open(p)
-    names = pf.schema_arrow.names
-    n = int(pf.metadata.num_rows)
-    columns = {
-        sensor: [f"{sensor}_{a}" for a in _AXES if f"{sensor}_{a}" in names]
-        for sensor in SENSOR_UNITS
-    }
-    columns = {s: c for s, c in columns.items() if c}
-    if not columns:
-        raise InputError(
-            f"{p}: no accelerometer or gyroscope columns (expected acc_x..acc_z, gyr_x..gyr_z; "
-            f"found {', '.join(names[:12])})"
-        )
-    if rate is None:
-        meta = pf.schema_arrow.metadata or {}
-        if b"rate" in meta:
-            try:
-                rate = float(meta[b"rate"])
-            except ValueError:
-                raise InputError(f"{p}: metadata rate {meta[b'rate']!r} is not a number") from None
-        elif "t" in names and n >= 2:
-            rate = _rate_from_t(p, pf, n)
-        else:
-            raise InputError(f"{p}: no t column and no rate metadata: give --rate HZ")
-    return ParquetLog(path=p, n=n, rate=float(rate), columns=columns)
+# --- Parquet, streamed (imulab.cli.allan_parquet) ---------------------------------------------
 
 
 def analyse_parquet(log: ParquetLog, taus: str | np.ndarray, show_progress: bool) -> dict[str, Any]:
-    """:func:`analyse` of a Parquet log, streamed column by column in bounded memory; with
-    ``show_progress``, a bar per sensor counting the samples of both passes."""
+    """:func:`analyse` of a streamed Parquet log, column by column in bounded memory (its t
+    checked first); with ``show_progress``, a bar per sensor counting the samples of both
+    passes."""
+    if log.has_time:
+        check_time(log.path)
     sensors: dict[str, Any] = {}
-    for name, cols in log.columns.items():
-
-        def source(col: str) -> ChunkSource:
-            return lambda: _batches(log.path, col)
-
+    for name in log.columns:
         with Phases(f"allan {name}", 1, show_progress, unit="sample") as bar:
-            result = allan_deviation_chunked(
-                [source(c) for c in cols], log.n, log.rate, taus, progress=bar.counter("passes")
-            )
+            result = stream_sensor(log, name, taus, progress=bar.counter("passes"))
         sensors[name] = sensor_entry(name, result, None)
     return sensors
 
@@ -306,7 +196,7 @@ def _fmt(v: float | None) -> str:
 def _print_sensor(name: str, s: dict[str, Any]) -> None:
     unit = s["unit"]
     k = len(s["adev"])
-    axes = _AXES[:k]
+    axes = AXES[:k]
     print(f"\n== {name} [{unit}] overlapping Allan deviation (68.3 % bounds) ==")
     head = f"{'tau [s]':>11} {'terms':>9}" + "".join(
         f"  {a + ' adev':>10} {'[lo, hi]':>23}" for a in axes
@@ -348,27 +238,24 @@ def plot_allan(log: Any, taus: str | np.ndarray, path: str, title: str) -> None:
     save_figure(allan_figure(allan_summary(log, taus), title=title), path)
 
 
-def _streamed(args: argparse.Namespace) -> bool:
-    """True for a Parquet log read column by column in bounded memory: SI columns named
-    ``acc_x`` .. ``gyr_z`` (what imulab writes), no mapping or unit options (``--rate`` is
-    the stream's own) and no plot. Any
-    other Parquet log goes through the loader, as its CSV would (in memory)."""
+def _stream_plan(args: argparse.Namespace) -> ParquetLog | None:
+    """The streamed reading of a Parquet log (:func:`~imulab.cli.allan_parquet.stream_plan`:
+    imulab's SI layout, checked by the loader on its first rows), or None for the loader's
+    reading: any other file, a mapping or unit option (``--rate`` is the stream's own), a plot.
+    """
     options = {k: v for k, v in (mapping_from_args(args) or {}).items() if k != "rate"}
     if not is_parquet(args.file) or args.plot or options:
-        return False
-    try:
-        names = pq.ParquetFile(args.file).schema_arrow.names
-    except (OSError, ValueError):
-        return True  # open_parquet names the problem
-    return any(f"{s}_{a}" in names for s in ("acc", "gyr") for a in _AXES)
+        return None
+    return stream_plan(args.file, float(args.rate) if args.rate else None)
 
 
 def run(args: argparse.Namespace) -> int:
     """Load the log, print the tables (or JSON), write the Kalibr file when asked."""
     taus = parse_taus(args.taus)
-    log: Any
-    if _streamed(args):
-        log = open_parquet(args.file, float(args.rate) if args.rate else None)
+    log: Any = _stream_plan(args)
+    if log is not None:
+        for w in log.warnings:
+            print(f"imulab allan: warning: {w}", file=sys.stderr)
         sensors = analyse_parquet(log, taus, wanted(args))
     else:
         with Phases("allan", 1 + len(SENSOR_UNITS), wanted(args)) as phases:

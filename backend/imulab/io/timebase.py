@@ -261,7 +261,7 @@ def _time_unit(
         f"{g}_x" in text.names for g in SENSORS
     )
     median_step = median_step_of(rel)
-    unit = _guess_time_unit(median_step, canonical=imulab_layout)
+    unit = guess_time_unit(median_step, canonical=imulab_layout)
     if unit != "s":
         warnings.append(
             f"time column {name!r} has no unit: read as {unit} from its median step "
@@ -279,7 +279,7 @@ def check_rate(rate: float, what: str) -> None:
         )
 
 
-def _guess_time_unit(step: float, canonical: bool) -> str:
+def guess_time_unit(step: float, canonical: bool) -> str:
     """Unit of a time column from its median step: IMU rates lie between 1 Hz and 10 kHz."""
     if canonical and step < 100.0:
         return "s"  # the imulab layout: t in seconds

@@ -19,6 +19,7 @@ import io
 import itertools
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -94,14 +95,24 @@ def _header_cell(name: str) -> str:
     return name
 
 
-def _tables(pf: pq.ParquetFile, columns: list[str]) -> Iterator[pa.Table]:
-    """The columns' rows, a batch of BATCH_ROWS at a time, as tables."""
+def _tables(pf: pq.ParquetFile, columns: list[str], rows: int | None = None) -> Iterator[pa.Table]:
+    """The columns' rows (the first ``rows`` of them when given), a batch of BATCH_ROWS at a
+    time, as tables."""
+    left = rows
     for batch in pf.iter_batches(batch_size=BATCH_ROWS, columns=columns, use_threads=False):
-        yield pa.Table.from_batches([batch])
+        if left is not None:
+            batch = batch.slice(0, left)
+            left -= batch.num_rows
+        if batch.num_rows:
+            yield pa.Table.from_batches([batch])
+        if left == 0:
+            return
 
 
-def read(path: Path, options: LoadOptions) -> ImuLog:
-    """The log of a Parquet file (see the module docstring); InputError naming what is wrong."""
+def read(path: Path, options: LoadOptions, rows: int | None = None) -> ImuLog:
+    """The log of a Parquet file (see the module docstring), or of its first ``rows`` rows
+    when given (what a stream of the file checks its layout, units and rate on); InputError
+    naming what is wrong."""
     # lazy: the text format calls back into the loader
     from imulab.io.formats.text import read_tables
 
@@ -110,7 +121,7 @@ def read(path: Path, options: LoadOptions) -> ImuLog:
     columns, dropped = _kept(pf.schema_arrow)
     if not columns:
         raise InputError(f"{name}: no numeric column (columns: {', '.join(dropped[:12])})")
-    batches = Prefetch(_tables(pf, columns))  # decoded in a thread while the last is copied
+    batches = Prefetch(_tables(pf, columns, rows))  # decoded in a thread while the last is copied
     try:
         first = next(batches, None)
         if first is None:
@@ -131,3 +142,14 @@ def read(path: Path, options: LoadOptions) -> ImuLog:
 
 
 PARQUET = register(LogFormat("parquet", "Parquet table", (".parquet", ".pq"), _sniff, read))
+
+
+def read_head(path: str | Path, mapping: dict[str, Any] | None, rows: int) -> ImuLog:
+    """The log of the first ``rows`` rows of a Parquet file, read and finished as
+    :func:`imulab.io.loader.load` reads the whole file (what ``imulab allan`` checks before it
+    streams a long log)."""
+    from imulab.io.normalize import finish  # lazy, as read_tables: normalize is the loader's
+
+    p = Path(path)
+    options = LoadOptions(mapping=mapping, filename=p.name)
+    return finish(read(p, options, rows), mapping, PARQUET.name)
