@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import gzip
 import io
 import json
 from pathlib import Path
@@ -11,13 +10,14 @@ from typing import Any
 
 import numpy as np
 
-from imulab.cli.loadopts import add_load_options, load_log
+from imulab.cli.loadopts import add_load_options, check_output, load_log
 from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.attitude import ESTIMATORS, INPUTS, AttitudeResult, estimate_attitude
 from imulab.core.estimators import DEFAULT_ESTIMATOR
 from imulab.core.jsonable import jsonable
 from imulab.core.kalman import DEFAULT_PRESET, PRESETS
 from imulab.errors import InputError
+from imulab.io.compression import compressed_as_named
 
 
 def register(sub: Any) -> None:
@@ -32,7 +32,11 @@ def register(sub: Any) -> None:
     p.add_argument("file", help="CSV or CSV.gz log")
     add_load_options(p)
     add_progress_option(p)
-    p.add_argument("-o", "--output", help="output CSV (gzip when it ends in .gz)")
+    p.add_argument(
+        "-o",
+        "--output",
+        help="output CSV (.csv, or compressed: .csv.gz, .csv.xz, .csv.bz2, .csv.zst)",
+    )
     p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, choices=ESTIMATORS)
     p.add_argument("--input", default="raw", choices=INPUTS, help="raw or Kalman-filtered signals")
     p.add_argument(
@@ -80,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.eval.metrics import attitude_errors
 
+    check_output(args)
     with Phases("attitude", 2, wanted(args)) as phases:
         phases.step("load")
         log = load_log(args, "attitude")
@@ -115,10 +120,10 @@ def run(args: argparse.Namespace) -> int:
             f"imulab attitude: estimator={res.estimator} input={res.input} mag={summary['mag']}",
             "quaternion wxyz sensor->ENU (Hamilton); roll/pitch/yaw ZYX in degrees",
         ]
-        data = attitude_csv_bytes(res, comments)
         out = Path(args.output)
+        data = compressed_as_named(out.name, attitude_csv_bytes(res, comments))
         try:
-            out.write_bytes(gzip.compress(data, mtime=0) if out.name.endswith(".gz") else data)
+            out.write_bytes(data)
         except OSError as exc:
             raise InputError(f"cannot write {out}: {exc.strerror}") from None
     if args.plot:

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from imulab.cli.loadopts import add_load_options, load_log
+from imulab.cli.loadopts import add_load_options, check_output, load_log
 from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.core.kalman import DEFAULT_PRESET, FILTER_PRESETS, PRESETS, filter_log
 from imulab.errors import InputError
@@ -45,8 +45,8 @@ def register(sub: Any) -> None:
         "-o",
         "--output",
         required=True,
-        help="output CSV (.csv or .csv.gz), or a bag of the input's kind (.bag, .mcap, a ROS 2 "
-        "folder) with the filtered IMU on <topic>/filtered",
+        help="output CSV (.csv, or compressed: .csv.gz, .xz, .bz2, .zst), or a bag of the "
+        "input's kind (.bag, .mcap, a ROS 2 folder) with the filtered IMU on <topic>/filtered",
     )
     p.add_argument(
         "--preset",
@@ -124,6 +124,9 @@ def run(args: argparse.Namespace) -> int:
         if name not in SENSOR_CHOICES:
             raise InputError(f"--sensor must be one of {', '.join(SENSOR_CHOICES)}, got {name!r}")
 
+    from imulab.io.formats.bagexport import is_bag_export  # lazy, as in _filter
+
+    check_output(args, text=not is_bag_export(args.file, args.output))
     with Phases("filter", 3, wanted(args)) as phases:
         phases.step("load")
         log = load_log(args, "filter")

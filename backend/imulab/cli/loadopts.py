@@ -125,6 +125,30 @@ def _rate(text: str) -> float:
     return rate
 
 
+def check_output(args: argparse.Namespace, text: bool = True) -> None:
+    """InputError, before any work, when ``args.output`` names the input log ``args.file``
+    (writing it would replace the raw data) or, for a text output (``text``), a name of a
+    format that is not text (``.parquet``, ``.ulg``, ...: a CSV under it would not be read back).
+    """
+    # lazy: the CLI imports every command to build its parser; this loads only when it runs
+    from imulab.io.compression import refuse_not_text_name
+
+    if not getattr(args, "output", None):
+        return
+    out, source = Path(args.output), Path(args.file)
+    try:
+        same = out.resolve() == source.resolve() or (out.exists() and out.samefile(source))
+    except OSError:
+        same = False
+    if same:
+        raise InputError(
+            f"-o {args.output}: that is the input log; writing it would replace the raw data "
+            "(choose another name)"
+        )
+    if text:
+        refuse_not_text_name(out.name)
+
+
 def load_log(args: argparse.Namespace, command: str) -> ImuLog:
     """Load ``args.file`` with the options; each loader warning goes to stderr on one line."""
     # lazy: the CLI imports every command to build its parser; this loads only when it runs

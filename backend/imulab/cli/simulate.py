@@ -15,6 +15,7 @@ from typing import Any
 
 from imulab.cli.progress import Phases, add_progress_option, wanted
 from imulab.errors import InputError
+from imulab.io.compression import COMPRESSIONS, refuse_not_text_name
 from imulab.sim.presets import PRESETS
 from imulab.sim.trajectory import PROFILES
 
@@ -46,7 +47,12 @@ def register(sub: Any) -> None:
         metavar="T0:T1:UT",
         help="a magnet of UT uT along earth east from T0 to T1 s (repeatable)",
     )
-    p.add_argument("-o", "--output", required=True, help="output CSV (.csv or .csv.gz)")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="output CSV (.csv, or compressed: .csv.gz, .xz, .bz2, .zst)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_progress_option(p)
     p.set_defaults(func=run)
@@ -70,10 +76,11 @@ def _seed(text: str) -> int:
 
 
 def truth_path(output: str | Path) -> Path:
-    """OUT.csv -> OUT.truth.json, OUT.csv.gz -> OUT.truth.json, other names + .truth.json."""
+    """OUT.csv -> OUT.truth.json, OUT.csv.gz (.xz, .bz2, .zst) -> OUT.truth.json, other names
+    + .truth.json."""
     path = Path(output)
     name = path.name
-    for suffix in (".csv.gz", ".csv"):
+    for suffix in (*(".csv" + c for _, _, c in COMPRESSIONS), ".csv"):
         if name.lower().endswith(suffix):
             return path.with_name(name[: -len(suffix)] + ".truth.json")
     return path.with_name(name + ".truth.json")
@@ -110,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
     # lazy: the CLI imports every command to build its parser; this loads only when it runs
     from imulab.sim.field import MagneticDisturbance
 
+    refuse_not_text_name(Path(args.output).name)
     disturbances = [MagneticDisturbance.parse(text) for text in args.disturbance]
     with Phases("simulate", 2, wanted(args)) as phases:
         phases.step("simulate")

@@ -12,6 +12,7 @@ input ends inside one.
 from __future__ import annotations
 
 import bz2
+import gzip
 import lzma
 import types
 import zlib
@@ -171,6 +172,40 @@ def decoded(read: Reader, kind: str) -> Iterator[bytes]:
     magic = _MAGIC[kind]
     make = lzma.LZMADecompressor if kind == "xz" else bz2.BZ2Decompressor
     return _stream_blocks(read, magic, make)
+
+
+#: Output names of formats imulab reads but does not write as text (a CSV under such a name
+#: could not be read back).
+NOT_TEXT_SUFFIXES = (".parquet", ".pq", ".ulg", ".bag", ".mcap", ".db3", ".zip", ".xlsx")
+
+
+def refuse_not_text_name(name: str) -> None:
+    """InputError when the output name ``name`` is one of a format that is not text (a CSV
+    written under it would not be read back as CSV)."""
+    lower = name.lower()
+    for suffix in NOT_TEXT_SUFFIXES:
+        if lower.endswith(suffix):
+            raise InputError(
+                f"{name}: the output is CSV text, which a {suffix} name would not read back as; "
+                "name it .csv, or .csv.gz, .csv.xz, .csv.bz2, .csv.zst to compress it"
+            )
+
+
+def compressed_as_named(name: str, data: bytes) -> bytes:
+    """The text ``data`` compressed as the file name ``name`` says (``.gz``, ``.xz``, ``.bz2``,
+    ``.zst``: what the loader reads back), or unchanged (``.csv``, any other text name);
+    InputError for a name of a format that is not text (``.parquet``, ``.ulg``, ``.zip``...)."""
+    refuse_not_text_name(name)
+    lower = name.lower()
+    if lower.endswith(".gz"):
+        return gzip.compress(data, compresslevel=1, mtime=0)
+    if lower.endswith(".xz"):
+        return lzma.compress(data, preset=1)
+    if lower.endswith(".bz2"):
+        return bz2.compress(data, compresslevel=9)
+    if lower.endswith(".zst"):
+        return zstandard.ZstdCompressor(level=3).compress(data)
+    return data
 
 
 def refuse_compressed_name(name: str) -> None:

@@ -11,7 +11,6 @@ spreadsheet formula; comments are prefixed with ``# `` and stripped of line brea
 
 from __future__ import annotations
 
-import gzip
 import io
 import re
 from collections.abc import Iterable, Mapping
@@ -25,6 +24,7 @@ import pyarrow.csv as pacsv
 from imulab.core.log import QUAT, ImuLog, channel_names
 from imulab.errors import InputError
 from imulab.io.columns import UNIT_SCALE, parse_column
+from imulab.io.compression import compressed_as_named
 
 _EXTRA_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 _RESERVED = frozenset(["t", "movement", *QUAT, *channel_names()])
@@ -108,7 +108,8 @@ def write_csv(
     comments: Iterable[str] = (),
     extra: Mapping[str, np.ndarray] | None = None,
 ) -> None:
-    """Write ``log`` as CSV; gzip-compressed when the path ends in ``.gz``.
+    """Write ``log`` as CSV; compressed when the path's name ends in ``.gz``, ``.xz``, ``.bz2``
+    or ``.zst``; InputError for a name of a format that is not text (``.parquet``, ...).
 
     Parameters
     ----------
@@ -124,8 +125,7 @@ def write_csv(
     data = to_csv_bytes(log, comments, extra)
     if isinstance(path_or_buffer, (str, Path)):
         path = Path(path_or_buffer)
-        if path.name.lower().endswith(".gz"):
-            data = gzip.compress(data, compresslevel=1, mtime=0)
+        data = compressed_as_named(path.name, data)
         try:
             path.write_bytes(data)
         except OSError as exc:
