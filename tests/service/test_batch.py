@@ -132,6 +132,29 @@ def test_spec_pass_fail_and_report(tmp_path):
     assert "1 pass, 2 fail" in text and "FAIL" in text and "3 failed" in text
 
 
+def test_the_results_file_holds_the_spec_verdicts_and_a_bad_folder_is_refused_first(
+    tmp_path, capsys
+):
+    make_fleet(tmp_path / "logs", 2)
+    out = tmp_path / "fleet.parquet"
+    limits = parse_spec({"gyr": {"white": {"max": 1.0, "unit": "deg/sqrt(h)"}}})
+    frame = run_batch([tmp_path / "logs"], out=out, workers=1, limits=limits)
+    stored = pd.read_parquet(out)
+    assert {"pass_gyr_white", "pass"} <= set(stored.columns)
+    pd.testing.assert_series_equal(
+        stored["pass"].astype(object), frame["pass"].astype(object), check_names=False
+    )
+    again = run_batch([tmp_path / "logs"], out=out, workers=1)  # no spec: rows reused, no verdicts
+    assert "pass" not in again.columns and len(again) == len(frame)
+    for bad, what in ((tmp_path / "none" / "f.parquet", "does not exist"), (tmp_path, "folder")):
+        with pytest.raises(InputError, match=what):
+            run_batch([tmp_path / "logs"], out=bad, workers=1)
+        capsys.readouterr()
+        assert main(["batch", str(tmp_path / "logs"), "-o", str(bad), "--workers", "1"]) == 2
+        err = capsys.readouterr().err
+        assert what in err and "Traceback" not in err, err
+
+
 def test_spec_errors_name_the_entry():
     with pytest.raises(InputError, match=r"gyr\.white: unknown unit 'furlong'"):
         parse_spec({"gyr": {"white": {"max": 1, "unit": "furlong"}}})

@@ -246,6 +246,25 @@ def rows_table(rows: list[dict[str, Any]]) -> pa.Table:
     return pa.Table.from_pylist([{k: r.get(k) for k in SCHEMA.names} for r in rows], SCHEMA)
 
 
+def _check_out(out: Path) -> None:
+    """InputError unless the results file ``out`` can be written: a file name in a folder that
+    exists (checked before any log is characterized)."""
+    if out.is_dir():
+        raise InputError(f"batch: -o {out} is a folder; give a file, e.g. {out / 'fleet.parquet'}")
+    if not out.parent.is_dir():
+        raise InputError(f"batch: cannot write {out}: the folder {out.parent} does not exist")
+    if not os.access(out.parent, os.W_OK):
+        raise InputError(f"batch: cannot write {out}: the folder {out.parent} is not writable")
+
+
+def _with_verdicts(out: Path, frame: pd.DataFrame) -> None:
+    """Rewrite the results file ``out`` as ``frame`` (its rows and the spec's pass / fail
+    columns), through a temporary file and ``os.replace``."""
+    tmp = out.with_name(out.name + ".partial")
+    pq.write_table(pa.Table.from_pandas(frame, preserve_index=False), tmp)
+    os.replace(tmp, out)
+
+
 def _previous(out: Path | None) -> pa.Table | None:
     if out is None or not out.exists():
         return None
@@ -294,7 +313,8 @@ def run_batch(
     ----------
     paths : files, directories or glob patterns (see :func:`expand_paths`).
     out : Parquet results file: read first (its ``ok`` hashes are skipped), then rewritten with
-        the old rows and the new ones, the new ones flushed as each log finishes.
+        the old rows and the new ones, the new ones flushed as each log finishes; with
+        ``limits``, their pass / fail columns added at the end.
     scheduler : ``tcp://HOST:PORT`` of an existing Dask scheduler, or None for a local cluster.
     limits : datasheet limits (:func:`imulab.core.spec.parse_spec`) for pass/fail columns.
     workers : local cluster size (default: the core count); ignored with ``scheduler``.
@@ -308,8 +328,10 @@ def run_batch(
     pandas.DataFrame, one row per log x sensor x axis (columns :data:`SCHEMA`, plus the pass/fail
     columns of ``limits``).
     """
-    files = [str(p) for p in expand_paths(paths)]
     out_path = Path(out) if out is not None else None
+    if out_path is not None:
+        _check_out(out_path)
+    files = [str(p) for p in expand_paths(paths)]
     previous = _previous(out_path)
     kept = previous.filter(pa.compute.equal(previous["status"], "ok")) if previous else None
     skip = frozenset(kept["hash"].to_pylist()) if kept is not None else frozenset()
@@ -320,7 +342,12 @@ def run_batch(
             new_rows = _run_tasks(own, files, skip, taus, out_path, kept, progress)
     tables = [t for t in (kept, rows_table(new_rows)) if t is not None]
     frame = pa.concat_tables(tables).to_pandas()
-    return apply_spec(frame, limits) if limits else frame
+    if not limits:
+        return frame
+    judged = apply_spec(frame, limits)
+    if out_path is not None:
+        _with_verdicts(out_path, judged)
+    return judged
 
 
 def _run_tasks(
