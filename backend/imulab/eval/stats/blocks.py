@@ -180,7 +180,8 @@ def _common_block_means(stacked: np.ndarray, block_length: int) -> tuple[np.ndar
     n_blocks = n // block_length
     if n_blocks < 2:
         raise InputError(
-            f"{n} samples make {n_blocks} block of {block_length} samples; at least 2 are needed"
+            f"{n} samples make {n_blocks} block{'' if n_blocks == 1 else 's'} of {block_length} "
+            "samples; at least 2 are needed"
         )
     blocks = stacked[: n_blocks * block_length].reshape(n_blocks, block_length, k)
     ok = np.all(np.isfinite(blocks), axis=2)  # samples valid for every estimator
