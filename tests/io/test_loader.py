@@ -383,6 +383,30 @@ def test_explicit_mapping_overrides_detection(tmp_path: Path) -> None:
     assert_allclose(log.t, tr["t"], rtol=1e-12) and log.rate == pytest.approx(100.0)
 
 
+def test_a_gap_is_named_as_one_and_the_jitter_is_that_between_the_gaps(tmp_path: Path) -> None:
+    n = 1000
+    tr = _truth(15, n)
+    keep = np.ones(n, dtype=bool)
+    keep[300:500] = False  # 200 samples missing: one step 201 sample periods long
+    keep[700:704] = False  # 4 missing: a step of 5 periods, not more: not a gap
+    rng = np.random.default_rng(1)
+    t = tr["t"] + rng.uniform(-2e-3, 2e-3, n) * (np.arange(n) > 0)
+    t, acc = t[keep], tr["acc"][keep]
+    log = load(_write(tmp_path / "g.csv", ["Time (s)", *_axes("acc_")], [t, acc]))
+    dt = np.diff(t - t[0])
+    median = np.median(dt)
+    long = dt > 5 * median
+    assert long.sum() == 1
+    (gap,) = [w for w in log.warnings if w.startswith("the time has")]
+    assert gap.startswith("the time has 1 gap of more than 5 sample periods")
+    assert f"the longest {dt[long][0]:.4g} s after t = {(t - t[0])[np.argmax(dt)]:.6g} s" in gap
+    jitter = 100 * np.std(dt[~long]) / median  # the oracle: numpy on the steps between gaps
+    assert any(
+        f"timestamp jitter {jitter:.2f} % (std of dt / median dt, between" in w
+        for w in log.warnings
+    )
+
+
 def test_jitter_is_reported(tmp_path: Path) -> None:
     tr = _truth(14)
     rng = np.random.default_rng(0)

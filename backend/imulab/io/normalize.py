@@ -21,7 +21,7 @@ from imulab.io.columns import AXES, Q_KEYS, SENSORS, UNIT_SCALE
 from imulab.io.parsed_columns import BuildInput, Parsed
 from imulab.io.quaternion_checks import check_quaternion_order, read_quaternion
 from imulab.io.textread import Text, line_of, unique
-from imulab.io.timebase import drop_repeats, read_time, step_stats, units_hint
+from imulab.io.timebase import GAP_STEPS, drop_repeats, gaps, read_time, step_stats, units_hint
 
 #: Fewest samples a log may have.
 MIN_SAMPLES = 10
@@ -69,14 +69,27 @@ def _linear_acceleration(src: BuildInput, column: str) -> bool:
     return True
 
 
-def _jitter_note(t: np.ndarray, median_dt: float, warnings: list[str]) -> None:
-    """A warning when the timestamps jitter: std of dt over the median dt above JITTER_NOTE."""
-    _, std_dt, dt_min, dt_max = step_stats(t, median_dt)
+def _timing_notes(t: np.ndarray, median_dt: float, warnings: list[str]) -> None:
+    """Warnings for the log's gaps (steps over GAP_STEPS median steps: where, how long) and
+    for jitter between them (std of dt over the median dt above JITTER_NOTE)."""
+    count, longest, at, span = gaps(t, median_dt)
+    below = GAP_STEPS * median_dt if count else None
+    _, std_dt, dt_min, dt_max = step_stats(t, median_dt, below)
     jitter = std_dt / median_dt
     if jitter > JITTER_NOTE:
         warnings.append(
-            f"timestamp jitter {100 * jitter:.2f} % (std of dt / median dt); "
+            f"timestamp jitter {100 * jitter:.2f} % (std of dt / median dt"
+            f"{', between the gaps' if count else ''}); "
             f"dt from {dt_min * 1e3:.4g} to {dt_max * 1e3:.4g} ms"
+        )
+    if count:
+        warnings.append(
+            f"the time has {count} gap{'s' if count > 1 else ''} of more than {GAP_STEPS:g} "
+            f"sample periods ({span:.4g} s in all), the longest {longest:.4g} s after "
+            f"t = {t[at]:.6g} s: the Allan deviation and the filters take the samples as evenly "
+            "spaced, across the gaps too; analyse the parts between them, or, if the samples "
+            "are evenly spaced and the times wrong, pass --rate HZ --map t= (API: mapping "
+            'fields "rate" and "t": null)'
         )
 
 
@@ -125,7 +138,7 @@ def build(
         movement = _movement(text, holder.table.column(name), text.names[channels["movement"]])
         holder.drop([name])
 
-    _jitter_note(t, median_dt, warnings)
+    _timing_notes(t, median_dt, warnings)
     log = ImuLog(
         t=t,
         acc=sensors["acc"][0],

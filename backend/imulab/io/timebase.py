@@ -111,17 +111,47 @@ def _step_blocks(t: np.ndarray) -> Iterator[np.ndarray]:
     )
 
 
-def step_stats(t: np.ndarray, median: float | None = None) -> tuple[float, float, float, float]:
+def step_stats(
+    t: np.ndarray, median: float | None = None, below: float | None = None
+) -> tuple[float, float, float, float]:
     """Median (``median`` when already known), standard deviation, min and max of the steps
-    dt = diff(t) of t (n,) s, n >= 2, a block of steps at a time (no (n - 1,) copy)."""
-    n = t.shape[0] - 1
-    total, low, high = 0.0, math.inf, -math.inf
-    for d in _step_blocks(t):
-        total += float(d.sum())
-        low, high = min(low, float(d.min())), max(high, float(d.max()))
-    mean = total / n
-    std = math.sqrt(sum(float(np.square(d - mean).sum()) for d in _step_blocks(t)) / n)
+    dt = diff(t) of t (n,) s, n >= 2, a block of steps at a time (no (n - 1,) copy); the
+    standard deviation, min and max of the steps up to ``below`` s only, when given (the
+    steps between a log's gaps)."""
+
+    def kept() -> Iterator[np.ndarray]:
+        return (d if below is None else d[d <= below] for d in _step_blocks(t))
+
+    n, total, low, high = 0, 0.0, math.inf, -math.inf
+    for d in kept():
+        if d.size:
+            n, total = n + d.size, total + float(d.sum())
+            low, high = min(low, float(d.min())), max(high, float(d.max()))
+    mean = total / max(n, 1)
+    std = math.sqrt(sum(float(np.square(d - mean).sum()) for d in kept()) / max(n, 1))
     return median_step_of(t) if median is None else median, std, low, high
+
+
+#: A time step longer than this many median steps is a gap (four samples or more missing).
+GAP_STEPS = 5.0
+
+
+def gaps(t: np.ndarray, median: float) -> tuple[int, float, int, float]:
+    """The gaps of t (n,) s, n >= 2, whose median step is ``median`` s: (how many steps are
+    longer than GAP_STEPS median steps, the longest step in s, the index i of its start t[i],
+    the seconds those steps span in all); a block of steps at a time."""
+    limit = GAP_STEPS * median
+    count, longest, at, span, start = 0, 0.0, 0, 0.0, 0
+    for d in _step_blocks(t):
+        long = d > limit
+        if long.any():
+            count += int(long.sum())
+            span += float(d[long].sum())
+            i = int(np.argmax(d))
+            if d[i] > longest:
+                longest, at = float(d[i]), start + i
+        start += d.size
+    return count, longest, at, span
 
 
 def drop_repeats(src: BuildInput) -> list[Any]:
