@@ -94,7 +94,7 @@ def test_allan_steps_through_load_and_each_sensor(
     with tty:
         assert main(["allan", str(sim_log)]) == 0
     drawn = tty.text()
-    for phase in ("load", "Allan acc", "Allan gyr", "2/3"):
+    for phase in ("load", "Allan acc", "Allan gyr", "Allan mag", "3/4"):
         assert phase in drawn, phase
     assert "overlapping Allan deviation" in capsys.readouterr().out
 

@@ -1,8 +1,9 @@
 """``imulab allan FILE``: overlapping Allan deviation and IEEE noise terms of a static log.
 
-For each sensor (accelerometer, gyroscope) and axis: the ADEV table with its 68.3 % bounds, then
-the fitted noise terms in continuous units (densities, as Kalibr wants them), in discrete
-per-sample units, and for gyros in deg/sqrt(h) and deg/h. ``--json`` prints one object;
+For each sensor (accelerometer, gyroscope, magnetometer: a held one on its own updates) and
+axis: the ADEV table with its 68.3 % bounds, then the fitted noise terms in continuous units
+(densities, as Kalibr wants them), in discrete per-sample units, and for gyros in deg/sqrt(h)
+and deg/h. ``--json`` prints one object;
 ``--kalibr OUT.yaml`` writes a Kalibr imu.yaml.
 
 A long Parquet log in imulab's layout (acc_x .. gyr_z in SI units, checked by the loader on its
@@ -49,7 +50,14 @@ UNITS = {
     "acc": {"quantization": "m/s", "white": "m/s^2/sqrt(Hz)", "white_discrete": "m/s^2",
             "bias_instability": "m/s^2", "random_walk": "m/s^3/sqrt(Hz)",
             "random_walk_discrete": "m/s^2 per sample", "rate_ramp": "m/s^3"},
+    "mag": {"quantization": "uT s", "white": "uT/sqrt(Hz)", "white_discrete": "uT",
+            "bias_instability": "uT", "random_walk": "uT/s/sqrt(Hz)",
+            "random_walk_discrete": "uT per sample", "rate_ramp": "uT/s"},
 }  # fmt: skip
+#: Sensors analysed (the streamed ones, and the magnetometer from the loader), with the unit
+#: of their samples (a magnetometer of unknown unit: as the source wrote it).
+ANALYSED_UNITS = {**SENSOR_UNITS, "mag": "uT"}
+SOURCE_UNIT = "source unit"
 _ROWS = (
     ("quantization Q", "quantization"),
     ("white N (density)", "white"),
@@ -67,9 +75,9 @@ def register(sub: Any) -> None:
         "allan",
         help="overlapping Allan deviation and IEEE noise terms of a static log",
         description="Overlapping Allan deviation (68.3 % chi-squared bounds, Greenhall-Riley "
-        "edf) of the accelerometer and gyroscope of a static log, and the five IEEE noise "
-        "terms fitted to it (quantization, white noise N, bias instability B, rate random walk "
-        "K, rate ramp R) in continuous and discrete units.",
+        "edf) of the accelerometer, gyroscope and magnetometer of a static log, and the five "
+        "IEEE noise terms fitted to it (quantization, white noise N, bias instability B, rate "
+        "random walk K, rate ramp R) in continuous and discrete units.",
     )
     p.add_argument(
         "file", help="IMU log (CSV or CSV.gz, see `imulab.io.loader`; or Parquet, streamed)"
@@ -114,8 +122,11 @@ def _per_axis(value: Any, k: int) -> list[float | None]:
     return [finite_or_none(v) for v in vals][:k]
 
 
-def sensor_entry(name: str, result: AllanResult, motion: str | None) -> dict[str, Any]:
-    """The JSON-ready entry of one sensor: ADEV table, noise fit, notes (and ``_params``)."""
+def sensor_entry(
+    name: str, result: AllanResult, motion: str | None, unit: str | None = None
+) -> dict[str, Any]:
+    """The JSON-ready entry of one sensor: ADEV table, noise fit, notes (and ``_params``);
+    ``unit`` of its samples (default: its SI unit, ANALYSED_UNITS)."""
     params = fit_noise(result)
     k = result.n_axes
     noise: dict[str, Any] = {
@@ -141,7 +152,7 @@ def sensor_entry(name: str, result: AllanResult, motion: str | None) -> dict[str
         return (a[:, None] if a.ndim == 1 else a).T.tolist()
 
     return {
-        "unit": SENSOR_UNITS[name],
+        "unit": unit or ANALYSED_UNITS[name],
         "tau": result.tau.tolist(),
         "adev": adev2.T.tolist(),
         "lo": axes(result.lo),
@@ -159,16 +170,17 @@ def analyse(log: Any, taus: str | np.ndarray, phases: Phases | None = None) -> d
     """Allan deviation and noise fit of every sensor of ``log``; plain-Python JSON-ready dict.
     ``phases`` (optional) is advanced once per sensor."""
     sensors: dict[str, Any] = {}
-    for name in SENSOR_UNITS:
+    for name in ANALYSED_UNITS:
         if phases is not None:
             phases.step(f"Allan {name}")
         samples, rate = log.own_samples(name)  # a held channel: its own updates and rate
         if samples is None:
             continue
         result = allan_deviation(samples, rate, taus=taus)
-        sensors[name] = sensor_entry(name, result, motion_note(samples))
+        unit = SOURCE_UNIT if name == "mag" and log.units.get("mag") == "unknown" else None
+        sensors[name] = sensor_entry(name, result, motion_note(samples), unit)
     if not sensors:
-        raise InputError("allan: the log has no accelerometer or gyroscope columns")
+        raise InputError("allan: the log has no accelerometer, gyroscope or magnetometer columns")
     return sensors
 
 
@@ -208,7 +220,7 @@ def _print_sensor(name: str, s: dict[str, Any]) -> None:
             row += f"  {s['adev'][c][i]:>10.4e} [{s['lo'][c][i]:.4e}, {s['hi'][c][i]:.4e}]"
         print(row)
     n = s["noise"]
-    rows = [(label, UNITS[name][key], key) for label, key in _ROWS]
+    rows = [(label, UNITS[name][key].replace("uT", unit), key) for label, key in _ROWS]
     if name == "gyr":
         rows.insert(3, ("white N (ARW)", "deg/sqrt(h)", "arw_deg_sqrt_h"))
         rows.insert(5, ("bias instability B", "deg/h", "bias_deg_h"))
@@ -258,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"imulab allan: warning: {w}", file=sys.stderr)
         sensors = analyse_parquet(log, taus, wanted(args))
     else:
-        with Phases("allan", 1 + len(SENSOR_UNITS), wanted(args)) as phases:
+        with Phases("allan", 1 + len(ANALYSED_UNITS), wanted(args)) as phases:
             phases.step("load")
             log = load_log(args, "allan")
             sensors = analyse(log, taus, phases)
