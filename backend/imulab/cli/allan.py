@@ -110,7 +110,7 @@ def parse_taus(text: str) -> str | np.ndarray:
         values = np.array([float(v) for v in text.split(",") if v.strip()], dtype=np.float64)
     except ValueError:
         raise InputError(
-            f"--taus: expected octave, decade, dense or comma-separated seconds, got {text!r}"
+            f"--taus: expected octave, decade, dense, all or comma-separated seconds, got {text!r}"
         ) from None
     if values.size == 0:
         raise InputError("--taus: no averaging times given")
@@ -122,30 +122,44 @@ def _per_axis(value: Any, k: int) -> list[float | None]:
     return [finite_or_none(v) for v in vals][:k]
 
 
+#: The noise terms fitted to the ADEV, then their discrete forms.
+FITTED = ("quantization", "white", "bias_instability", "random_walk", "rate_ramp")
+NOISE_TERMS = (*FITTED, "white_discrete", "random_walk_discrete")
+#: Fewest taus the noise fit takes (:func:`imulab.core.noise.fit_noise`); with fewer (--taus
+#: with one or two values) the ADEV is reported without noise terms.
+MIN_FIT_TAUS = 3
+
+
+def _noise_entry(name: str, params: Any, k: int) -> dict[str, Any]:
+    """The JSON-ready noise terms of k axes from ``params`` (NoiseParameters), or all None
+    when it is None; for a gyro also ARW in deg/sqrt(h) and B in deg/h."""
+    noise: dict[str, Any] = {
+        t: _per_axis(getattr(params, t), k) if params else [None] * k for t in NOISE_TERMS
+    }
+    if name == "gyr" and params is not None:
+        noise["arw_deg_sqrt_h"] = _per_axis(arw_deg_per_sqrt_h(params.white), k)
+        noise["bias_deg_h"] = _per_axis(bias_deg_per_h(params.bias_instability), k)
+    elif name == "gyr":
+        noise["arw_deg_sqrt_h"] = noise["bias_deg_h"] = [None] * k
+    noise["reasons"] = {t: list(r) for t, r in params.reasons.items()} if params else {}
+    noise["relative_error"] = (
+        {t: list(r) for t, r in params.relative_error.items()} if params else {}
+    )
+    return noise
+
+
 def sensor_entry(
     name: str, result: AllanResult, motion: str | None, unit: str | None = None
 ) -> dict[str, Any]:
     """The JSON-ready entry of one sensor: ADEV table, noise fit, notes (and ``_params``);
     ``unit`` of its samples (default: its SI unit, ANALYSED_UNITS)."""
-    params = fit_noise(result)
     k = result.n_axes
-    noise: dict[str, Any] = {
-        term: _per_axis(getattr(params, term), k)
-        for term in (
-            "quantization",
-            "white",
-            "bias_instability",
-            "random_walk",
-            "rate_ramp",
-            "white_discrete",
-            "random_walk_discrete",
-        )
-    }
-    if name == "gyr":
-        noise["arw_deg_sqrt_h"] = _per_axis(arw_deg_per_sqrt_h(params.white), k)
-        noise["bias_deg_h"] = _per_axis(bias_deg_per_h(params.bias_instability), k)
-    noise["reasons"] = {t: list(r) for t, r in params.reasons.items()}
-    noise["relative_error"] = {t: list(r) for t, r in params.relative_error.items()}
+    params = fit_noise(result) if result.tau.size >= MIN_FIT_TAUS else None
+    noise = _noise_entry(name, params, k)
+    unfitted = []
+    if params is None:
+        many = f"{result.tau.size} tau{'s' if result.tau.size != 1 else ''}"
+        unfitted = [f"noise terms not fitted: {many} (the fit needs at least {MIN_FIT_TAUS})"]
     adev2 = result.adev[:, None] if result.adev.ndim == 1 else result.adev
 
     def axes(a: np.ndarray) -> list[list[Any]]:
@@ -161,9 +175,31 @@ def sensor_entry(
         "edf": axes(result.edf),
         "alpha": axes(result.alpha),
         "noise": noise,
-        "notes": [n for n in (motion,) if n] + list(result.notes) + list(params.notes),
+        "fitted": params is not None,
+        "notes": [n for n in (motion,) if n]
+        + list(result.notes)
+        + (list(params.notes) if params is not None else unfitted),
         "_params": params,
     }
+
+
+def rounding_note(taus: str | np.ndarray, result: AllanResult) -> str | None:
+    """A note naming the asked averaging times ``taus`` (s, when an array) that the grid moved
+    to whole samples (m = round(tau fs)), or None when every one is in ``result.tau``."""
+    if isinstance(taus, str):
+        return None
+    moved = []
+    for tau in np.unique(taus):
+        near = result.tau[np.argmin(np.abs(result.tau - tau))]
+        if abs(near - tau) > 1e-9 * tau:
+            moved.append(f"{tau:g} -> {near:g} s")
+    if not moved:
+        return None
+    shown = ", ".join(moved[:4]) + (", ..." if len(moved) > 4 else "")
+    return (
+        f"averaging times rounded to whole samples at {result.fs:g} Hz (taus that meet are "
+        f"shown once): {shown}"
+    )
 
 
 def analyse(log: Any, taus: str | np.ndarray, phases: Phases | None = None) -> dict[str, Any]:
@@ -179,6 +215,7 @@ def analyse(log: Any, taus: str | np.ndarray, phases: Phases | None = None) -> d
         result = allan_deviation(samples, rate, taus=taus)
         unit = SOURCE_UNIT if name == "mag" and log.units.get("mag") == "unknown" else None
         sensors[name] = sensor_entry(name, result, motion_note(samples), unit)
+        sensors[name]["notes"] += [n for n in (rounding_note(taus, result),) if n]
     if not sensors:
         raise InputError("allan: the log has no accelerometer, gyroscope or magnetometer columns")
     return sensors
@@ -198,6 +235,7 @@ def analyse_parquet(log: ParquetLog, taus: str | np.ndarray, show_progress: bool
         with Phases(f"allan {name}", 1, show_progress, unit="sample") as bar:
             result = stream_sensor(log, name, taus, progress=bar.counter("passes"))
         sensors[name] = sensor_entry(name, result, None)
+        sensors[name]["notes"] += [n for n in (rounding_note(taus, result),) if n]
     return sensors
 
 
@@ -224,6 +262,10 @@ def _print_sensor(name: str, s: dict[str, Any]) -> None:
     if name == "gyr":
         rows.insert(3, ("white N (ARW)", "deg/sqrt(h)", "arw_deg_sqrt_h"))
         rows.insert(5, ("bias instability B", "deg/h", "bias_deg_h"))
+    if not s["fitted"]:  # too few taus: the ADEV alone (the notes say why)
+        for note in s["notes"]:
+            print(f"  note: {note}")
+        return
     print(f"\n-- {name} noise terms (IEEE Std 952; '-' = not identified, see below) --")
     print(f"{'term':<24} {'unit':<18}" + "".join(f" {a:>11}" for a in axes))
     for label, u, key in rows:
@@ -277,6 +319,10 @@ def run(args: argparse.Namespace) -> int:
     if args.kalibr:
         if "acc" not in sensors or "gyr" not in sensors:
             raise InputError("--kalibr: needs both accelerometer and gyroscope columns")
+        if sensors["acc"]["_params"] is None or sensors["gyr"]["_params"] is None:
+            raise InputError(
+                f"--kalibr: needs the noise terms, which need at least {MIN_FIT_TAUS} taus"
+            )
         topic = log.mapping.get("rostopic", "/imu0")  # a bag's IMU topic
         text = kalibr_yaml(sensors["acc"]["_params"], sensors["gyr"]["_params"], log.rate, topic)
         try:
