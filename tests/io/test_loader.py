@@ -407,6 +407,15 @@ def test_a_gap_is_named_as_one_and_the_jitter_is_that_between_the_gaps(tmp_path:
     )
 
 
+def test_a_rate_beside_a_time_column_is_not_used_and_says_so(tmp_path: Path) -> None:
+    tr = _truth(16)
+    path = _write(tmp_path / "r.csv", ["t", *_axes("acc_")], [tr["t"], tr["acc"]])
+    log = load(path, mapping={"rate": 50.0})
+    assert log.rate == pytest.approx(RATE)  # the times
+    assert any(w.startswith("the rate given (50.0 Hz) is not used") for w in log.warnings)
+    assert load(path, mapping={"rate": 50.0, "t": None}).rate == pytest.approx(50.0)
+
+
 def test_jitter_is_reported(tmp_path: Path) -> None:
     tr = _truth(14)
     rng = np.random.default_rng(0)

@@ -187,7 +187,7 @@ def stream_plan(path: str | Path, rate: float | None) -> ParquetLog | None:
         return ParquetLog(p, n, float(rate), columns, tuple(warnings), has_time="t" in names)
     if n <= HEAD_ROWS or not columns or any(len(c) != len(AXES) for c in columns.values()):
         return None
-    given = {"rate": rate} if rate is not None and "t" not in names else None
+    given = {"rate": rate} if rate is not None else None  # beside a t column: the warning
     head = read_head(p, given, HEAD_ROWS)
     if not _read_as_is(head, columns):
         return None
