@@ -680,3 +680,23 @@ def test_fullwidth_column_names_are_read_as_ascii_by_the_loader() -> None:
     assert_allclose(log.acc, acc, rtol=1e-8)
     assert log.mapping["acc_x"] == f"{full}_x"
     assert any(f"{full}_x" in w and "read as 'acc_x'" in w for w in log.warnings)
+
+
+def test_messages_name_the_real_problem(tmp_path: Path) -> None:
+    """A rate given as text names the type; gzip inside gzip is named; a repeated time shows
+    its value as written (shortest digits), not 17 of them."""
+    import gzip
+
+    tr = _truth(17)
+    path = _write(tmp_path / "n.csv", _axes("acc_"), [tr["acc"]])
+    with pytest.raises(InputError, match=r"a JSON number, not a str\), got '100'"):
+        load(path, mapping={"rate": "100"})
+    twice = tmp_path / "twice.csv.gz"
+    twice.write_bytes(gzip.compress(gzip.compress(path.read_bytes())))
+    with pytest.raises(InputError, match="compressed twice"):
+        load(twice)
+    t = np.round(tr["t"], 2)
+    t[50] = t[49]
+    rep = _write(tmp_path / "rep.csv", ["t", *_axes("acc_")], [t, tr["acc"]])
+    with pytest.raises(InputError, match=r"t = 0\.49 after 0\.49\)"):
+        load(rep)

@@ -69,7 +69,8 @@ def add_load_options(p: argparse.ArgumentParser) -> None:
 def _pair(text: str, option: str) -> tuple[str, str]:
     key, sep, value = text.partition("=")
     if not sep or not key.strip():
-        raise InputError(f"{option} {text!r}: write it as KEY=VALUE (e.g. {option} acc=g)")
+        example = {"--map": "acc_x=AccX", "--units": "acc=g"}.get(option, "KEY=VALUE")
+        raise InputError(f"{option} {text!r}: write it as KEY=VALUE (e.g. {option} {example})")
     return key.strip(), value.strip()
 
 

@@ -187,6 +187,11 @@ def check_text(data: bytes, name: str) -> None:
     head = data[:65536]
     nul = head.find(b"\0")
     control = len(head) - len(head.translate(None, _CONTROL_BYTES))
+    if head[:2] == b"\x1f\x8b":
+        raise InputError(
+            f"{name}: the decompressed content is gzip again (compressed twice); decompress it "
+            "once (gunzip) and upload the result"
+        )
     if nul >= 0 or control > 0.05 * len(head):
         where = f" (a NUL byte at offset {nul})" if nul >= 0 else ""
         raise InputError(

@@ -238,7 +238,12 @@ def _time_from_rate(
             f"{text.name}: no time column recognized (found {found}); pass --map t=COLUMN "
             'or --rate HZ (API: mapping field "t" or "rate")'
         )
-    if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)):
+        raise InputError(
+            f"--rate / mapping rate must be a number of Hz (a JSON number, not a "
+            f"{type(rate).__name__}), got {rate!r}"
+        )
+    if not math.isfinite(rate) or rate <= 0:
         raise InputError(f"--rate / mapping rate must be a positive number of Hz, not {rate!r}")
     check_rate(float(rate), "--rate / mapping rate")
     warnings.append(f"no time column: t = i / {float(rate):g} Hz")
@@ -265,9 +270,9 @@ def _checked_relative(text: Text, name: str, rel: np.ndarray | None, raw: np.nda
         same = " with other values" if kind == "repeats" else ""
         raise InputError(
             f"{text.name}: time {kind} at line {line_of(text, back)}{same} "
-            f"({name} = {raw[back]:.17g} after {raw[back - 1]:.17g}); if the samples are evenly "
-            "spaced, pass --rate HZ --map t= to ignore the time column (API: mapping fields "
-            '"rate" and "t": null)'
+            f"({name} = {float(raw[back])!r} after {float(raw[back - 1])!r}); if the samples are "
+            "evenly spaced, pass --rate HZ --map t= to ignore the time column (API: mapping "
+            'fields "rate" and "t": null)'
         )
     if rel is None:
         rel = raw if raw.flags.writeable else raw.copy()
