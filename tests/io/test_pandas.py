@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 from numpy.testing import assert_array_equal
 
 import imulab
+from imulab.errors import InputError
 
 G0 = 9.80665
 
@@ -62,3 +64,15 @@ def test_a_dataframe_takes_the_same_mapping_options() -> None:
     assert back.units["t"] == "ns" and back.units["acc"] == "g"
     np.testing.assert_allclose(back.acc, log.acc, rtol=1e-15)
     np.testing.assert_allclose(back.t, log.t, atol=1e-9)
+
+
+def test_a_bad_frame_is_named_by_its_row_position_not_a_csv_line() -> None:
+    n = 100
+    cols = {"t": np.arange(n) / 100.0}
+    cols |= {f"acc_{a}": np.full(n, 9.81 if a == "z" else 0.0) for a in "xyz"}
+    df = pd.DataFrame(cols)
+    df.loc[5, "acc_x"] = np.nan
+    with pytest.raises(InputError, match=r"at row 5 \(position in the DataFrame, from 0\)"):
+        imulab.load(df)
+    with pytest.raises(InputError, match="the DataFrame has no rows"):
+        imulab.load(df.iloc[:0])

@@ -9,6 +9,7 @@ mapping object, unit decisions and every check are the same as for a file. A nam
 from __future__ import annotations
 
 import io
+import re
 from typing import Any
 
 import pyarrow as pa
@@ -40,5 +41,31 @@ def from_dataframe(df: Any, options: LoadOptions) -> ImuLog:
     buf = io.BytesIO()
     pacsv.write_csv(table, buf, pacsv.WriteOptions(quoting_style="none"))
     name = options.filename or "<DataFrame>"
-    log, _ = load_text(buf.getvalue(), name, options.mapping, options.max_rows)
+    try:
+        log, _ = load_text(buf.getvalue(), name, options.mapping, options.max_rows)
+    except InputError as exc:
+        exc.args = (frame_terms(str(exc)),)
+        raise
     return finish(log, options.mapping)
+
+
+_AT_LINE = re.compile(r"\bat line (\d+)")
+
+
+def frame_terms(message: str) -> str:
+    """A loader message about the CSV text a DataFrame was written as, in the frame's terms:
+    "at line N" (the header is line 1) as the row's position in the frame (from 0), "a header
+    but no data" as no rows."""
+    message = message.replace(
+        "the file has a header (line 1) but no data", "the DataFrame has no rows"
+    )
+
+    def row(match: re.Match[str]) -> str:
+        line = int(match.group(1))
+        return (
+            f"at row {line - 2} (position in the DataFrame, from 0)"
+            if line >= 2
+            else match.group(0)
+        )
+
+    return _AT_LINE.sub(row, message)
