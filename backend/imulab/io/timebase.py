@@ -198,9 +198,10 @@ def read_time(
     if "t" not in channels:
         return _time_from_rate(text, holder.num_rows, src.mapping, warnings)
     name = src.column("t")
-    if (src.mapping or {}).get("rate") is not None:
+    given_rate = (src.mapping or {}).get("rate")
+    if given_rate is not None:
         warnings.append(
-            f"the rate given ({src.mapping['rate']} Hz) is not used: the log has a time column "
+            f"the rate given ({given_rate} Hz) is not used: the log has a time column "
             f'{name!r}; to use the rate instead, pass --map t= (API: mapping field "t": null)'
         )
     rel, _is_int, raw, dated = column if column is not None else time_column(text, holder, name)
