@@ -114,3 +114,26 @@ def test_a_one_column_log_reads_its_time_unit_as_the_loader_guesses_it(
     assert any("read as us" in w for w in doc["warnings"])
     want = allan_deviation(y, doc["rate"]).adev
     assert np.array_equal(np.array(doc["sensors"]["gyr"]["adev"][0]), want)
+
+
+def test_a_magnetometer_is_streamed_when_read_as_it_stands_and_left_out_when_held(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    t, acc, gyr = _signals(4)
+    rng = np.random.default_rng(5)
+    mag = 0.3 * rng.standard_normal((N, 3)) + np.array([20.0, 0.0, -40.0])  # uT, every sample
+    held = np.repeat(mag[::5], 5, axis=0)[:N]  # a new value every fifth sample
+    for name, values in (("own", mag), ("held", held)):
+        table = _log(t, acc, gyr)
+        for i, a in enumerate("xyz"):
+            table = table.append_column(f"mag_{a}", pa.array(values[:, i]))
+        path = tmp_path / f"{name}.parquet"
+        pq.write_table(table, path)
+        assert allan_parquet.stream_plan(path, None) is not None
+        doc = _allan_json(path, capsys)
+        if name == "own":
+            want = allan_deviation(imulab.load(path).mag, doc["rate"]).adev
+            assert np.array_equal(np.array(doc["sensors"]["mag"]["adev"]).T, want)
+        else:
+            assert "mag" not in doc["sensors"]
+            assert any("mag is left out of the streamed reading" in w for w in doc["warnings"])

@@ -9,10 +9,12 @@ it read every sensor column of a full triad as it stands (the same name, SI unit
 conversion, updated every sample); its rate is then the loader's of those rows (1 / their median
 time step: time in microseconds is fine) and its warnings theirs. Any other log (acc in g, gyr
 in deg/s, a column named otherwise, a missing axis) is read by the loader in memory, as its CSV
-would be, so the numbers and warnings are the same. A log of one
-sensor column (``gyr_x`` alone, which the loader cannot read) is streamed as SI; its rate comes
-from ``--rate``, the schema metadata key ``rate`` or the ``t`` column (its unit guessed from its
-median step, as the loader does). The streamed ``t`` is checked to increase, batch by batch.
+would be, so the numbers and warnings are the same. A magnetometer triad read as it stands (uT,
+its own every sample) is streamed too; one held between updates is left out, with a note. A log
+of one sensor column (``gyr_x`` alone, which the loader cannot read) is streamed as SI; its rate
+comes from ``--rate``, the schema metadata key ``rate`` or the ``t`` column (its unit guessed
+from its median step, as the loader does). The streamed ``t`` is checked to increase, batch by
+batch.
 """
 
 from __future__ import annotations
@@ -130,9 +132,11 @@ def _sensor_columns(names: list[str]) -> dict[str, list[str]]:
 
 def _read_as_is(head: Any, columns: dict[str, list[str]]) -> bool:
     """Whether the loader's log of the first rows, ``head`` (an ImuLog), read every column of
-    ``columns`` unchanged: the same name, SI units, no frame conversion, every sample its own."""
+    ``columns`` unchanged: the same name, SI units (uT for mag), no frame conversion, every
+    sample its own."""
     for sensor, cols in columns.items():
-        if head.units.get(sensor) != SENSOR_UNITS[sensor] or sensor in head.updates:
+        unit = SENSOR_UNITS.get(sensor, "uT")
+        if head.units.get(sensor) != unit or sensor in head.updates:
             return False
         if any(head.mapping.get(c) != c for c in cols):
             return False
@@ -191,7 +195,18 @@ def stream_plan(path: str | Path, rate: float | None) -> ParquetLog | None:
     head = read_head(p, given, HEAD_ROWS)
     if not _read_as_is(head, columns):
         return None
-    return ParquetLog(p, n, float(head.rate), columns, head.warnings, has_time="t" in names)
+    notes = list(head.warnings)
+    mag = [f"mag_{a}" for a in AXES]
+    if set(mag) <= set(names):  # streamed too when read as it stands; else said, not guessed
+        if _read_as_is(head, {"mag": mag}):
+            columns["mag"] = mag
+        else:
+            notes.append(
+                "mag is left out of the streamed reading (held between updates, or not in uT, "
+                "in the first rows); any --units option (--units acc=m/s^2) reads the log whole "
+                "with the loader, mag included"
+            )
+    return ParquetLog(p, n, float(head.rate), columns, tuple(notes), has_time="t" in names)
 
 
 def open_parquet(path: str | Path, rate: float | None) -> ParquetLog:
