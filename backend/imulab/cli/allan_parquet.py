@@ -106,8 +106,8 @@ def batches(path: Path, column: str) -> Iterator[np.ndarray]:
 
 
 def check_time(path: Path) -> None:
-    """InputError naming the first row (1-based, as the loader counts a Parquet log's rows
-    after its header line) where column t is not finite or does not increase."""
+    """InputError naming the first row (counted from 1) where column t is not finite or does
+    not increase; one batch of t in memory at a time."""
     last, row = -math.inf, 0
     for t in batches(path, "t"):
         steps = np.diff(t, prepend=last)
@@ -143,10 +143,11 @@ def _read_as_is(head: Any, columns: dict[str, list[str]]) -> bool:
     return head.meta.get("frame", "enu") == "enu"
 
 
-def _lone_rate(path: Path, pf: pq.ParquetFile, n: int, names: list[str]) -> tuple[float, list[str]]:
-    """Rate (Hz) of a one-column log from the schema metadata ``rate`` or its t column: (n - 1)
-    over t's span, in the unit guessed from the median step of its first rows; and the note
-    of a guessed unit."""
+def _rate_of(path: Path, pf: pq.ParquetFile, n: int, names: list[str]) -> tuple[float, list[str]]:
+    """Rate (Hz) of a log streamed without the loader's check (one column, or
+    :func:`open_parquet`) from the schema metadata ``rate`` or its t column: (n - 1) over t's
+    span, in the unit guessed from the median step of its first rows; and the note of a
+    guessed unit."""
     meta = pf.schema_arrow.metadata or {}
     if b"rate" in meta:
         try:
@@ -187,7 +188,7 @@ def stream_plan(path: str | Path, rate: float | None) -> ParquetLog | None:
     if len(streamed) == 1 and set(names) <= {"t", *streamed}:  # one channel: SI, as documented
         warnings: list[str] = []
         if rate is None:
-            rate, warnings = _lone_rate(p, pf, n, names)
+            rate, warnings = _rate_of(p, pf, n, names)
         return ParquetLog(p, n, float(rate), columns, tuple(warnings), has_time="t" in names)
     if n <= HEAD_ROWS or not columns or any(len(c) != len(AXES) for c in columns.values()):
         return None
@@ -224,7 +225,7 @@ def open_parquet(path: str | Path, rate: float | None) -> ParquetLog:
         )
     warnings: list[str] = []
     if rate is None:
-        rate, warnings = _lone_rate(p, pf, n, names)
+        rate, warnings = _rate_of(p, pf, n, names)
     return ParquetLog(p, n, float(rate), columns, tuple(warnings), has_time="t" in names)
 
 
