@@ -503,3 +503,28 @@ def test_corrupt_xz_and_bzip2_data_is_named(suffix: str) -> None:
     packed[len(packed) // 2 : len(packed) // 2 + 16] = b"\x00" * 16
     with pytest.raises(InputError, match="data is corrupt"):
         load(bytes(packed), filename="x.csv" + suffix)
+
+
+def test_quoted_decimal_commas_read_as_the_dotted_text_whole_and_chunked(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A comma-decimal spreadsheet's CSV ("0,0012" quoted in a comma-delimited file) gives the
+    log of the same text with decimal points, whole and chunked, with one counted note."""
+    import re
+
+    dotted = _csv(20.0)
+    lines, first = _lines(dotted)
+    quoted = [
+        re.sub(rb"(-?\d+)\.(\d+(?:e[-+]?\d+)?)", rb'"\1,\2"', ln) for ln in lines[first:] if ln
+    ]
+    data = b"\n".join([*lines[:first], *quoted]) + b"\n"
+    whole, chunked = _both(monkeypatch, lambda: load(data, filename="de.csv"))
+    _assert_same(whole, chunked)
+    plain = load(dotted, filename="de.csv")
+    assert isinstance(chunked, ImuLog)
+    for field in FIELDS:  # the same values as the text with decimal points
+        a, b = getattr(plain, field), getattr(chunked, field)
+        assert (a is None and b is None) or np.array_equal(a, b, equal_nan=True), field
+    notes = [w for w in chunked.warnings if "decimal comma" in w]
+    count = sum(ln.count(b'"') // 2 for ln in quoted)
+    assert notes == [notes[0]] and notes[0].startswith(f"{count} quoted numbers"), notes

@@ -199,12 +199,19 @@ def check_text(data: bytes, name: str) -> None:
         )
 
 
+#: A quoted number with one decimal comma: "-12,5", "0,0012", "1,5e-3" (never a thousands
+#: separator: those come in groups, "1,234,567", or not quoted).
+_QUOTED_DECIMAL_COMMA = re.compile(rb'"([-+]?\d+),(\d+(?:[eE][-+]?\d+)?)"')
+
+
 def clean(data: bytes, marks: frozenset[bytes] | None = None) -> tuple[bytes, list[str]]:
     """The text with its layout quirks evened out, line numbers kept, and notes on what changed.
 
     CR-only line endings (old Mac, some loggers) become LF; whitespace-only lines become empty
     lines; ``%`` (MATLAB / NXP loggers) and ``//`` comment lines become ``#`` comments. A ``%``
     line that is a header (``%time,field.header.seq,...`` from ``rostopic echo -p``) stays.
+    Quoted numbers with a decimal comma (``"0,0012"``, a comma-decimal spreadsheet's CSV) get a
+    decimal point and lose their quotes.
     ``marks``: which of numeric_csv.MARKS ``data`` holds (its census), else each is scanned for
     (each step only removes marks, so those of the text as given hold for the steps after it).
     """
@@ -222,6 +229,13 @@ def clean(data: bytes, marks: frozenset[bytes] | None = None) -> tuple[bytes, li
         and re.search(rb"(?m)^[ \t]+\r?$", data)
     ):
         data = re.sub(rb"(?m)^[ \t]+(\r?)$", rb"\1", data)
+    if holds(data, marks, b'"') and _QUOTED_DECIMAL_COMMA.search(data):
+        count = len(_QUOTED_DECIMAL_COMMA.findall(data))
+        data = _QUOTED_DECIMAL_COMMA.sub(rb"\1.\2", data)
+        notes.append(
+            f"{count} quoted numbers with a decimal comma (\"0,0012\", as a spreadsheet in a "
+            "comma-decimal locale writes them) read with a decimal point"
+        )
     pattern = rb"(?m)^[ \t]*(?:%|//)(?=[ \t]|\r?$|[^,;\t\r\n]*\r?$)"
     commented = holds(data, marks, b"%") or (holds(data, marks, b"/") and b"//" in data)
     if commented and re.search(pattern, data):
