@@ -233,7 +233,7 @@ def clean(data: bytes, marks: frozenset[bytes] | None = None) -> tuple[bytes, li
         count = len(_QUOTED_DECIMAL_COMMA.findall(data))
         data = _QUOTED_DECIMAL_COMMA.sub(rb"\1.\2", data)
         notes.append(
-            f"{count} quoted numbers with a decimal comma (\"0,0012\", as a spreadsheet in a "
+            f'{count} quoted numbers with a decimal comma ("0,0012", as a spreadsheet in a '
             "comma-decimal locale writes them) read with a decimal point"
         )
     pattern = rb"(?m)^[ \t]*(?:%|//)(?=[ \t]|\r?$|[^,;\t\r\n]*\r?$)"
