@@ -157,10 +157,7 @@ def _rate_of(path: Path, pf: pq.ParquetFile, n: int, names: list[str]) -> tuple[
     if "t" not in names or n < 2:
         raise InputError(f"{path}: no t column and no rate metadata: give --rate HZ")
     first = next(batches(path, "t"))[:HEAD_ROWS]
-    t0 = float(first[0])
-    t1 = t0
-    for chunk in batches(path, "t"):
-        t1 = float(chunk[-1])
+    t0, t1 = float(first[0]), _last_time(path, pf)
     span = t1 - t0
     if not math.isfinite(span) or span <= 0.0 or first.size < 2:
         raise InputError(f"{path}: column t does not increase (t from {t0} to {t1})")
@@ -170,6 +167,20 @@ def _rate_of(path: Path, pf: pq.ParquetFile, n: int, names: list[str]) -> tuple[
     if unit != "s":
         notes.append(f"time column 't' has no unit: read as {unit} from its median step {step:.6g}")
     return (n - 1) / (span * UNIT_SCALE["t"][unit]), notes
+
+
+def _last_time(path: Path, pf: pq.ParquetFile) -> float:
+    """The last value of column t: its last row group's maximum when the file has statistics
+    (t increases: check_time says so when it does not), else a pass over t."""
+    meta = pf.metadata
+    group = meta.row_group(meta.num_row_groups - 1)
+    stats = group.column(pf.schema_arrow.get_field_index("t")).statistics
+    if stats is not None and stats.has_min_max:
+        return float(stats.max)
+    last = math.nan
+    for chunk in batches(path, "t"):
+        last = float(chunk[-1])
+    return last
 
 
 def stream_plan(path: str | Path, rate: float | None) -> ParquetLog | None:
